@@ -1,0 +1,72 @@
+//! The `weavemap` command line: one subcommand per pipeline stage.
+
+mod info;
+mod input;
+mod lattice;
+mod register;
+mod synth;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+/// weavemap turns an X-ray CT volume of a 3D woven composite into its yarn architecture:
+/// the weave's lattice, an ideal periodic volume, the unit cell's yarns, a finite-element
+/// registration onto the real volume, and yarn geometry for FE preprocessors and ParaView.
+#[derive(Debug, Parser)]
+#[command(name = "weavemap", version, about, long_about = None)]
+struct Cli {
+    /// More log output (-v: info, -vv: debug).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// No progress bars.
+    #[arg(short, long, global = true)]
+    quiet: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print a volume's shape, dtype, voxel size and grey-level statistics.
+    Info(info::Args),
+    /// Generate a synthetic woven pseudo-CT volume with its ground truth.
+    Synth(synth::Args),
+    /// Find the weave's lattice vectors from the 3D autocorrelation.
+    Lattice(lattice::Args),
+    /// Register a reference volume onto a real one by finite-element DVC.
+    Register(register::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    init_logging(cli.verbose);
+    weavemap::progress::set_quiet(cli.quiet);
+    if let Some(n) = cli.threads {
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+            eprintln!("error: cannot start {n} worker threads: {e}");
+            std::process::exit(2);
+        }
+    }
+    let result: Result<()> = match cli.command {
+        Command::Info(a) => info::run(a),
+        Command::Synth(a) => synth::run(a),
+        Command::Lattice(a) => lattice::run(a),
+        Command::Register(a) => register::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn init_logging(verbose: u8) {
+    let level = match verbose {
+        0 => log::LevelFilter::Warn,
+        1 => log::LevelFilter::Info,
+        _ => log::LevelFilter::Debug,
+    };
+    env_logger::Builder::new().filter_level(level).format_timestamp(None).format_target(false).init();
+}

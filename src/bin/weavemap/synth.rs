@@ -1,0 +1,11 @@
+//! `weavemap synth`. (Being written.)
+
+use anyhow::Result;
+use clap::Args as ClapArgs;
+
+#[derive(Debug, ClapArgs)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> Result<()> {
+    anyhow::bail!("`weavemap synth` is not available yet")
+}

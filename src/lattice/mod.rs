@@ -1,0 +1,94 @@
+//! The weave's lattice: three non-orthogonal repeat vectors a1, a2, a3 (paper section 3.1), and
+//! the maps between voxel coordinates and cell (lattice) coordinates.
+//!
+//! With `T` the matrix whose rows are a1, a2, a3, a point at cell coordinates `s` lies at
+//! `x = Tᵀ s` in voxel coordinates (x, y, z); the unit cell is `s ∈ [0, 1)³`.
+
+use nalgebra::{Matrix3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Three lattice vectors in (x, y, z) voxel units, and an origin where cell coordinate 0 lies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Lattice {
+    /// a1, a2, a3 as `[x, y, z]`.
+    pub vectors: [[f64; 3]; 3],
+    /// Voxel position of cell coordinate `s = 0`.
+    #[serde(default)]
+    pub origin: [f64; 3],
+}
+
+impl Lattice {
+    /// A lattice from its three vectors; an error when they are nearly linearly dependent.
+    pub fn new(vectors: [[f64; 3]; 3], origin: [f64; 3]) -> Result<Self> {
+        let l = Lattice { vectors, origin };
+        let t = l.t();
+        let det = t.determinant().abs();
+        let norms: f64 = vectors.iter().map(|v| Vector3::from(*v).norm()).product();
+        if !(det.is_finite() && norms > 0.0 && det > 1e-6 * norms) {
+            return Err(Error::InvalidInput(format!(
+                "lattice vectors {vectors:?} are (nearly) linearly dependent: |det T| = {det:.3e}"
+            )));
+        }
+        Ok(l)
+    }
+
+    /// `T`, whose rows are a1, a2, a3.
+    pub fn t(&self) -> Matrix3<f64> {
+        Matrix3::from_rows(&self.vectors.map(|v| Vector3::from(v).transpose()))
+    }
+
+    /// Lattice vector `i` (0, 1, 2 for a1, a2, a3).
+    pub fn a(&self, i: usize) -> Vector3<f64> {
+        Vector3::from(self.vectors[i])
+    }
+
+    /// Unit-cell volume in voxels, `|det T|`.
+    pub fn cell_volume(&self) -> f64 {
+        self.t().determinant().abs()
+    }
+
+    /// `Tᵀ`: voxel offsets from cell-coordinate offsets.
+    pub fn voxel_from_cell(&self) -> Matrix3<f64> {
+        self.t().transpose()
+    }
+
+    /// `T⁻ᵀ`: cell-coordinate offsets from voxel offsets.
+    pub fn cell_from_voxel(&self) -> Matrix3<f64> {
+        // `new` rejected singular bases; a deserialised one that is singular gives NaNs here.
+        self.voxel_from_cell().try_inverse().unwrap_or(Matrix3::from_element(f64::NAN))
+    }
+
+    /// The voxel position of cell coordinates `s`.
+    pub fn p_in_voxel(&self, s: &Vector3<f64>) -> Point3<f64> {
+        Point3::from(Vector3::from(self.origin) + self.voxel_from_cell() * s)
+    }
+
+    /// The cell coordinates of voxel position `p`.
+    pub fn s_of_voxel(&self, p: &Point3<f64>) -> Vector3<f64> {
+        self.cell_from_voxel() * (p.coords - Vector3::from(self.origin))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cell_and_voxel_maps_are_inverse() {
+        let l = Lattice::new([[61.0, 0.0, 26.0], [-1.0, 23.0, 1.0], [-29.0, 2.0, 51.0]], [3.0, 4.0, 5.0]).unwrap();
+        let s = Vector3::new(1.0, 0.0, 0.0);
+        let p = l.p_in_voxel(&s);
+        assert!((p.coords - Vector3::new(64.0, 4.0, 31.0)).norm() < 1e-12);
+        let q = Point3::new(17.5, -3.0, 40.25);
+        assert!((l.p_in_voxel(&l.s_of_voxel(&q)) - q).norm() < 1e-10);
+        let det = 61.0 * (23.0 * 51.0 - 1.0 * 2.0) - 0.0 + 26.0 * (-2.0 - 23.0 * -29.0);
+        assert!((l.cell_volume() - f64::abs(det)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn dependent_vectors_are_rejected() {
+        assert!(Lattice::new([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]).is_err());
+    }
+}

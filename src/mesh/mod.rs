@@ -1,0 +1,1 @@
+//! The structured tetrahedral mesh of the registration and its P1 fields. (Being written: issue 6.)

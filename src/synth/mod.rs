@@ -1,0 +1,1 @@
+//! Synthetic woven pseudo-CT with ground truth. (Being written: issue 2.)
