@@ -19,11 +19,13 @@ pub mod error;
 pub mod progress;
 pub mod yarns;
 
+pub mod cell;
 pub mod dvc;
 pub mod interp;
 pub mod lattice;
 pub mod mesh;
 pub mod report;
+pub mod segment;
 pub mod synth;
 pub mod volume;
 

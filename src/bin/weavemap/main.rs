@@ -1,9 +1,11 @@
 //! The `weavemap` command line: one subcommand per pipeline stage.
 
+mod cell;
 mod info;
 mod input;
 mod lattice;
 mod register;
+mod segment;
 mod synth;
 
 use anyhow::Result;
@@ -36,6 +38,10 @@ enum Command {
     Synth(synth::Args),
     /// Find the weave's lattice vectors from the 3D autocorrelation.
     Lattice(lattice::Args),
+    /// Extract the unit cell and build the ideal periodic volume.
+    Cell(cell::Args),
+    /// Segment the unit cell's warp and weft yarns.
+    Segment(segment::Args),
     /// Register a reference volume onto a real one by finite-element DVC.
     Register(register::Args),
 }
@@ -54,6 +60,8 @@ fn main() {
         Command::Info(a) => info::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Lattice(a) => lattice::run(a),
+        Command::Cell(a) => cell::run(a),
+        Command::Segment(a) => segment::run(a),
         Command::Register(a) => register::run(a),
     };
     if let Err(e) = result {

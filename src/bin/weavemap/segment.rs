@@ -1,0 +1,11 @@
+//! `weavemap segment`. (Being written.)
+
+use anyhow::Result;
+use clap::Args as ClapArgs;
+
+#[derive(Debug, ClapArgs)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> Result<()> {
+    anyhow::bail!("`weavemap segment` is not available yet")
+}
