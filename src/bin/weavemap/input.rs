@@ -46,7 +46,8 @@ impl VolumeArgs {
     /// Reads `path` with these options.
     pub fn read(&self, path: &Path) -> Result<AnyVolume> {
         let opts = self.options()?;
-        read_volume(path, &opts).with_context(|| format!("cannot read volume {}", path.display()))
+        // The library's errors name the file.
+        read_volume(path, &opts).context("cannot read the volume")
     }
 }
 
