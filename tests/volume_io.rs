@@ -456,3 +456,329 @@ fn same_voxels(a: &AnyVolume, b: &AnyVolume) -> bool {
         _ => false,
     }
 }
+
+// ---------------------------------------------------------------- raw
+
+fn raw_spec(shape: [usize; 3], dtype: DType) -> RawSpec {
+    RawSpec { shape, dtype, offset: 0, big_endian: false }
+}
+
+#[test]
+fn raw_round_trip_roi_and_big_endian_offset() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("v.raw");
+    let vol = ramp::<f32>(11, 7, 5);
+    write_volume(&path, &vol).unwrap();
+    assert_eq!(fs::metadata(&path).unwrap().len(), 11 * 7 * 5 * 4);
+    let o = ReadOptions { raw: Some(raw_spec([11, 7, 5], DType::F32)), ..opts() };
+    let back: Volume<f32> = typed(read_volume(&path, &o).unwrap());
+    assert_eq!(back.data, vol.data);
+    for r in ["0:11,2:5,1:4", "3:4,0:7,0:5", "0:11,0:7,4:5"] {
+        let part: Volume<f32> = typed(read_volume(&path, &ReadOptions { roi: roi(r), ..o.clone() }).unwrap());
+        assert_eq!(part.data, vol.crop(&r.parse().unwrap()).unwrap().data, "ROI {r}");
+    }
+    // Hand-made: a 3-byte preamble, then big-endian u16 voxels v = 256 x + y + 1000 z.
+    let (nx, ny, nz) = (4usize, 3usize, 2usize);
+    let mut bytes = b"HDR".to_vec();
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                bytes.extend_from_slice(&((256 * x + y + 1000 * z) as u16).to_be_bytes());
+            }
+        }
+    }
+    let be = dir.path().join("be.bin");
+    fs::write(&be, &bytes).unwrap();
+    let spec = RawSpec { shape: [nx, ny, nz], dtype: DType::U16, offset: 3, big_endian: true };
+    let v: Volume<u16> = typed(read_volume(&be, &ReadOptions { raw: Some(spec.clone()), ..opts() }).unwrap());
+    assert_eq!(v.at(3, 2, 1), 256 * 3 + 2 + 1000);
+    let part: Volume<u16> =
+        typed(read_volume(&be, &ReadOptions { raw: Some(spec), roi: roi("1:3,1:2,1:2"), ..opts() }).unwrap());
+    assert_eq!(part.data.iter().copied().collect::<Vec<_>>(), [256 + 1 + 1000, 512 + 1 + 1000]);
+}
+
+#[test]
+fn raw_bad_layouts_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("v.raw");
+    fs::write(&path, vec![0u8; 10 * 10 * 10 * 2]).unwrap();
+    assert_read_error(&path, &opts(), &["--raw-shape"]);
+    let o = |shape, dtype| ReadOptions { raw: Some(raw_spec(shape, dtype)), ..opts() };
+    assert_read_error(&path, &o([10, 10, 11], DType::U16), &["truncated", "2200 bytes", "2000 bytes"]);
+    assert_read_error(&path, &o([10, 10, 10], DType::U8), &["1000 bytes", "2000 bytes", "wrong"]);
+    assert_read_error(&path, &o([10, 200, 1], DType::U8), &["single"]);
+    assert_read_error(&path, &o([10, 10, 10], DType::U16).clone_with_roi("0:10,0:10,9:11"), &["z = 11"]);
+    assert!(read_volume(&path, &o([10, 10, 10], DType::U16)).is_ok());
+}
+
+trait WithRoi {
+    fn clone_with_roi(&self, r: &str) -> ReadOptions;
+}
+
+impl WithRoi for ReadOptions {
+    fn clone_with_roi(&self, r: &str) -> ReadOptions {
+        ReadOptions { roi: roi(r), ..self.clone() }
+    }
+}
+
+// ---------------------------------------------------------------- NRRD and MetaImage written by us
+
+fn header_round_trip<T: Voxel>(dir: &Path, name: &str, compression: Compression) {
+    let mut vol = ramp::<T>(9, 6, 5);
+    vol.meta.voxel_size = Some([0.5, 0.25, 2.0]);
+    vol.meta.origin = [1.0, -2.0, 3.5];
+    vol.meta.unit = Some("mm".into());
+    let path = dir.join(name);
+    write_volume_with(&path, &vol, &WriteOptions { compression, ..Default::default() }).unwrap();
+    let back: Volume<T> = typed(read_volume(&path, &opts()).unwrap());
+    assert_eq!(back.data, vol.data, "{name}");
+    assert_eq!(back.meta.voxel_size, vol.meta.voxel_size, "{name}");
+    assert_eq!(back.meta.origin, vol.meta.origin, "{name}");
+    if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        assert_eq!(back.meta.unit.as_deref(), Some("mm"), "{name}");
+    }
+    let r: Roi = "1:8,2:6,1:5".parse().unwrap();
+    let part: Volume<T> = typed(read_volume(&path, &opts().clone_with_roi("1:8,2:6,1:5")).unwrap());
+    let crop = back.crop(&r).unwrap();
+    assert_eq!(part.data, crop.data, "{name}: ROI");
+    assert_eq!(part.meta.origin, crop.meta.origin, "{name}: ROI origin");
+    let info = probe(&path, &opts()).unwrap();
+    assert_eq!((info.shape, info.dtype), ([9, 6, 5], T::DTYPE), "{name}");
+}
+
+#[test]
+fn nrrd_and_metaimage_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    for ext in ["nrrd", "nhdr", "mhd", "mha"] {
+        for c in [Compression::None, Compression::Deflate] {
+            header_round_trip::<u8>(dir.path(), &format!("u8_{c:?}_{ext}.{ext}"), c);
+            header_round_trip::<u16>(dir.path(), &format!("u16_{c:?}_{ext}.{ext}"), c);
+            header_round_trip::<f32>(dir.path(), &format!("f32_{c:?}_{ext}.{ext}"), c);
+        }
+    }
+    let exists = |n: &str| dir.path().join(n).exists();
+    assert!(exists("u16_None_nhdr.raw") && exists("u16_Deflate_nhdr.raw.gz") && exists("f32_Deflate_mhd.zraw"));
+    assert!(!exists("u16_None_nrrd.raw") && !exists("u16_None_mha.raw"), "attached formats write one file");
+    // LZW and PackBits are TIFF only.
+    let e = write_volume_with(
+        &dir.path().join("x.nrrd"),
+        &ramp::<u8>(3, 3, 3),
+        &WriteOptions { compression: Compression::Lzw, ..Default::default() },
+    );
+    assert!(e.unwrap_err().to_string().contains("unsupported"));
+}
+
+// ---------------------------------------------------------------- NRRD written by hand
+
+/// Big-endian u16 voxels v = 256 x + y + 1000 z of a 4 x 3 x 2 volume.
+fn be_u16_bytes() -> Vec<u8> {
+    let mut b = Vec::new();
+    for z in 0..2usize {
+        for y in 0..3usize {
+            for x in 0..4usize {
+                b.extend_from_slice(&((256 * x + y + 1000 * z) as u16).to_be_bytes());
+            }
+        }
+    }
+    b
+}
+
+fn check_be_volume(v: &AnyVolume) {
+    let v: Volume<u16> = typed(v.clone());
+    assert_eq!(v.shape_xyz(), [4, 3, 2]);
+    for (x, y, z) in [(0, 0, 0), (3, 2, 1), (1, 2, 0)] {
+        assert_eq!(v.at(x, y, z) as usize, 256 * x + y + 1000 * z);
+    }
+}
+
+#[test]
+fn nrrd_headers_from_the_specification() {
+    let dir = tempfile::tempdir().unwrap();
+    // Attached, spacings, big endian, a comment, a key/value pair, line and byte skips.
+    let mut f = b"NRRD0001\n# a comment\ntype: unsigned short\ndimension: 3\nsizes: 4 3 2\nspacings: 0.5 0.5 2\n\
+endian: big\nencoding: raw\nline skip: 1\nbyte skip: 2\nscanner:=none\n\n"
+        .to_vec();
+    f.extend_from_slice(b"junk line\nXX");
+    f.extend(be_u16_bytes());
+    let p = dir.path().join("spec.nrrd");
+    fs::write(&p, &f).unwrap();
+    let v = read_volume(&p, &opts()).unwrap();
+    check_be_volume(&v);
+    assert_eq!(v.meta().voxel_size, Some([0.5, 0.5, 2.0]));
+    let part: Volume<u16> = typed(read_volume(&p, &opts().clone_with_roi("2:4,1:3,1:2")).unwrap());
+    assert_eq!(part.at(1, 1, 0) as usize, 256 * 3 + 2 + 1000);
+
+    // Detached, rotated space directions (voxel size = their lengths), data at the end (byte skip -1).
+    let data = dir.path().join("detached.dat");
+    let mut d = b"some preamble of unknown length".to_vec();
+    d.extend(be_u16_bytes());
+    fs::write(&data, &d).unwrap();
+    let h = dir.path().join("detached.nhdr");
+    fs::write(
+        &h,
+        "NRRD0004\ntype: uint16\ndimension: 3\nspace: right-anterior-superior\nsizes: 4 3 2\n\
+space directions: (0.6,0.8,0) (-0.8,0.6,0) (0,0,3)\nspace origin: (10,20,30)\nspace units: \"mm\" \"mm\" \"mm\"\n\
+endian: big\nencoding: raw\nbyte skip: -1\ndata file: detached.dat\n",
+    )
+    .unwrap();
+    let v = read_volume(&h, &opts()).unwrap();
+    check_be_volume(&v);
+    let vs = v.meta().voxel_size.unwrap();
+    assert!((vs[0] - 1.0).abs() < 1e-12 && (vs[1] - 1.0).abs() < 1e-12 && vs[2] == 3.0, "{vs:?}");
+    assert_eq!((v.meta().origin, v.meta().unit.as_deref()), ([10.0, 20.0, 30.0], Some("mm")));
+
+    // gzip encoding, little-endian floats.
+    let vals: Vec<f32> = (0..24).map(|i| i as f32 * 0.5 - 3.0).collect();
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    std::io::Write::write_all(&mut gz, bytemuck::cast_slice(&vals)).unwrap();
+    let mut f = b"NRRD0005\ntype: float\ndimension: 3\nsizes: 2 3 4\nendian: little\nencoding: gzip\n\n".to_vec();
+    f.extend(gz.finish().unwrap());
+    let p = dir.path().join("gz.nrrd");
+    fs::write(&p, &f).unwrap();
+    let v: Volume<f32> = typed(read_volume(&p, &opts()).unwrap());
+    assert_eq!(v.data.iter().copied().collect::<Vec<_>>(), vals);
+    assert_eq!(v.at(1, 2, 3), vals[3 * 6 + 2 * 2 + 1]);
+}
+
+#[test]
+fn nrrd_bad_files_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 3 2\nencoding: raw\n";
+    let write = |name: &str, header: &str, data: &[u8]| {
+        let p = dir.path().join(name);
+        let mut b = header.as_bytes().to_vec();
+        b.push(b'\n');
+        b.extend_from_slice(data);
+        fs::write(&p, b).unwrap();
+        p
+    };
+    assert_read_error(&write("short.nrrd", base, &[1; 23]), &opts(), &["truncated", "4x3x2", "has"]);
+    assert_read_error(&write("long.nrrd", base, &[1; 30]), &opts(), &["4x3x2", "wrong"]);
+    let ok = write("ok.nrrd", base, &[1; 24]);
+    assert!(read_volume(&ok, &opts()).is_ok());
+    assert_read_error(&ok, &opts().clone_with_roi("0:4,0:3,0:3"), &["z = 3"]);
+    let int = base.replace("uint8", "int");
+    assert_read_error(&write("int.nrrd", &int, &[1; 96]), &opts(), &["unsupported", "`int`"]);
+    let bz = base.replace("encoding: raw", "encoding: bzip2");
+    assert_read_error(&write("bz.nrrd", &bz, &[1; 24]), &opts(), &["unsupported", "bzip2"]);
+    let flat = base.replace("dimension: 3", "dimension: 2").replace("sizes: 4 3 2", "sizes: 4 3");
+    assert_read_error(&write("flat.nrrd", &flat, &[1; 12]), &opts(), &["single"]);
+    let empty = base.replace("sizes: 4 3 2", "sizes: 4 0 2");
+    assert_read_error(&write("empty.nrrd", &empty, &[]), &opts(), &["empty"]);
+    let no_endian = base.replace("uint8", "uint16");
+    assert_read_error(&write("no_endian.nrrd", &no_endian, &[1; 48]), &opts(), &["endian"]);
+    let mismatch = base.replace("dimension: 3", "dimension: 4");
+    assert_read_error(&write("dims.nrrd", &mismatch, &[1; 24]), &opts(), &["dimension 4", "3 sizes"]);
+    // Detached header whose data file is missing: the error names the data file.
+    let missing = dir.path().join("missing.nhdr");
+    fs::write(&missing, format!("{base}data file: gone.raw\n")).unwrap();
+    let e = err_text(read_volume(&missing, &opts()).unwrap_err());
+    assert!(e.contains("gone.raw"), "{e}");
+    // gzip data cut short, and not gzip at all.
+    let gz_header = base.replace("encoding: raw", "encoding: gzip");
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    std::io::Write::write_all(&mut gz, &[7u8; 24]).unwrap();
+    let z = gz.finish().unwrap();
+    assert!(read_volume(&write("gz_ok.nrrd", &gz_header, &z), &opts()).is_ok());
+    assert_read_error(&write("gz_cut.nrrd", &gz_header, &z[..z.len() - 12]), &opts(), &["truncated"]);
+    assert_read_error(&write("gz_bad.nrrd", &gz_header, &[1; 24]), &opts(), &["corrupt"]);
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    std::io::Write::write_all(&mut gz, &[7u8; 25]).unwrap();
+    assert_read_error(&write("gz_long.nrrd", &gz_header, &gz.finish().unwrap()), &opts(), &["more than"]);
+    let not = dir.path().join("not.nrrd");
+    fs::write(&not, "hello\n").unwrap();
+    assert_read_error(&not, &opts(), &["not an NRRD"]);
+}
+
+// ---------------------------------------------------------------- MetaImage written by hand
+
+#[test]
+fn metaimage_headers_from_the_specification() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("vol.dat");
+    let mut d = vec![9u8; 16];
+    d.extend(be_u16_bytes());
+    fs::write(&data, &d).unwrap();
+    let h = dir.path().join("vol.mhd");
+    fs::write(
+        &h,
+        "ObjectType = Image\nNDims = 3\nDimSize = 4 3 2\nElementType = MET_USHORT\nElementSpacing = 0.1 0.1 0.3\n\
+Offset = 1 2 3\nBinaryData = True\nBinaryDataByteOrderMSB = True\nHeaderSize = 16\nElementDataFile = vol.dat\n",
+    )
+    .unwrap();
+    let v = read_volume(&h, &opts()).unwrap();
+    check_be_volume(&v);
+    assert_eq!((v.meta().voxel_size, v.meta().origin), (Some([0.1, 0.1, 0.3]), [1.0, 2.0, 3.0]));
+    let part = read_volume(&h, &opts().clone_with_roi("1:4,0:3,1:2")).unwrap();
+    let part: Volume<u16> = typed(part);
+    assert_eq!(part.at(2, 1, 0) as usize, 256 * 3 + 1 + 1000);
+    assert!((part.meta.origin[0] - 1.1).abs() < 1e-12 && (part.meta.origin[2] - 3.3).abs() < 1e-12);
+    // HeaderSize = -1: the data end the file.
+    let h2 = dir.path().join("end.mhd");
+    fs::write(
+        &h2,
+        "NDims = 3\nDimSize = 4 3 2\nElementType = MET_USHORT\nElementByteOrderMSB = True\nHeaderSize = -1\n\
+ElementDataFile = vol.dat\n",
+    )
+    .unwrap();
+    check_be_volume(&read_volume(&h2, &opts()).unwrap());
+}
+
+#[test]
+fn metaimage_bad_files_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    fs::write(dir.path().join("d.raw"), [5u8; 24]).unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        fs::write(&p, text).unwrap();
+        p
+    };
+    let base = "NDims = 3\nDimSize = 4 3 2\nElementType = MET_UCHAR\nElementDataFile = d.raw\n";
+    assert!(read_volume(&write("ok.mhd", base), &opts()).is_ok());
+    let e = err_text(read_volume(&write("big.mhd", &base.replace("4 3 2", "4 3 3")), &opts()).unwrap_err());
+    assert!(e.contains("d.raw") && e.contains("big.mhd") && e.contains("truncated"), "{e}");
+    let e = err_text(read_volume(&write("small.mhd", &base.replace("4 3 2", "4 3 1")), &opts()).unwrap_err());
+    assert!(e.contains("single"), "{e}");
+    let e = err_text(read_volume(&write("less.mhd", &base.replace("4 3 2", "2 3 2")), &opts()).unwrap_err());
+    assert!(e.contains("wrong") && e.contains("d.raw"), "{e}");
+    assert_read_error(
+        &write("short.mhd", &base.replace("MET_UCHAR", "MET_SHORT")),
+        &opts(),
+        &["unsupported", "MET_SHORT"],
+    );
+    assert_read_error(
+        &write("dbl.mhd", &base.replace("MET_UCHAR", "MET_DOUBLE")),
+        &opts(),
+        &["unsupported", "MET_DOUBLE"],
+    );
+    assert_read_error(
+        &write("nodata.mhd", "NDims = 3\nDimSize = 4 3 2\nElementType = MET_UCHAR\n"),
+        &opts(),
+        &["ElementDataFile"],
+    );
+    assert_read_error(&write("dims.mhd", &base.replace("NDims = 3", "NDims = 4")), &opts(), &["NDims = 4"]);
+    let e = err_text(read_volume(&write("gone.mhd", &base.replace("d.raw", "gone.raw")), &opts()).unwrap_err());
+    assert!(e.contains("gone.raw"), "{e}");
+    assert_read_error(&write("roi.mhd", base), &opts().clone_with_roi("0:5,0:3,0:2"), &["x = 5"]);
+    // An attached file cut short.
+    let mut mha = b"NDims = 3\nDimSize = 4 3 2\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n".to_vec();
+    mha.extend([0u8; 4 * 24 - 1]);
+    let p = dir.path().join("cut.mha");
+    fs::write(&p, &mha).unwrap();
+    assert_read_error(&p, &opts(), &["truncated"]);
+}
+
+#[test]
+fn detached_data_files_are_inputs_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = dir.path().join("scan.nhdr");
+    let vol = ramp::<u16>(5, 4, 3);
+    write_volume(&h, &vol).unwrap();
+    let back: Volume<u16> = typed(read_volume(&h, &opts()).unwrap());
+    let e = write_volume(&dir.path().join("scan.raw"), &back).unwrap_err().to_string();
+    assert!(e.contains("scan.raw") && e.contains("overwrite"), "{e}");
+    // Writing a new header beside it that would reuse the data file is refused as well.
+    let e = write_volume(&dir.path().join("scan.mhd"), &back).unwrap_err().to_string();
+    assert!(e.contains("scan.raw"), "{e}");
+    assert_eq!(fs::read(dir.path().join("scan.raw")).unwrap().len(), 5 * 4 * 3 * 2);
+}

@@ -100,7 +100,6 @@ pub(super) fn read_rows<T: Voxel>(
 /// Reads the ROI `roi` of a block of size `shape` stored contiguously (x fastest) in the stream
 /// `r` (decompressed data), keeping only one slice's rows in memory besides the output. The
 /// stream is read up to the end of the ROI's last slice.
-#[allow(dead_code)] // used by the NRRD and MetaImage readers
 pub(super) fn read_stream<T: Voxel>(
     r: &mut impl Read,
     path: &Path,
@@ -118,7 +117,7 @@ pub(super) fn read_stream<T: Voxel>(
         bytemuck::cast_slice_mut(out.as_slice_mut().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?);
     let mut consumed = 0u64;
     let skip = |r: &mut dyn Read, n: u64, consumed: &mut u64| -> Result<()> {
-        let got = io::copy(&mut r.take(n), &mut io::sink()).map_err(|e| Error::io(path, e))?;
+        let got = io::copy(&mut r.take(n), &mut io::sink()).map_err(|e| stream_error(path, e))?;
         *consumed += got;
         if got < n {
             return Err(short_data(path, *consumed, shape, size));
@@ -131,7 +130,7 @@ pub(super) fn read_stream<T: Voxel>(
     for (kz, _z) in roi.z.clone().enumerate() {
         skip(r, (roi.y.start * row) as u64, &mut consumed)?;
         let target = if whole_rows { &mut dest[kz * ry * row..(kz + 1) * ry * row] } else { &mut rows[..] };
-        read_full(r, target).map_err(|e| Error::io(path, e)).and_then(|got| {
+        read_full(r, target).map_err(|e| stream_error(path, e)).and_then(|got| {
             consumed += got as u64;
             if got < target.len() {
                 Err(short_data(path, consumed, shape, size))
@@ -150,6 +149,34 @@ pub(super) fn read_stream<T: Voxel>(
     }
     to_native(dest, size, endian);
     Ok(out)
+}
+
+/// A read error in a decompressed stream: corrupt or cut compressed data are format errors.
+pub(super) fn stream_error(path: &Path, e: io::Error) -> Error {
+    match e.kind() {
+        io::ErrorKind::UnexpectedEof => Error::format(path, format!("truncated: the compressed data end early ({e})")),
+        io::ErrorKind::InvalidData | io::ErrorKind::InvalidInput => {
+            Error::format(path, format!("corrupt compressed data: {e}"))
+        }
+        _ => Error::io(path, e),
+    }
+}
+
+/// An error unless the stream `r`, read to the end of a `shape` volume of `dtype`, holds no more
+/// data.
+pub(super) fn check_stream_end(r: &mut impl Read, path: &Path, shape: [usize; 3], dtype: DType) -> Result<()> {
+    let mut extra = [0u8; 4096];
+    let n = read_full(r, &mut extra).map_err(|e| stream_error(path, e))?;
+    if n > 0 {
+        return Err(Error::format(
+            path,
+            format!(
+                "the data hold more than the {}x{}x{} {dtype} voxels the header says: the shape or dtype is wrong",
+                shape[0], shape[1], shape[2]
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Reads into `buf` until it is full or the stream ends; the number of bytes read.
@@ -248,7 +275,6 @@ pub(super) fn read_block(
 }
 
 /// Reads the ROI of a compressed or otherwise streamed block of `shape` and `dtype`.
-#[allow(dead_code)] // used by the NRRD and MetaImage readers
 pub(super) fn read_stream_any(
     r: &mut impl Read,
     path: &Path,
