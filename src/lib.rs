@@ -16,6 +16,7 @@
 
 pub mod atomic;
 pub mod error;
+pub mod fft;
 pub mod progress;
 pub mod yarns;
 
