@@ -3,6 +3,22 @@
 //!
 //! With `T` the matrix whose rows are a1, a2, a3, a point at cell coordinates `s` lies at
 //! `x = Tᵀ s` in voxel coordinates (x, y, z); the unit cell is `s ∈ [0, 1)³`.
+//!
+//! Finding the lattice of a volume: [`find::find_lattice`] (and [`find::find_lattice_in`] for any
+//! voxel type) computes the normalised autocorrelation ([`autocorrelation`], after [`detrend`] and
+//! optional [`downsample`]), its maxima ([`peaks`]), and chooses the reduced basis
+//! ([`basis_reduction`]) that tiles the region best while setting near-symmetries aside
+//! ([`find`]); [`figures`] draws the autocorrelation planes through the origin.
+
+pub mod autocorrelation;
+pub mod basis_reduction;
+pub mod detrend;
+pub mod downsample;
+pub mod figures;
+pub mod find;
+pub mod peaks;
+
+pub use find::{find_lattice, find_lattice_in, LatticeFit, LatticeOptions, LatticeResult};
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,131 @@
+//! The weave's autocorrelation (paper section 3.1) and the significance level of its maxima.
+//!
+//! The region is detrended (and optionally high-passed, see [`super::detrend`]), then its
+//! normalised autocorrelation `C(d)` is computed by FFT, zero-padded and divided by the overlap
+//! (see [`crate::fft::correlation`]): `C(0) = 1`, and `C(d)` near 1 means the region shifted by
+//! `d` matches itself.
+//!
+//! **Significance.** For a random texture without periodicity, the sample autocorrelation at a lag
+//! `d` beyond the correlation length has standard deviation about (Bartlett)
+//!
+//! ```text
+//! σ(d) ≈ √( Σ_k C(k)² / N(d) ),   N(d) = overlap of the region with its shift by d,
+//! ```
+//!
+//! where the sum runs over the central bump of `C` (the box out to the first minimum of `C`
+//! along each axis). A maximum is significant when its height exceeds
+//! `level(d) = max(min_height, k σ(d))` (defaults 0.1 and 5): a fixed floor, raised for long lags
+//! whose overlap is small.
+
+use ndarray::ArrayView3;
+use serde::Serialize;
+
+use super::detrend::{detrend, high_pass, Detrend};
+use crate::error::{Error, Result};
+use crate::fft::correlation::{autocorrelation as fft_autocorrelation, correlation_plan, Correlation};
+
+/// How the region is prepared and how far lags reach.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AutocorrelationOptions {
+    /// Lags reach `±fraction × size` along each axis (at most 0.5: beyond that the overlap is
+    /// less than half the region and wrap-free padding grows).
+    pub max_lag_fraction: f64,
+    pub detrend: Detrend,
+    /// High-pass σ in voxels (none by default).
+    pub highpass_sigma: Option<f64>,
+}
+
+impl Default for AutocorrelationOptions {
+    fn default() -> Self {
+        AutocorrelationOptions { max_lag_fraction: 0.5, detrend: Detrend::Quadratic, highpass_sigma: None }
+    }
+}
+
+/// The largest lags (x, y, z) for a region of `shape` (x, y, z).
+pub fn max_lags(shape: [usize; 3], fraction: f64) -> [usize; 3] {
+    shape.map(|n| (((n as f64) * fraction.clamp(0.05, 0.5)).floor() as usize).min(n.saturating_sub(1)))
+}
+
+/// Bytes the autocorrelation of a region of `shape` (x, y, z) needs at its peak: the prepared
+/// `f32` region, the half spectrum, and the lag window.
+pub fn memory_bytes(shape: [usize; 3], fraction: f64) -> usize {
+    let half = max_lags(shape, fraction);
+    let spectrum = correlation_plan(shape, half).map(|p| p.spectrum_bytes()).unwrap_or(0);
+    let region = shape.iter().product::<usize>() * 4;
+    let window = half.iter().map(|h| 2 * h + 1).product::<usize>() * 4;
+    region + spectrum + window
+}
+
+/// The normalised autocorrelation of the prepared region `f` (`[z][y][x]`).
+pub fn weave_autocorrelation(f: ArrayView3<f32>, opts: &AutocorrelationOptions) -> Result<Correlation> {
+    let (nz, ny, nx) = f.dim();
+    let bad = f.iter().filter(|v| !v.is_finite()).count();
+    if bad > 0 {
+        return Err(Error::Data(format!(
+            "the region has {bad} non-finite voxels (NaN or infinite) of {}; crop them away with --roi",
+            f.len()
+        )));
+    }
+    let mut g = detrend(f, opts.detrend);
+    if let Some(s) = opts.highpass_sigma {
+        high_pass(&mut g, s)?;
+    }
+    let (lo, hi) = f.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let range = g.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+    if hi <= lo || range <= 1e-6 * lo.abs().max(hi.abs()) {
+        return Err(Error::Data(if hi <= lo {
+            format!("the region is constant (every voxel is {lo}): it has no periodic structure")
+        } else {
+            format!("the region is a smooth trend ({lo} to {hi}) with nothing left after detrending: no structure")
+        }));
+    }
+    fft_autocorrelation(g.view(), max_lags([nx, ny, nz], opts.max_lag_fraction))
+}
+
+/// The significance level of autocorrelation maxima (see the module documentation).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Significance {
+    pub min_height: f64,
+    pub noise_sigmas: f64,
+    /// `Σ C(k)²` over the central bump.
+    pub bump_sum: f64,
+    /// Half-size (x, y, z) of the central bump box.
+    pub bump_half: [usize; 3],
+}
+
+impl Significance {
+    /// Measures the central bump of `c`.
+    pub fn of(c: &Correlation, min_height: f64, noise_sigmas: f64) -> Self {
+        let mut r = [0usize; 3];
+        for a in 0..3 {
+            let mut prev = 1.0f32;
+            let mut k = 1usize;
+            while k <= c.half[a] {
+                let mut d = [0i64; 3];
+                d[a] = k as i64;
+                let v = c.at(d).unwrap_or(0.0);
+                if v >= prev || v <= 0.0 {
+                    break;
+                }
+                prev = v;
+                k += 1;
+            }
+            r[a] = k.min(c.half[a]);
+        }
+        let mut s = 0.0f64;
+        for dz in -(r[2] as i64)..=r[2] as i64 {
+            for dy in -(r[1] as i64)..=r[1] as i64 {
+                for dx in -(r[0] as i64)..=r[0] as i64 {
+                    s += (c.at([dx, dy, dz]).unwrap_or(0.0) as f64).powi(2);
+                }
+            }
+        }
+        Significance { min_height, noise_sigmas, bump_sum: s, bump_half: r }
+    }
+
+    /// The level a maximum at lag `d` must exceed.
+    pub fn level(&self, c: &Correlation, d: [f64; 3]) -> f64 {
+        let n = c.overlap(d).max(1.0);
+        self.min_height.max(self.noise_sigmas * (self.bump_sum / n).sqrt())
+    }
+}

@@ -1,0 +1,82 @@
+//! Local maxima of the autocorrelation, refined to sub-voxel lags.
+//!
+//! A maximum is a voxel of the lag window, away from its border and from the origin, that is
+//! larger than its 26 neighbours (ties go to the first voxel in memory order). Since
+//! `C(-d) = C(d)`, only the half space `dz > 0`, or `dz = 0, dy > 0`, or `dz = dy = 0, dx > 0` is
+//! searched; the other half holds the negated lags. Each maximum is refined by the quadric fit of
+//! [`crate::fft::subvoxel`].
+
+use ndarray::Axis;
+use rayon::prelude::*;
+
+use crate::fft::correlation::Correlation;
+
+/// An autocorrelation maximum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    /// Sub-voxel lag (x, y, z).
+    pub lag: [f64; 3],
+    /// The voxel lag it was found at.
+    pub voxel: [i64; 3],
+    /// Fitted height at the sub-voxel lag.
+    pub height: f64,
+}
+
+/// True for lags in the searched half space.
+pub fn in_half_space(d: [i64; 3]) -> bool {
+    d[2] > 0 || (d[2] == 0 && (d[1] > 0 || (d[1] == 0 && d[0] > 0)))
+}
+
+/// All maxima of `c` in the half space with a voxel value of at least `floor`, strongest first.
+pub fn local_maxima(c: &Correlation, floor: f32) -> Vec<Peak> {
+    let data = &c.data;
+    let (nz, ny, nx) = data.dim();
+    if nz < 3 || ny < 3 || nx < 3 {
+        return Vec::new();
+    }
+    let mut peaks: Vec<Peak> = (1..nz - 1)
+        .into_par_iter()
+        .flat_map_iter(|z| {
+            let mut found = Vec::new();
+            let planes =
+                [data.index_axis(Axis(0), z - 1), data.index_axis(Axis(0), z), data.index_axis(Axis(0), z + 1)];
+            for y in 1..ny - 1 {
+                for x in 1..nx - 1 {
+                    let v = planes[1][[y, x]];
+                    if v.is_nan() || v < floor {
+                        continue;
+                    }
+                    let d = c.lag_of([z, y, x]);
+                    if !in_half_space(d) {
+                        continue;
+                    }
+                    let mut is_max = true;
+                    'nb: for (k, p) in planes.iter().enumerate() {
+                        for j in 0..3 {
+                            for i in 0..3 {
+                                if k == 1 && j == 1 && i == 1 {
+                                    continue;
+                                }
+                                let w = p[[y + j - 1, x + i - 1]];
+                                // Neighbours earlier in memory order win ties.
+                                let earlier = (k, j, i) < (1, 1, 1);
+                                if w > v || (earlier && w == v) {
+                                    is_max = false;
+                                    break 'nb;
+                                }
+                            }
+                        }
+                    }
+                    if is_max {
+                        if let Some(r) = c.refine(d) {
+                            found.push(Peak { lag: r.lag, voxel: d, height: r.height });
+                        }
+                    }
+                }
+            }
+            found
+        })
+        .collect();
+    peaks.sort_by(|a, b| b.height.total_cmp(&a.height));
+    peaks
+}

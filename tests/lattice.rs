@@ -1,0 +1,142 @@
+//! The lattice finder against exactly periodic analytic patterns with known non-orthogonal
+//! lattices, and its errors on regions that cannot give a lattice.
+
+use nalgebra::{Matrix3, Vector3};
+use ndarray::Array3;
+use weavemap::lattice::basis_reduction::{reduced_canonical, unimodular_between};
+use weavemap::lattice::{find_lattice, LatticeFit, LatticeOptions};
+
+/// A blob of the motif: cell coordinates, amplitude, standard deviation (voxels).
+type Blob = ([f64; 3], f64, f64);
+
+/// Gaussian blobs at `Tᵀ (n + s_m)` for every cell `n`: exactly periodic with lattice `t` (rows).
+fn periodic_blobs(shape: [usize; 3], t: &Matrix3<f64>, motif: &[Blob], noise: f64) -> Array3<f32> {
+    let tt = t.transpose();
+    let inv = tt.try_inverse().unwrap();
+    Array3::from_shape_fn((shape[2], shape[1], shape[0]), |(z, y, x)| {
+        let p = Vector3::new(x as f64, y as f64, z as f64);
+        let base = (inv * p).map(f64::floor);
+        let mut v = 0.0;
+        for i in -2..=2 {
+            for j in -2..=2 {
+                for k in -2..=2 {
+                    let cell = base + Vector3::new(i as f64, j as f64, k as f64);
+                    for (s, a, sigma) in motif {
+                        let q = tt * (cell + Vector3::from(*s));
+                        let d2 = (p - q).norm_squared();
+                        if d2 < 25.0 * sigma * sigma {
+                            v += a * (-d2 / (2.0 * sigma * sigma)).exp();
+                        }
+                    }
+                }
+            }
+        }
+        // Deterministic white noise.
+        let mut h = ((x * 73856093) ^ (y * 19349663) ^ (z * 83492791)) as u64;
+        h = h.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        h ^= h >> 29;
+        let u = (h % 10_000) as f64 / 10_000.0 - 0.5;
+        (100.0 + 50.0 * v + noise * u) as f32
+    })
+}
+
+fn basis(rows: [[f64; 3]; 3]) -> Matrix3<f64> {
+    Matrix3::from_rows(&rows.map(|r| Vector3::from(r).transpose()))
+}
+
+/// The found lattice is the true one (same lattice, and the reduced bases agree within `tol`).
+fn assert_same_lattice(fit: &LatticeFit, truth: &Matrix3<f64>, tol: f64) {
+    let found = basis(fit.vectors);
+    assert!(unimodular_between(truth, &found, 0.05).is_some(), "found {found} is not the lattice of {truth}: {fit:#?}");
+    let want = reduced_canonical(truth);
+    for i in 0..3 {
+        let err = (found.row(i) - want.row(i)).norm();
+        assert!(err < tol, "a{}: found {} vs true {} (error {err:.3})", i + 1, found.row(i), want.row(i));
+    }
+    assert!(found.determinant() > 0.0, "right-handed");
+    assert!((fit.cell_volume - truth.determinant().abs()).abs() < 0.02 * fit.cell_volume);
+}
+
+#[test]
+fn skewed_lattice_with_a_two_blob_motif() {
+    let t = basis([[16.0, 1.0, 5.0], [-1.0, 9.0, 1.0], [-6.0, 1.0, 15.0]]);
+    let motif = [([0.0, 0.0, 0.0], 1.0, 2.0), ([0.5, 0.45, 0.3], 0.7, 1.4)];
+    let f = periodic_blobs([64, 40, 60], &t, &motif, 10.0);
+    let r = find_lattice(f.view(), &LatticeOptions::default()).unwrap();
+    assert_same_lattice(&r.fit, &t, 0.15);
+    // The noise (σ ≈ 2.9 grey levels) takes about a fifth of the variance.
+    assert!(r.fit.heights.iter().all(|&h| h > 0.7), "heights {:?}", r.fit.heights);
+    assert_eq!(r.fit.strong_peaks, r.fit.strong_peaks_explained, "{:#?}", r.fit.peaks);
+    assert!(r.fit.rms_residual < 0.3);
+    // a2 is the vector nearest the thickness direction y.
+    let a2 = r.fit.vectors[1];
+    assert!(a2[1].abs() > a2[0].abs() && a2[1].abs() > a2[2].abs());
+}
+
+#[test]
+fn near_symmetric_repeat_gives_the_full_cell() {
+    // Three yarn-like blobs along a1 at thirds of the repeat; the first is brighter and carries a
+    // companion, so the a1/3 shift is only a near-symmetry.
+    let t = basis([[30.0, 0.0, 6.0], [-1.0, 10.0, 1.0], [-3.0, 1.0, 14.0]]);
+    let motif = [
+        ([0.0, 0.0, 0.0], 1.0, 2.0),
+        ([0.0, 0.0, 0.45], 0.8, 1.5),
+        ([1.0 / 3.0, 0.0, 0.0], 0.6, 2.0),
+        ([2.0 / 3.0, 0.0, 0.0], 0.6, 2.0),
+    ];
+    let f = periodic_blobs([72, 40, 56], &t, &motif, 10.0);
+    let r = find_lattice(f.view(), &LatticeOptions::default()).unwrap();
+    assert_same_lattice(&r.fit, &t, 0.2);
+    let ns = r.fit.near_symmetries.first().expect("the a1/3 near-symmetry is reported");
+    let third = [1.0 / 3.0, 0.0, 0.0];
+    let on_third = (0..3).all(|i| (ns.cell_coordinates[i].abs() - third[i]).abs() < 0.05);
+    assert!(on_third, "strongest near-symmetry at {:?}", ns.cell_coordinates);
+    assert!(ns.relative_height > 0.2 && ns.relative_height < 0.8, "{ns:?}");
+    assert!(r
+        .fit
+        .finer_candidates
+        .iter()
+        .any(|c| (c.cell_volume - r.fit.cell_volume / 3.0).abs() < 0.05 * r.fit.cell_volume));
+}
+
+#[test]
+fn noise_has_no_lattice() {
+    let f = periodic_blobs([48, 40, 44], &Matrix3::identity(), &[], 100.0);
+    let e = find_lattice(f.view(), &LatticeOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("no periodic structure") && e.contains("below the significance level"), "{e}");
+}
+
+#[test]
+fn region_shorter_than_two_periods_is_refused() {
+    let t = basis([[16.0, 1.0, 5.0], [-1.0, 9.0, 1.0], [-6.0, 1.0, 15.0]]);
+    let motif = [([0.0, 0.0, 0.0], 1.0, 2.0), ([0.5, 0.45, 0.3], 0.7, 1.4)];
+    // 20 voxels along z: lags reach ±10, less than a3's 15.
+    let f = periodic_blobs([64, 40, 20], &t, &motif, 10.0);
+    let e = find_lattice(f.view(), &LatticeOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("independent direction") && e.contains("two periods"), "{e}");
+    let tiny = periodic_blobs([6, 40, 40], &t, &motif, 10.0);
+    let e = find_lattice(tiny.view(), &LatticeOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("too small"), "{e}");
+}
+
+#[test]
+fn constant_and_nan_regions_are_refused() {
+    let c = Array3::<f32>::from_elem((20, 20, 20), 7.0);
+    let e = find_lattice(c.view(), &LatticeOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("constant"), "{e}");
+    let mut n = periodic_blobs([20, 20, 20], &(Matrix3::identity() * 7.0), &[([0.0; 3], 1.0, 1.5)], 1.0);
+    n[[3, 4, 5]] = f32::NAN;
+    let e = find_lattice(n.view(), &LatticeOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("non-finite"), "{e}");
+}
+
+#[test]
+fn downsampling_keeps_the_lattice() {
+    let t = basis([[32.0, 2.0, 10.0], [-2.0, 18.0, 2.0], [-12.0, 2.0, 30.0]]);
+    let motif = [([0.0, 0.0, 0.0], 1.0, 3.5), ([0.5, 0.45, 0.3], 0.7, 2.5)];
+    let f = periodic_blobs([100, 60, 96], &t, &motif, 10.0);
+    let opts = LatticeOptions { downsample: 2, ..LatticeOptions::default() };
+    let r = find_lattice(f.view(), &opts).unwrap();
+    assert_eq!(r.fit.downsample, 2);
+    assert_same_lattice(&r.fit, &t, 0.5);
+}
