@@ -1,1 +1,79 @@
-//! The unit cell and the ideal periodic volume (paper section 3.2). (Being written: issue 4.)
+//! The unit cell and the ideal periodic volume (paper section 3.2).
+//!
+//! 1. [`lattice_resample`]: the region is read in lattice coordinates, `x = origin + Tᵀ s`, by
+//!    cubic B-spline interpolation, each cell axis sampled at about one voxel ([`CellGrid`]).
+//! 2. [`cell_average`]: the unit cell is the lattice cell nearest the region's centre, or the
+//!    voxel-wise mean (or median) of the `K` whole cells nearest it ([`UnitCell`]).
+//! 3. [`tile`]: the cell, tiled by every lattice translation and mapped back onto the region's
+//!    (x, y, z) grid, is the ideal volume `f`, exactly periodic: `f(x + a_i) = f(x)`
+//!    ([`PeriodicCell`]); any volume on the cell (labels) is propagated the same way.
+//! 4. [`periodicity_map`]: the correlation of every cell-sized window of the region with the cell.
+//!
+//! Coordinates: the region is the volume as read (after any ROI), voxel `(i, j, k)` at
+//! `(x, y, z) = (i, j, k)`; the lattice's vectors and origin are in those voxel coordinates. A cell
+//! array is `[c₃][c₂][c₁]` with c₁ along a1 fastest.
+
+pub mod cell_average;
+pub mod lattice_resample;
+pub mod periodicity_map;
+pub mod tile;
+
+use ndarray::{Array3, ArrayView3};
+
+pub use cell_average::{Combine, UnitCell};
+pub use lattice_resample::{CellGrid, CellIndex};
+pub use periodicity_map::PeriodicityMap;
+pub use tile::PeriodicCell;
+
+use crate::error::Result;
+use crate::interp::bspline::BSpline3;
+use crate::lattice::Lattice;
+
+/// How to build the unit cell and the ideal volume.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellOptions {
+    /// Sample spacing along each cell axis, in voxels (about 1).
+    pub spacing: f64,
+    /// Number of cells combined into the unit cell (1: the central cell alone).
+    pub average: usize,
+    pub combine: Combine,
+    /// Stride between periodicity windows, in cell units (1: the lattice cells).
+    pub stride: f64,
+    /// Least fraction of a window's samples inside the region for it to be scored.
+    pub min_coverage: f64,
+}
+
+impl Default for CellOptions {
+    fn default() -> Self {
+        CellOptions { spacing: 1.0, average: 1, combine: Combine::Mean, stride: 1.0, min_coverage: 0.5 }
+    }
+}
+
+/// Everything [`build`] derives from a region and its lattice.
+#[derive(Debug, Clone)]
+pub struct CellResult {
+    pub cell: UnitCell,
+    /// The cell as a periodic function of voxel position.
+    pub periodic: PeriodicCell,
+    /// The ideal periodic volume `f` on the region's grid (`[z][y][x]`).
+    pub ideal: Array3<f32>,
+    pub periodicity: PeriodicityMap,
+}
+
+/// The unit cell of `region` (`[z][y][x]`) for `lattice`, its ideal periodic volume and its
+/// periodicity map. Errors: a lattice whose vectors are nearly dependent, a region that holds no
+/// whole cell (or fewer than `options.average`), bad options.
+pub fn build(region: ArrayView3<f32>, lattice: &Lattice, options: &CellOptions) -> Result<CellResult> {
+    let grid = CellGrid::new(lattice, options.spacing)?;
+    let (nz, ny, nx) = region.dim();
+    let shape = [nx, ny, nz];
+    if grid.cells_inside(shape).is_empty() {
+        return Err(grid.too_small(shape));
+    }
+    let spline = BSpline3::from_volume(region);
+    let cell = cell_average::unit_cell(&spline, &grid, options.average, options.combine)?;
+    let periodic = PeriodicCell::new(&grid, cell.anchor, cell.data.view())?;
+    let ideal = periodic.ideal_volume(shape);
+    let periodicity = periodicity_map::periodicity_map(&spline, &periodic, options.stride, options.min_coverage)?;
+    Ok(CellResult { cell, periodic, ideal, periodicity })
+}

@@ -1,0 +1,300 @@
+//! The unit cell and the ideal periodic volume against exactly periodic analytic patterns: the cell
+//! matches the pattern, f reproduces the volume, f is exactly periodic, averaging K cells gains
+//! √K in signal-to-noise ratio, the periodicity map finds a local deformation, labels propagate,
+//! and bad lattices or small regions are clear errors.
+
+use nalgebra::Vector3;
+use ndarray::Array3;
+use weavemap::cell::cell_average::{combine_cells, unit_cell};
+use weavemap::cell::periodicity_map::periodicity_map;
+use weavemap::cell::tile::{propagate_nearest, tile_in_grid};
+use weavemap::cell::{build, CellGrid, CellOptions, Combine, PeriodicCell};
+use weavemap::interp::bspline::BSpline3;
+use weavemap::lattice::Lattice;
+
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    fn gauss(&mut self) -> f64 {
+        let (u, v) = (self.next(), self.next());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+}
+
+fn lattice() -> Lattice {
+    Lattice::new([[14.0, 0.0, 4.0], [-1.0, 10.0, 1.0], [-4.0, 1.0, 13.0]], [3.0, 2.0, 1.5]).unwrap()
+}
+
+/// Harmonics (integer vectors in cell units), amplitudes and phases of an exactly periodic pattern.
+const MODES: [([f64; 3], f64, f64); 9] = [
+    ([1.0, 0.0, 0.0], 1.0, 0.3),
+    ([0.0, 1.0, 0.0], 0.8, -1.1),
+    ([0.0, 0.0, 1.0], 0.9, 2.0),
+    ([1.0, 1.0, 0.0], 0.5, 0.7),
+    ([1.0, 0.0, -1.0], 0.6, -0.4),
+    ([0.0, 1.0, 1.0], 0.4, 1.3),
+    ([2.0, 0.0, 0.0], 0.3, 0.1),
+    ([0.0, 0.0, 2.0], 0.3, -2.2),
+    ([1.0, -1.0, 1.0], 0.25, 0.9),
+];
+
+/// The pattern at voxel position `p`: periodic with the lattice, `f(p + a_i) = f(p)`.
+fn pattern(l: &Lattice, p: Vector3<f64>) -> f64 {
+    let s = l.s_of_voxel(&p.into());
+    10.0 + MODES
+        .iter()
+        .map(|(k, a, ph)| a * (std::f64::consts::TAU * Vector3::from(*k).dot(&s) + ph).cos())
+        .sum::<f64>()
+}
+
+fn volume(shape_xyz: [usize; 3], f: impl Fn(Vector3<f64>) -> f64) -> Array3<f32> {
+    let [nx, ny, nz] = shape_xyz;
+    Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| f(Vector3::new(i as f64, j as f64, k as f64)) as f32)
+}
+
+fn ncc(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().map(|&v| v as f64).sum::<f64>() / n, b.iter().map(|&v| v as f64).sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (&x, &y) in a.iter().zip(b) {
+        let (x, y) = (x as f64 - ma, y as f64 - mb);
+        sab += x * y;
+        saa += x * x;
+        sbb += y * y;
+    }
+    sab / (saa * sbb).sqrt()
+}
+
+fn rms_diff(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
+    (a.iter().zip(b).map(|(&x, &y)| (x as f64 - y as f64).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+}
+
+const SHAPE: [usize; 3] = [64, 40, 64];
+
+#[test]
+fn cell_matches_the_pattern_and_ideal_volume_reproduces_it() {
+    let l = lattice();
+    let vol = volume(SHAPE, |p| pattern(&l, p));
+    let res = build(vol.view(), &l, &CellOptions::default()).unwrap();
+    let grid = &res.cell.grid;
+    assert_eq!(grid.shape, [15, 10, 14]);
+    assert_eq!(res.cell.data.dim(), (14, 10, 15));
+    // The chosen cell is whole and the nearest to the region's centre.
+    assert!(grid.fits(res.cell.anchor, SHAPE));
+    let centre = Vector3::new(31.5, 19.5, 31.5);
+    let d0 = (grid.cell_centre(res.cell.anchor) - centre).norm();
+    assert!(grid.cells_inside(SHAPE).iter().all(|&n| (grid.cell_centre(n) - centre).norm() >= d0));
+    // Cell samples against the pattern: the spline's error on harmonics of ≥ 7-voxel wavelength.
+    let mut worst = 0.0f64;
+    for ((c3, c2, c1), &v) in res.cell.data.indexed_iter() {
+        let p = grid.voxel_of(res.cell.anchor, [c1 as f64, c2 as f64, c3 as f64]);
+        worst = worst.max((v as f64 - pattern(&l, p)).abs());
+    }
+    // The pattern's peak-to-peak range is about 10.
+    assert!(worst < 0.01, "worst cell error {worst}");
+    // f against the volume over the whole region (the pattern is exactly periodic).
+    let r = ncc(&res.ideal, &vol);
+    let e = rms_diff(&res.ideal, &vol);
+    assert!(r > 0.99999 && e < 0.005, "ideal vs volume: ncc {r}, rms {e}");
+}
+
+#[test]
+fn ideal_volume_is_exactly_periodic() {
+    // Integer lattice vectors: f on the grid repeats exactly under a voxel shift by a_i.
+    let l = lattice();
+    let vol = volume(SHAPE, |p| pattern(&l, p));
+    let res = build(vol.view(), &l, &CellOptions::default()).unwrap();
+    let f = &res.ideal;
+    for a in 0..3 {
+        let d = l.vectors[a].map(|v| v as isize);
+        let mut worst = 0.0f32;
+        for ((k, j, i), &v) in f.indexed_iter() {
+            let (i2, j2, k2) = (i as isize + d[0], j as isize + d[1], k as isize + d[2]);
+            if i2 < 0
+                || j2 < 0
+                || k2 < 0
+                || i2 >= SHAPE[0] as isize
+                || j2 >= SHAPE[1] as isize
+                || k2 >= SHAPE[2] as isize
+            {
+                continue;
+            }
+            worst = worst.max((f[[k2 as usize, j2 as usize, i2 as usize]] - v).abs());
+        }
+        // Rounding only: a few f32 ulps of values near 10.
+        assert!(worst < 1e-5, "f(x + a{}) − f(x) up to {worst}", a + 1);
+    }
+    // Non-integer lattice, arbitrary points: f(p + a_i) = f(p) through the periodic cell.
+    let l2 = Lattice::new([[13.7, 0.4, 4.2], [-1.3, 9.6, 1.1], [-4.4, 0.9, 12.8]], [0.25, 0.5, 0.75]).unwrap();
+    let vol2 = volume(SHAPE, |p| pattern(&l2, p));
+    let res2 = build(vol2.view(), &l2, &CellOptions::default()).unwrap();
+    let mut r = Lcg(3);
+    for _ in 0..500 {
+        let p = Vector3::new(r.next() * 60.0, r.next() * 40.0, r.next() * 60.0);
+        let v = res2.periodic.value([p.x, p.y, p.z]);
+        for a in 0..3 {
+            for sign in [-1.0, 1.0, 3.0] {
+                let q = p + l2.a(a) * sign;
+                let w = res2.periodic.value([q.x, q.y, q.z]);
+                assert!((v - w).abs() < 1e-9 * v.abs().max(1.0), "periodicity along a{}: {v} vs {w}", a + 1);
+            }
+        }
+    }
+    // The grid volume is the periodic function at the voxels, and its gradient the derivative.
+    for _ in 0..200 {
+        let (i, j, k) = ((r.next() * 63.0) as usize, (r.next() * 39.0) as usize, (r.next() * 63.0) as usize);
+        let v = res2.periodic.value([i as f64, j as f64, k as f64]);
+        assert!((res2.ideal[[k, j, i]] as f64 - v).abs() < 1e-5 * v.abs());
+        let p = [r.next() * 60.0, r.next() * 40.0, r.next() * 60.0];
+        let (_, g) = res2.periodic.value_gradient(p);
+        for a in 0..3 {
+            let h = 1e-4;
+            let (mut lo, mut hi) = (p, p);
+            lo[a] -= h;
+            hi[a] += h;
+            let fd = (res2.periodic.value(hi) - res2.periodic.value(lo)) / (2.0 * h);
+            assert!((g[a] - fd).abs() < 1e-5 * (1.0 + fd.abs()), "∂{a}: {} vs {fd}", g[a]);
+        }
+    }
+}
+
+#[test]
+fn averaging_k_cells_raises_snr_by_sqrt_k() {
+    let l = lattice();
+    let clean = volume(SHAPE, |p| pattern(&l, p));
+    let mut r = Lcg(17);
+    let sigma = 2.0;
+    let noisy = clean.mapv(|v| v + (sigma * r.gauss()) as f32);
+    let grid = CellGrid::new(&l, 1.0).unwrap();
+    let clean_s = BSpline3::from_volume(clean.view());
+    let noisy_s = BSpline3::from_volume(noisy.view());
+    let noise_of = |k: usize, combine: Combine| {
+        let a = unit_cell(&noisy_s, &grid, k, combine).unwrap();
+        let b = unit_cell(&clean_s, &grid, k, combine).unwrap();
+        assert_eq!(a.cells, b.cells);
+        rms_diff(&a.data, &b.data)
+    };
+    let n1 = noise_of(1, Combine::Mean);
+    for k in [4usize, 8, 12] {
+        let nk = noise_of(k, Combine::Mean);
+        let gain = n1 / nk;
+        let want = (k as f64).sqrt();
+        println!("K = {k}: noise {n1:.4} → {nk:.4}, SNR gain {gain:.3} (√K = {want:.3})");
+        assert!((gain / want - 1.0).abs() < 0.1, "K = {k}: gain {gain} vs √K = {want}");
+    }
+    // The median gains about √(2K/π) on Gaussian noise.
+    let k = 9;
+    let gain = n1 / noise_of(k, Combine::Median);
+    let want = (2.0 * k as f64 / std::f64::consts::PI).sqrt();
+    println!("median of {k}: SNR gain {gain:.3} (√(2K/π) = {want:.3})");
+    assert!(gain > 0.85 * want && gain < (k as f64).sqrt(), "median gain {gain}");
+}
+
+#[test]
+fn median_ignores_an_outlying_cell() {
+    let mut cells: Vec<Array3<f32>> = (0..5).map(|i| Array3::from_elem((2, 3, 4), 1.0 + 0.01 * i as f32)).collect();
+    cells[2].fill(1000.0);
+    let med = combine_cells(&cells, Combine::Median);
+    let mean = combine_cells(&cells, Combine::Mean);
+    assert!(med.iter().all(|&v| (v - 1.03).abs() < 1e-6), "median {med:?}");
+    assert!(mean.iter().all(|&v| v > 100.0));
+}
+
+#[test]
+fn periodicity_map_is_high_where_periodic_and_lowest_at_a_local_bend() {
+    let l = lattice();
+    // Exactly periodic: every whole cell correlates with the chosen one.
+    let vol = volume(SHAPE, |p| pattern(&l, p));
+    let res = build(vol.view(), &l, &CellOptions::default()).unwrap();
+    let whole: Vec<_> = res.periodicity.scored().filter(|w| w.coverage >= 1.0).collect();
+    assert!(whole.len() >= 10);
+    for w in &whole {
+        assert!(w.correlation > 0.999, "window {:?}: {}", w.index, w.correlation);
+    }
+    let chosen = res.periodicity.windows.iter().find(|w| w.index == [0, 0, 0]).unwrap();
+    assert!((chosen.correlation - 1.0).abs() < 1e-6, "the chosen cell against itself: {}", chosen.correlation);
+    assert_eq!(res.periodicity.volume.dim(), res.ideal.dim());
+
+    // A local bend near the x = 63 face: displacement along z, up to 4 voxels, centred at x = 56.
+    let bend = |p: Vector3<f64>| 4.0 * (-((p.x - 56.0) / 6.0).powi(2)).exp();
+    let bent = volume(SHAPE, |p| pattern(&l, p - Vector3::new(0.0, 0.0, bend(p))));
+    let res = build(bent.view(), &l, &CellOptions::default()).unwrap();
+    let cell = PeriodicCell::new(&res.cell.grid, res.cell.anchor, res.cell.data.view()).unwrap();
+    let spline = BSpline3::from_volume(bent.view());
+    let map = periodicity_map(&spline, &cell, 0.5, 0.6).unwrap();
+    let scored: Vec<_> = map.scored().collect();
+    let worst = scored.iter().min_by(|a, b| a.correlation.total_cmp(&b.correlation)).unwrap();
+    println!("lowest window {:?} at {:?}: {}", worst.index, worst.centre, worst.correlation);
+    assert!(worst.centre[0] > 45.0, "lowest correlation at x = {} (bend at 56)", worst.centre[0]);
+    assert!(worst.correlation < 0.8);
+    // Windows far from the bend stay periodic.
+    for w in scored.iter().filter(|w| w.centre[0] < 28.0 && w.coverage > 0.9) {
+        assert!(w.correlation > 0.99, "window at {:?}: {}", w.centre, w.correlation);
+    }
+    // The map volume is low at the bend and high far from it.
+    let at = |x: usize| map.volume[[32, 20, x]];
+    assert!(at(56) < at(15), "map at the bend {} vs far {}", at(56), at(15));
+}
+
+#[test]
+fn labels_propagate_exactly_periodically() {
+    let l = lattice();
+    let grid = CellGrid::new(&l, 1.0).unwrap();
+    let (d3, d2, d1) = grid.dim();
+    let labels = Array3::from_shape_fn((d3, d2, d1), |(k, j, i)| (1 + i / 5 + 3 * (j / 4) + 9 * (k / 5)) as u16);
+    let anchor = [1, 0, 2];
+    let out = propagate_nearest(&grid, anchor, labels.view(), SHAPE).unwrap();
+    // Integer lattice vectors: L(x + a_i) = L(x) on the grid, exactly.
+    for a in 0..3 {
+        let d = l.vectors[a].map(|v| v as isize);
+        for ((k, j, i), &v) in out.indexed_iter() {
+            let q = [i as isize + d[0], j as isize + d[1], k as isize + d[2]];
+            if (0..3).all(|b| q[b] >= 0 && q[b] < SHAPE[b] as isize) {
+                assert_eq!(out[[q[2] as usize, q[1] as usize, q[0] as usize]], v);
+            }
+        }
+    }
+    // Each voxel holds the label of its nearest cell sample.
+    let mut r = Lcg(9);
+    for _ in 0..300 {
+        let (i, j, k) = ((r.next() * 63.0) as usize, (r.next() * 39.0) as usize, (r.next() * 63.0) as usize);
+        let c = grid.grid_of_voxel(anchor, Vector3::new(i as f64, j as f64, k as f64));
+        let idx = [0, 1, 2].map(|a| (c[a].round() as i64).rem_euclid(grid.shape[a] as i64) as usize);
+        assert_eq!(out[[k, j, i]], labels[[idx[2], idx[1], idx[0]]]);
+    }
+    // Every label of the cell appears; a mis-shaped cell is an error.
+    let mut seen: Vec<u16> = out.iter().copied().collect();
+    seen.sort_unstable();
+    seen.dedup();
+    let mut want: Vec<u16> = labels.iter().copied().collect();
+    want.sort_unstable();
+    want.dedup();
+    assert_eq!(seen, want);
+    assert!(propagate_nearest(&grid, anchor, Array3::<u16>::zeros((2, 2, 2)).view(), SHAPE).is_err());
+    let tiled = tile_in_grid(labels.view(), [2, 1, 3]);
+    assert_eq!(tiled.dim(), (3 * d3, d2, 2 * d1));
+    assert_eq!(tiled[[d3 + 1, 2, d1 + 3]], labels[[1, 2, 3]]);
+}
+
+#[test]
+fn bad_lattices_and_small_regions_are_clear_errors() {
+    let vol = Array3::<f32>::zeros((30, 30, 30));
+    // Nearly dependent vectors (a deserialised lattice skips `Lattice::new`).
+    let flat = Lattice { vectors: [[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [10.0, 10.0, 1e-9]], origin: [0.0; 3] };
+    let e = build(vol.view(), &flat, &CellOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("dependent"), "{e}");
+    // A cell larger than the region.
+    let big = Lattice::new([[40.0, 0.0, 0.0], [0.0, 10.0, 0.0], [0.0, 0.0, 10.0]], [0.0; 3]).unwrap();
+    let e = build(vol.view(), &big, &CellOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("does not fit"), "{e}");
+    // More cells to average than fit.
+    let small = Lattice::new([[12.0, 0.0, 0.0], [0.0, 12.0, 0.0], [0.0, 0.0, 12.0]], [0.0; 3]).unwrap();
+    let opts = CellOptions { average: 50, ..CellOptions::default() };
+    let e = build(vol.view(), &small, &opts).unwrap_err().to_string();
+    assert!(e.contains("only 8 whole cells"), "{e}");
+    let opts = CellOptions { spacing: 0.0, ..CellOptions::default() };
+    assert!(build(vol.view(), &small, &opts).is_err());
+}
