@@ -111,13 +111,22 @@ impl BSpline3 {
         let fl = x.floor();
         let t = x - fl;
         let base = fl as isize - 1;
-        let idx = if base >= 0 && base + 3 < n as isize {
+        if base >= 0 && base + 3 < n as isize {
             let b = base as usize;
-            [b, b + 1, b + 2, b + 3]
-        } else {
-            match self.boundary {
-                Boundary::Mirror => [0, 1, 2, 3].map(|o| mirror_index(base + o, n)),
-                Boundary::Periodic => [0, 1, 2, 3].map(|o| periodic_index(base + o, n)),
+            return ([b, b + 1, b + 2, b + 3], t);
+        }
+        let idx = match self.boundary {
+            Boundary::Mirror => [0, 1, 2, 3].map(|o| mirror_index(base + o, n)),
+            Boundary::Periodic => {
+                // One wrap of the base, then the four indices step over the end at most once.
+                let b = periodic_index(base, n);
+                [0, 1, 2, 3].map(|o| {
+                    let mut k = b + o;
+                    while k >= n {
+                        k -= n;
+                    }
+                    k
+                })
             }
         };
         (idx, t)

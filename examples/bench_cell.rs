@@ -1,0 +1,75 @@
+//! Time to build the unit cell, the ideal periodic volume f and the periodicity map on a region of
+//! the `paper` preset's size (400 x 120 x 400 voxels, lattice a1 = (61, 0, 26), a2 = (-1, 23, 1),
+//! a3 = (-29, 2, 51)), per phase.
+//!
+//! `cargo run --release --example bench_cell` — on an exactly periodic analytic pattern of that
+//! lattice with noise (the phases' cost does not depend on the grey levels).
+
+use std::time::Instant;
+
+use nalgebra::Vector3;
+use ndarray::Array3;
+use weavemap::cell::cell_average::unit_cell;
+use weavemap::cell::periodicity_map::periodicity_map;
+use weavemap::cell::{CellGrid, Combine, PeriodicCell};
+use weavemap::interp::bspline::BSpline3;
+use weavemap::lattice::Lattice;
+
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+}
+
+fn main() -> weavemap::Result<()> {
+    let lattice = Lattice::new([[61.0, 0.0, 26.0], [-1.0, 23.0, 1.0], [-29.0, 2.0, 51.0]], [0.0; 3])?;
+    let (nx, ny, nz) = (400, 120, 400);
+    println!("region {nx} x {ny} x {nz}, {} rayon threads", rayon::current_num_threads());
+    let t = Instant::now();
+    let mut r = Lcg(1);
+    let region = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| {
+        let s = lattice.s_of_voxel(&Vector3::new(i as f64, j as f64, k as f64).into());
+        let tau = std::f64::consts::TAU;
+        let v = (tau * s.x).cos() + 0.7 * (tau * (s.y + 0.2)).cos() * (tau * s.z).sin() + 0.4 * (tau * 2.0 * s.z).cos();
+        (100.0 + 20.0 * v + 5.0 * (r.next() - 0.5)) as f32
+    });
+    println!("{:<36} {:>7.2} s", "analytic region", t.elapsed().as_secs_f64());
+
+    let total = Instant::now();
+    let t = Instant::now();
+    let spline = BSpline3::from_volume(region.view());
+    println!("{:<36} {:>7.2} s", "B-spline prefilter of the region", t.elapsed().as_secs_f64());
+    let grid = CellGrid::new(&lattice, 1.0)?;
+    let t = Instant::now();
+    let cell = unit_cell(&spline, &grid, 1, Combine::Mean)?;
+    println!(
+        "{:<36} {:>7.2} s   (cell {:?} samples, cell {:?})",
+        "central cell",
+        t.elapsed().as_secs_f64(),
+        grid.shape,
+        cell.anchor
+    );
+    let t = Instant::now();
+    let periodic = PeriodicCell::new(&grid, cell.anchor, cell.data.view())?;
+    let ideal = periodic.ideal_volume([nx, ny, nz]);
+    let t_ideal = t.elapsed().as_secs_f64();
+    println!("{:<36} {:>7.2} s   ({:.1} M voxels/s)", "ideal volume f", t_ideal, ideal.len() as f64 / t_ideal / 1e6);
+    println!("{:<36} {:>7.2} s", "f total (prefilter + cell + f)", total.elapsed().as_secs_f64());
+    let t = Instant::now();
+    let map = periodicity_map(&spline, &periodic, 1.0, 0.5)?;
+    println!(
+        "{:<36} {:>7.2} s   ({} windows)",
+        "periodicity map, stride 1",
+        t.elapsed().as_secs_f64(),
+        map.windows.len()
+    );
+    let t = Instant::now();
+    let avg = unit_cell(&spline, &grid, 8, Combine::Mean)?;
+    println!("{:<36} {:>7.2} s   ({} cells)", "mean of 8 cells", t.elapsed().as_secs_f64(), avg.cells.len());
+    let t = Instant::now();
+    let _ = unit_cell(&spline, &grid, 8, Combine::Median)?;
+    println!("{:<36} {:>7.2} s", "median of 8 cells", t.elapsed().as_secs_f64());
+    Ok(())
+}
