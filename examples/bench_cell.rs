@@ -23,6 +23,24 @@ impl Lcg {
     }
 }
 
+/// CPU seconds used by this process so far (user + system, from /proc; 0 where unavailable):
+/// on a shared machine, CPU time per phase is steadier than wall time.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
+/// Runs `f`, printing its wall and CPU time.
+fn phase<T>(what: &str, f: impl FnOnce() -> weavemap::Result<T>) -> weavemap::Result<(T, f64)> {
+    let (t, c) = (Instant::now(), cpu_seconds());
+    let out = f()?;
+    let wall = t.elapsed().as_secs_f64();
+    println!("{what:<36} {wall:>7.2} s wall {:>7.2} s cpu", cpu_seconds() - c);
+    Ok((out, wall))
+}
+
 fn main() -> weavemap::Result<()> {
     let lattice = Lattice::new([[61.0, 0.0, 26.0], [-1.0, 23.0, 1.0], [-29.0, 2.0, 51.0]], [0.0; 3])?;
     let (nx, ny, nz) = (400, 120, 400);
@@ -38,38 +56,18 @@ fn main() -> weavemap::Result<()> {
     println!("{:<36} {:>7.2} s", "analytic region", t.elapsed().as_secs_f64());
 
     let total = Instant::now();
-    let t = Instant::now();
-    let spline = BSpline3::from_volume(region.view());
-    println!("{:<36} {:>7.2} s", "B-spline prefilter of the region", t.elapsed().as_secs_f64());
+    let (spline, _) = phase("B-spline prefilter of the region", || Ok(BSpline3::from_volume(region.view())))?;
     let grid = CellGrid::new(&lattice, 1.0)?;
-    let t = Instant::now();
-    let cell = unit_cell(&spline, &grid, 1, Combine::Mean)?;
-    println!(
-        "{:<36} {:>7.2} s   (cell {:?} samples, cell {:?})",
-        "central cell",
-        t.elapsed().as_secs_f64(),
-        grid.shape,
-        cell.anchor
-    );
-    let t = Instant::now();
-    let periodic = PeriodicCell::new(&grid, cell.anchor, cell.data.view())?;
-    let ideal = periodic.ideal_volume([nx, ny, nz]);
-    let t_ideal = t.elapsed().as_secs_f64();
-    println!("{:<36} {:>7.2} s   ({:.1} M voxels/s)", "ideal volume f", t_ideal, ideal.len() as f64 / t_ideal / 1e6);
-    println!("{:<36} {:>7.2} s", "f total (prefilter + cell + f)", total.elapsed().as_secs_f64());
-    let t = Instant::now();
-    let map = periodicity_map(&spline, &periodic, 1.0, 0.5)?;
-    println!(
-        "{:<36} {:>7.2} s   ({} windows)",
-        "periodicity map, stride 1",
-        t.elapsed().as_secs_f64(),
-        map.windows.len()
-    );
-    let t = Instant::now();
-    let avg = unit_cell(&spline, &grid, 8, Combine::Mean)?;
-    println!("{:<36} {:>7.2} s   ({} cells)", "mean of 8 cells", t.elapsed().as_secs_f64(), avg.cells.len());
-    let t = Instant::now();
-    let _ = unit_cell(&spline, &grid, 8, Combine::Median)?;
-    println!("{:<36} {:>7.2} s", "median of 8 cells", t.elapsed().as_secs_f64());
+    let (cell, _) = phase("central cell", || unit_cell(&spline, &grid, 1, Combine::Mean))?;
+    println!("    cell {:?} samples, cell index {:?}", grid.shape, cell.anchor);
+    let (periodic, _) = phase("periodic cell spline", || PeriodicCell::new(&grid, cell.anchor, cell.data.view()))?;
+    let (ideal, t_ideal) = phase("ideal volume f", || Ok(periodic.ideal_volume([nx, ny, nz])))?;
+    println!("    {:.1} M voxels/s", ideal.len() as f64 / t_ideal / 1e6);
+    println!("{:<36} {:>7.2} s wall", "f total (prefilter + cell + f)", total.elapsed().as_secs_f64());
+    let (map, _) = phase("periodicity map, stride 1", || periodicity_map(&spline, &periodic, 1.0, 0.5))?;
+    println!("    {} windows", map.windows.len());
+    let (avg, _) = phase("mean of 8 cells", || unit_cell(&spline, &grid, 8, Combine::Mean))?;
+    println!("    {} cells", avg.cells.len());
+    phase("median of 8 cells", || unit_cell(&spline, &grid, 8, Combine::Median))?;
     Ok(())
 }

@@ -21,7 +21,7 @@ use ndarray::{Array3, ArrayView3};
 
 use super::lattice_resample::{CellGrid, CellIndex};
 use crate::error::{Error, Result};
-use crate::interp::affine_resample::{map_grid, resample_with};
+use crate::interp::affine_resample::map_grid;
 use crate::interp::bspline::BSpline3;
 use crate::interp::{periodic_index, Interpolator};
 
@@ -53,11 +53,16 @@ impl PeriodicCell {
         })
     }
 
-    /// Cell-grid coordinates of voxel position `p`.
+    /// Cell-grid coordinates of voxel position `p`, wrapped into the period `[0, N_i)` (up to
+    /// rounding) so that the spline's stencil rarely needs index folding.
     #[inline]
     pub fn grid_coords(&self, p: [f64; 3]) -> [f64; 3] {
         let c = self.grid_from_voxel * Vector3::from(p) + self.offset;
-        [c.x, c.y, c.z]
+        let n = self.grid.shape;
+        [0, 1, 2].map(|a| {
+            let period = n[a] as f64;
+            c[a] - period * (c[a] / period).floor()
+        })
     }
 
     /// `f(p)` at voxel position `p`.
@@ -76,7 +81,7 @@ impl PeriodicCell {
 
     /// The ideal periodic volume on a grid of `region_shape_xyz` voxels (`[z][y][x]`).
     pub fn ideal_volume(&self, region_shape_xyz: [usize; 3]) -> Array3<f32> {
-        resample_with(&self.spline, self.grid_from_voxel, self.offset, region_shape_xyz)
+        map_grid(Matrix3::identity(), Vector3::zeros(), region_shape_xyz, |p| self.value(p) as f32)
     }
 }
 

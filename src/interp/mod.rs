@@ -84,7 +84,14 @@ pub(crate) fn mirror_index(k: isize, n: usize) -> usize {
 /// Index `k` folded into `0..n` periodically.
 #[inline]
 pub(crate) fn periodic_index(k: isize, n: usize) -> usize {
-    k.rem_euclid(n.max(1) as isize) as usize
+    let n = n.max(1) as isize;
+    if (0..n).contains(&k) {
+        k as usize
+    } else if (-n..0).contains(&k) {
+        (k + n) as usize
+    } else {
+        k.rem_euclid(n) as usize
+    }
 }
 
 /// A volume interpolator: value and gradient at points in voxel coordinates `[x, y, z]`.
