@@ -298,3 +298,98 @@ fn bad_lattices_and_small_regions_are_clear_errors() {
     let opts = CellOptions { spacing: 0.0, ..CellOptions::default() };
     assert!(build(vol.view(), &small, &opts).is_err());
 }
+
+#[test]
+fn cell_command_writes_its_outputs_and_reports_errors() {
+    use std::process::Command;
+    use weavemap::volume::io::{read_volume, write_volume, ReadOptions};
+    use weavemap::volume::{AnyVolume, Volume};
+
+    let dir = tempfile::tempdir().unwrap();
+    let l = lattice();
+    let vol = volume(SHAPE, |p| pattern(&l, p));
+    let vol_path = dir.path().join("region.tif");
+    write_volume(&vol_path, &Volume::new(vol.clone())).unwrap();
+    // Extra keys are ignored.
+    let lat_path = dir.path().join("lattice.json");
+    let json = serde_json::json!({"vectors": l.vectors, "origin": l.origin, "score": 0.93, "peaks": [1, 2]});
+    std::fs::write(&lat_path, json.to_string()).unwrap();
+    let grid = CellGrid::new(&l, 1.0).unwrap();
+    let (d3, d2, d1) = grid.dim();
+    let labels = Array3::from_shape_fn((d3, d2, d1), |(k, _, i)| (1 + i / 8 + 2 * (k / 7)) as u16);
+    let lab_path = dir.path().join("cell_labels.tif");
+    write_volume(&lab_path, &Volume::new(labels)).unwrap();
+    let out = dir.path().join("out");
+
+    let bin = env!("CARGO_BIN_EXE_weavemap");
+    let run = |args: &[&std::ffi::OsStr]| Command::new(bin).args(args).output().unwrap();
+    let o = run(&[
+        "cell".as_ref(),
+        vol_path.as_os_str(),
+        "--lattice".as_ref(),
+        lat_path.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--average".as_ref(),
+        "2".as_ref(),
+        "--labels".as_ref(),
+        lab_path.as_os_str(),
+    ]);
+    assert!(o.status.success(), "weavemap cell failed: {}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("normalised correlation"), "{stdout}");
+    let read = |name: &str| read_volume(&out.join(name), &ReadOptions::default()).unwrap();
+    let AnyVolume::F32(ideal) = read("ideal.tif") else { panic!("ideal.tif is not f32") };
+    assert_eq!(ideal.shape_xyz(), SHAPE);
+    assert!(ncc(&ideal.data, &vol) > 0.99999);
+    let AnyVolume::F32(cell) = read("cell.tif") else { panic!("cell.tif is not f32") };
+    assert_eq!(cell.shape_xyz(), grid.shape);
+    let AnyVolume::F32(map) = read("periodicity.tif") else { panic!("periodicity.tif is not f32") };
+    assert_eq!(map.shape_xyz(), SHAPE);
+    assert!(map.data.iter().filter(|v| v.is_finite()).all(|&v| v > 0.99));
+    let AnyVolume::U16(lab) = read("ideal_labels.tif") else { panic!("ideal_labels.tif is not u16") };
+    assert_eq!(lab.shape_xyz(), SHAPE);
+    for name in ["cell_normal_a1.png", "cell_normal_a2.png", "cell_normal_a3.png", "periodicity.png", "periodicity.csv"]
+    {
+        assert!(out.join(name).is_file(), "{name} missing");
+    }
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cell.json")).unwrap()).unwrap();
+    assert_eq!(meta["cells"].as_array().unwrap().len(), 2);
+    assert_eq!(meta["cell_shape"], serde_json::json!(grid.shape));
+
+    // A nearly dependent lattice and a cell larger than the region fail with the file named.
+    std::fs::write(&lat_path, r#"{"vectors": [[10,0,0],[0,10,0],[10,10,0.0000001]]}"#).unwrap();
+    let o = run(&[
+        "cell".as_ref(),
+        vol_path.as_os_str(),
+        "--lattice".as_ref(),
+        lat_path.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("lattice.json") && err.contains("dependent"), "{err}");
+    std::fs::write(&lat_path, r#"{"vectors": [[70,0,0],[0,10,0],[0,0,10]], "origin": [0,0,0]}"#).unwrap();
+    let o = run(&[
+        "cell".as_ref(),
+        vol_path.as_os_str(),
+        "--lattice".as_ref(),
+        lat_path.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("does not fit"), "{err}");
+    std::fs::write(&lat_path, r#"{"basis": [[70,0,0]]}"#).unwrap();
+    let o = run(&[
+        "cell".as_ref(),
+        vol_path.as_os_str(),
+        "--lattice".as_ref(),
+        lat_path.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("no `vectors` key"), "{err}");
+}
