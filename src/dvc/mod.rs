@@ -1,1 +1,17 @@
-//! Global finite-element digital volume correlation of the ideal volume onto the real one. (Being written: issue 6.)
+//! Global finite-element digital volume correlation of the ideal volume onto the real one
+//! (paper section 5).
+
+// Index loops mirror the formulas (nodes a, b; components i, j) and are kept as such.
+#![allow(clippy::needless_range_loop)]
+
+pub mod assemble;
+pub mod cubic_sampler;
+pub mod equilibrium_gap;
+pub mod functional;
+pub mod gauss_newton;
+pub mod laplacian;
+pub mod schedule;
+pub mod sparse_pattern;
+
+pub use functional::DvcImages;
+pub use schedule::{register, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS};

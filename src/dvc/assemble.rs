@@ -1,0 +1,297 @@
+//! Assembly of the Gauss–Newton matrix `M = Σ φ φᵀ` and of the right-hand side `Σ φ r` over the
+//! voxels (see [`functional`](super::functional)).
+//!
+//! Every voxel belongs to exactly one hexahedron of the structured mesh (voxel centres on an
+//! interface go to the lower cell), so the work is split by hexahedra: each rayon task sums its
+//! voxels into the six element accumulators of its own hexahedron, with no shared state, and the
+//! per-hexahedron partial matrices are then added into the global system in one sequential
+//! pass. Inside a hexahedron, voxels are visited in x-fastest order with incremental local
+//! coordinates.
+
+use rayon::prelude::*;
+
+use super::functional::DvcImages;
+use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
+use crate::mesh::locate::tet_in_cell;
+use crate::mesh::{StructuredTetMesh, KUHN_TETS};
+
+/// Element unknowns: four nodes × five fields.
+const ED: usize = 4 * DOFS_PER_NODE;
+/// Packed upper triangle of a 20 × 20 element matrix.
+const EPACK: usize = ED * (ED + 1) / 2;
+
+/// For each axis and each cell, the half-open range of voxel indices whose centres fall in it.
+#[derive(Debug, Clone)]
+pub struct VoxelCells {
+    ranges: [Vec<(usize, usize)>; 3],
+}
+
+impl VoxelCells {
+    /// The voxel ranges of the cells of `mesh` over a volume of `shape` (x, y, z).
+    pub fn new(mesh: &StructuredTetMesh, shape: [usize; 3]) -> Self {
+        let ranges = [0, 1, 2].map(|a| {
+            let mut r = vec![(0usize, 0usize); mesh.cells[a]];
+            let mut first = vec![usize::MAX; mesh.cells[a]];
+            let mut last = vec![0usize; mesh.cells[a]];
+            for i in 0..shape[a] {
+                let s = (i as f64 - mesh.origin[a]) / mesh.spacing[a];
+                if s < -1e-9 || s > mesh.cells[a] as f64 + 1e-9 {
+                    continue;
+                }
+                let c = (s.max(0.0).floor() as usize).min(mesh.cells[a] - 1);
+                first[c] = first[c].min(i);
+                last[c] = last[c].max(i + 1);
+            }
+            for c in 0..mesh.cells[a] {
+                if first[c] != usize::MAX {
+                    r[c] = (first[c], last[c]);
+                }
+            }
+            r
+        });
+        VoxelCells { ranges }
+    }
+
+    /// Voxel ranges of cell `c` along x, y, z.
+    #[inline]
+    pub fn of(&self, c: [usize; 3]) -> [(usize, usize); 3] {
+        [self.ranges[0][c[0]], self.ranges[1][c[1]], self.ranges[2][c[2]]]
+    }
+
+    /// Number of voxels of cell `c`.
+    pub fn count(&self, c: [usize; 3]) -> usize {
+        self.of(c).iter().map(|r| r.1 - r.0).product()
+    }
+}
+
+/// Calls `visit(voxel_index, [i, j, k], tet, λ)` for every voxel of hexahedron `h` (x fastest),
+/// with the tetrahedron (0..6) holding it and its barycentric coordinates.
+#[inline(always)]
+pub fn for_each_voxel<F: FnMut(usize, [usize; 3], usize, [f32; 4])>(
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    shape: [usize; 3],
+    h: usize,
+    mut visit: F,
+) {
+    let c = mesh.cell_ijk(h);
+    let [rx, ry, rz] = cells.of(c);
+    let inv = mesh.spacing.map(|s| 1.0 / s);
+    let xi0 = |a: usize, i: usize| ((i as f64 - mesh.origin[a]) * inv[a] - c[a] as f64) as f32;
+    let dxi = inv[0] as f32;
+    for k in rz.0..rz.1 {
+        let xz = xi0(2, k);
+        for j in ry.0..ry.1 {
+            let xy = xi0(1, j);
+            let row = shape[0] * (j + shape[1] * k);
+            let mut xx = xi0(0, rx.0);
+            for i in rx.0..rx.1 {
+                let (t, l) = tet_in_cell_f32([xx, xy, xz]);
+                visit(row + i, [i, j, k], t, l);
+                xx += dxi;
+            }
+        }
+    }
+}
+
+/// [`tet_in_cell`] in single precision, clamped onto the cell.
+#[inline(always)]
+fn tet_in_cell_f32(xi: [f32; 3]) -> (usize, [f32; 4]) {
+    let xi = xi.map(|v| v.clamp(0.0, 1.0) as f64);
+    let (t, l) = tet_in_cell(xi);
+    (t, l.map(|v| v as f32))
+}
+
+/// The Gauss–Newton matrix `M = Σ φ φᵀ` (lower triangle on `pattern`) and, per node, the
+/// number of voxels weighted by the shape functions (`Σ Nₐ`, for normalisations).
+pub fn assemble_matrix(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    pattern: &SparsePattern,
+) -> Vec<f64> {
+    let shape = images.shape();
+    let reference = images.reference.as_slice().expect("reference volume is contiguous");
+    let mask = images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"));
+    let mut vals = vec![0.0; pattern.nnz()];
+    let n_cells = mesh.n_cells();
+    const CHUNK: usize = 128;
+    let mut buf = vec![[0.0f64; EPACK]; 6 * CHUNK.min(n_cells)];
+    for start in (0..n_cells).step_by(CHUNK) {
+        let end = (start + CHUNK).min(n_cells);
+        buf[..6 * (end - start)].par_chunks_mut(6).enumerate().for_each(|(o, acc)| {
+            for a in acc.iter_mut() {
+                a.fill(0.0);
+            }
+            for_each_voxel(mesh, cells, shape, start + o, |v, _, t, l| {
+                if mask.is_some_and(|m| m[v] == 0) {
+                    return;
+                }
+                let r = reference[v];
+                let q = [-r[1], -r[2], -r[3], 1.0, r[0]];
+                let mut phi = [0.0f64; ED];
+                for a in 0..4 {
+                    for k in 0..DOFS_PER_NODE {
+                        phi[DOFS_PER_NODE * a + k] = (l[a] * q[k]) as f64;
+                    }
+                }
+                let e = &mut acc[t];
+                let mut p = 0;
+                for i in 0..ED {
+                    let pi = phi[i];
+                    for &pj in &phi[i..] {
+                        e[p] += pi * pj;
+                        p += 1;
+                    }
+                }
+            });
+        });
+        for (o, acc) in buf[..6 * (end - start)].chunks(6).enumerate() {
+            let hex = mesh.cell_nodes(start + o);
+            for (t, e) in acc.iter().enumerate() {
+                let dof = |i: usize| DOFS_PER_NODE * hex[KUHN_TETS[t][i / DOFS_PER_NODE]] + i % DOFS_PER_NODE;
+                let mut p = 0;
+                for i in 0..ED {
+                    for j in i..ED {
+                        if e[p] != 0.0 {
+                            pattern.add(&mut vals, dof(i), dof(j), e[p]);
+                        }
+                        p += 1;
+                    }
+                }
+            }
+        }
+    }
+    vals
+}
+
+/// Per-hexahedron partial sums of the right-hand side.
+#[derive(Debug, Clone, Copy)]
+pub struct CellSums {
+    /// `Σ φ r` per tetrahedron and element unknown.
+    rhs: [[f64; ED]; 6],
+    /// `Σ r²` and voxel count per tetrahedron.
+    r2: [f64; 6],
+    count: [u32; 6],
+    /// Largest sampling-point excursion outside the real volume (voxels), for divergence checks.
+    outside: f32,
+}
+
+impl Default for CellSums {
+    fn default() -> Self {
+        CellSums { rhs: [[0.0; ED]; 6], r2: [0.0; 6], count: [0; 6], outside: 0.0 }
+    }
+}
+
+/// Reusable storage for [`assemble_rhs`].
+#[derive(Debug, Clone, Default)]
+pub struct RhsWorkspace {
+    cells: Vec<CellSums>,
+}
+
+/// What one pass over the voxels gives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RhsPass {
+    /// `Σ φ r`, one value per unknown.
+    pub rhs: Vec<f64>,
+    /// `Σ r²` per element.
+    pub element_r2: Vec<f64>,
+    /// Voxels per element.
+    pub element_count: Vec<u32>,
+    /// `Σ r²` over all voxels and their number.
+    pub r2: f64,
+    pub count: u64,
+    /// Largest distance by which a sampling point `x + u(x)` left the real volume.
+    pub outside: f64,
+}
+
+impl RhsPass {
+    /// Root mean square residual.
+    pub fn rms(&self) -> f64 {
+        (self.r2 / self.count.max(1) as f64).sqrt()
+    }
+}
+
+/// Gathers the nodal unknowns of hexahedron `h` as f32, corner-major.
+#[inline]
+fn gather(mesh: &StructuredTetMesh, h: usize, p: &[f64]) -> [[f32; DOFS_PER_NODE]; 8] {
+    let hex = mesh.cell_nodes(h);
+    hex.map(|n| std::array::from_fn(|k| p[DOFS_PER_NODE * n + k] as f32))
+}
+
+/// One residual pass at the nodal unknowns `p` (five per node): the right-hand side `Σ φ r`,
+/// the residual sums per element, and the divergence indicators.
+pub fn assemble_rhs(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    p: &[f64],
+    ws: &mut RhsWorkspace,
+) -> RhsPass {
+    let shape = images.shape();
+    let reference = images.reference.as_slice().expect("reference volume is contiguous");
+    let mask = images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"));
+    let gmax = images.g.shape().map(|n| (n - 1) as f32);
+    let n_cells = mesh.n_cells();
+    ws.cells.resize(n_cells, CellSums::default());
+    ws.cells.par_iter_mut().enumerate().for_each(|(h, s)| {
+        *s = CellSums::default();
+        let loc = gather(mesh, h, p);
+        let mut outside = 0.0f32;
+        for_each_voxel(mesh, cells, shape, h, |v, ijk, t, l| {
+            if mask.is_some_and(|m| m[v] == 0) {
+                return;
+            }
+            let cs = &KUHN_TETS[t];
+            let mut fld = [0.0f32; DOFS_PER_NODE];
+            for a in 0..4 {
+                let n = &loc[cs[a]];
+                for k in 0..DOFS_PER_NODE {
+                    fld[k] += l[a] * n[k];
+                }
+            }
+            let x = [ijk[0] as f32 + fld[0], ijk[1] as f32 + fld[1], ijk[2] as f32 + fld[2]];
+            for a in 0..3 {
+                outside = outside.max(-x[a]).max(x[a] - gmax[a]);
+            }
+            let gv = images.g.value(x);
+            let rf = reference[v];
+            let r = rf[0] * (1.0 + fld[4]) + fld[3] - gv;
+            let q = [-rf[1] * r, -rf[2] * r, -rf[3] * r, r, rf[0] * r];
+            let e = &mut s.rhs[t];
+            for a in 0..4 {
+                for k in 0..DOFS_PER_NODE {
+                    e[DOFS_PER_NODE * a + k] += (l[a] * q[k]) as f64;
+                }
+            }
+            s.r2[t] += (r * r) as f64;
+            s.count[t] += 1;
+        });
+        s.outside = outside;
+    });
+    let mut out = RhsPass {
+        rhs: vec![0.0; p.len()],
+        element_r2: vec![0.0; 6 * n_cells],
+        element_count: vec![0; 6 * n_cells],
+        r2: 0.0,
+        count: 0,
+        outside: 0.0,
+    };
+    for (h, s) in ws.cells.iter().enumerate() {
+        let hex = mesh.cell_nodes(h);
+        for t in 0..6 {
+            for a in 0..4 {
+                let n = hex[KUHN_TETS[t][a]];
+                for k in 0..DOFS_PER_NODE {
+                    out.rhs[DOFS_PER_NODE * n + k] += s.rhs[t][DOFS_PER_NODE * a + k];
+                }
+            }
+            out.element_r2[6 * h + t] = s.r2[t];
+            out.element_count[6 * h + t] = s.count[t];
+            out.r2 += s.r2[t];
+            out.count += s.count[t] as u64;
+        }
+        out.outside = out.outside.max(s.outside as f64);
+    }
+    out
+}

@@ -1,0 +1,77 @@
+//! The correlation functional and the images it compares.
+//!
+//! With the reference (ideal periodic) volume `f`, the real volume `g` and nodal P1 fields
+//! `u` (displacement, voxels), `b` (grey-level offset) and `c` (relative gain), the residual at a
+//! voxel centre `x` is
+//!
+//! `r(x) = f(x) (1 + c(x)) + b(x) − g(x + u(x))`
+//!
+//! and the functional is `T = Σₓ r(x)²` over the voxels of the mesh box (and of the mask, when
+//! there is one). `g` is interpolated with cubic B-splines.
+//!
+//! Modified Gauss–Newton: `g(x + u + δu) ≈ g(x + u) + ∇f(x)·δu`, with the *reference* gradient
+//! `∇f` (the gradient of `f`'s own cubic B-spline at the voxel centres), so that the linearised
+//! residual is `r + φᵀ δp` with, per node `a` of the voxel's element with shape value `Nₐ`,
+//! `φ = Nₐ (−∂ₓf, −∂ᵧf, −∂_zf, 1, f)`, independent of the current fields. The Gauss–Newton
+//! matrix `M = Σ φ φᵀ` is therefore built once; only the right-hand side `Σ φ r` follows the
+//! iterations.
+
+use ndarray::{Array3, ArrayView3};
+
+use super::cubic_sampler::CubicCoefficients;
+use crate::error::{Error, Result};
+
+/// The two volumes of a registration, prepared for the correlation loop.
+///
+/// Memory: 16 bytes per reference voxel (`f` and `∇f` interleaved), 4 per real voxel (the
+/// B-spline coefficients of `g`, with a 2-voxel margin) and 1 per voxel for an optional mask.
+#[derive(Debug, Clone)]
+pub struct DvcImages {
+    /// `[f, ∂f/∂x, ∂f/∂y, ∂f/∂z]` at each reference voxel, `[z][y][x]`.
+    pub reference: Array3<[f32; 4]>,
+    /// B-spline coefficients of the real volume.
+    pub g: CubicCoefficients,
+    /// Voxels that take part in the sums (non-zero), `[z][y][x]`, same shape as `f`.
+    pub mask: Option<Array3<u8>>,
+}
+
+impl DvcImages {
+    /// Prepares `f` (the reference) and `g` (the real volume), both `[z][y][x]`; `mask` (same
+    /// shape as `f`) restricts the sums to its non-zero voxels.
+    pub fn new(f: ArrayView3<f32>, g: ArrayView3<f32>, mask: Option<Array3<u8>>) -> Result<Self> {
+        let (fz, fy, fx) = f.dim();
+        let (gz, gy, gx) = g.dim();
+        if [fx, fy, fz, gx, gy, gz].iter().any(|&n| n < 2) {
+            return Err(Error::InvalidInput(format!(
+                "volumes of {fx}×{fy}×{fz} and {gx}×{gy}×{gz} voxels are too small to register"
+            )));
+        }
+        let finite = |v: &ArrayView3<f32>| v.iter().all(|x| x.is_finite());
+        if !finite(&f) || !finite(&g) {
+            return Err(Error::Data("a volume to register holds NaN or infinite grey levels".into()));
+        }
+        if let Some(m) = &mask {
+            if m.dim() != f.dim() {
+                return Err(Error::InvalidInput(format!(
+                    "mask of {:?} voxels does not match the reference's {:?}",
+                    m.dim(),
+                    f.dim()
+                )));
+            }
+        }
+        let reference = CubicCoefficients::from_volume(f).grid_gradient(f);
+        let g = CubicCoefficients::from_volume(g);
+        Ok(DvcImages { reference, g, mask })
+    }
+
+    /// Size of the reference along (x, y, z).
+    pub fn shape(&self) -> [usize; 3] {
+        let (nz, ny, nx) = self.reference.dim();
+        [nx, ny, nz]
+    }
+
+    /// Bytes held by the images.
+    pub fn bytes(&self) -> usize {
+        self.reference.len() * 16 + self.g.bytes() + self.mask.as_ref().map_or(0, |m| m.len())
+    }
+}
