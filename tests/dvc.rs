@@ -89,3 +89,63 @@ fn equilibrium_gap_vanishes_on_rigid_and_affine_fields_and_not_on_a_bend() {
     assert!(max_force(&bend, &bulk) > 1e-4, "a bend is out of equilibrium: {}", max_force(&bend, &bulk));
     assert!(max_force(&bend, &surf) > 1e-6, "a bend has surface curvature: {}", max_force(&bend, &surf));
 }
+
+/// Smooth modes plus a localised bend, in voxels, for a volume of about 64 × 48 × 56.
+fn smooth_and_bend(y: [f64; 3]) -> [f64; 3] {
+    use std::f64::consts::PI;
+    let (x, yy, z) = (y[0], y[1], y[2]);
+    let bend = 0.6 * (-((x - 34.0).powi(2) + (z - 26.0).powi(2)) / (2.0 * 20.0 * 20.0)).exp();
+    [
+        1.2 + 0.8 * (2.0 * PI * z / 200.0).sin() + 0.01 * (x - 32.0),
+        -0.8 + 0.6 * (2.0 * PI * x / 180.0).cos() + bend,
+        0.4 + 0.5 * (2.0 * PI * yy / 160.0).sin() - 0.008 * (z - 28.0),
+    ]
+}
+
+#[test]
+fn noisy_pair_with_grey_level_drift_recovers_displacement_gain_and_offset() {
+    let shape = [64, 48, 56];
+    let tex = Texture::new(11, 80, 5.0, 24.0, 100.0, 20.0);
+    let b = |x: [f64; 3]| 4.0 + 3.0 * (x[0] / 64.0) - 2.0 * (x[2] / 56.0).powi(2);
+    let c = |x: [f64; 3]| 0.05 + 0.05 * (x[1] / 48.0) + 0.04 * (x[0] / 64.0 - 0.5).powi(2);
+    let sigma = 2.0;
+    let pair = make_pair(shape, &tex, &smooth_and_bend, &b, &c, sigma, 5);
+    let images = DvcImages::new(pair.f.view(), pair.g.view(), None).unwrap();
+    let mesh = StructuredTetMesh::over_box([4.0; 3], shape.map(|n| (n - 5) as f64), [12.0; 3]).unwrap();
+    let opts = RegisterOptions::default();
+    let t0 = std::time::Instant::now();
+    let reg = register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), [1.0, -0.5, 0.5]), &opts).unwrap();
+    assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
+    let interior = |n: usize| !mesh.is_boundary_node(n);
+    let (rms, max) = nodal_error(&mesh, &reg.fields.u, &|x| invert_warp(&smooth_and_bend, x), &interior);
+    // b and c are nearly interchangeable through the mean grey level (b + 100 c), so check the
+    // correction they make together at that level, and the gain alone.
+    let (b_err, c_err) = (0..mesh.n_nodes()).filter(|&n| interior(n)).fold((0.0f64, 0.0f64), |(eb, ec), n| {
+        let x = mesh.node_position(n);
+        let (db, dc) = (reg.fields.b[n] - b(x), reg.fields.c[n] - c(x));
+        (eb.max((db + tex.mean * dc).abs()), ec.max(dc.abs()))
+    });
+    eprintln!(
+        "noisy pair: interior RMS {rms:.4}, max {max:.4}; max |b + 100 c error| {b_err:.3}, max |c error| {c_err:.4}; \
+         residual {:.3} (noise {:.3}); lengths {:?}; {} iterations in {:.1} s",
+        reg.residual_rms,
+        sigma * 2f64.sqrt(),
+        reg.lengths,
+        reg.log.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(rms <= 0.05, "interior nodal RMS error {rms:.4} > 0.05 voxel");
+    // The drift spans 3 grey levels in b and 0.05 in c (5 grey levels at the mean): recovered to a
+    // fraction of each.
+    assert!(b_err < 0.5 && c_err < 0.03, "b, c not recovered: {b_err:.3}, {c_err:.4}");
+    // The residual comes down to the noise of the two volumes, √2 σ, from far above it.
+    assert!(reg.residual_rms < 1.1 * sigma * 2f64.sqrt(), "residual {:.3}", reg.residual_rms);
+    let initial = reg.log[0].residual_rms;
+    assert!(initial > 3.0 * sigma * 2f64.sqrt(), "initial residual {initial:.3} should be far above the noise");
+    // Monotone decrease within each stage.
+    for w in reg.log.windows(2) {
+        if w[0].stage == w[1].stage {
+            assert!(w[1].residual_rms <= w[0].residual_rms * (1.0 + 1e-6), "residual grew: {:?} → {:?}", w[0], w[1]);
+        }
+    }
+}

@@ -1,0 +1,167 @@
+//! Benchmarks of the finite-element DVC: one Gauss–Newton right-hand-side pass per million
+//! voxels next to a plain streaming pass over the same two volumes, set-up (images, system,
+//! factorisation), memory per voxel and scaling with voxel and element counts.
+//!
+//! `cargo run --release --example bench_dvc -- [NX NY NZ [H]]` (default 256 128 256, H = 16);
+//! with `scaling` as the only argument, runs three volume sizes and three element sizes.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use ndarray::{Array3, Zip};
+use weavemap::dvc::assemble::{assemble_rhs, RhsWorkspace};
+use weavemap::dvc::cubic_sampler::CubicCoefficients;
+use weavemap::dvc::gauss_newton::System;
+use weavemap::dvc::{DvcImages, NodalFields};
+use weavemap::mesh::StructuredTetMesh;
+
+/// Smooth random texture: white noise smoothed by three passes of a separable 5-voxel box filter.
+fn texture(shape: [usize; 3], seed: u64) -> Array3<f32> {
+    let mut s = seed | 1;
+    let mut a = Array3::from_shape_fn((shape[2], shape[1], shape[0]), |_| {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+    });
+    for _ in 0..3 {
+        for axis in 0..3 {
+            let n = a.len_of(ndarray::Axis(axis));
+            let mut buf = vec![0.0f32; n];
+            for mut lane in a.lanes_mut(ndarray::Axis(axis)) {
+                for (i, b) in buf.iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for d in -2i64..=2 {
+                        let j = (i as i64 + d).clamp(0, n as i64 - 1) as usize;
+                        acc += lane[j];
+                    }
+                    *b = acc / 5.0;
+                }
+                lane.iter_mut().zip(&buf).for_each(|(v, b)| *v = *b);
+            }
+        }
+    }
+    let (mut lo, mut hi) = (f32::MAX, f32::MIN);
+    a.iter().for_each(|&v| {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    });
+    a.mapv_inplace(|v| 20.0 + 200.0 * (v - lo) / (hi - lo));
+    a
+}
+
+/// `g(y) = f(y − w(y))` for a smooth displacement of up to `amp` voxels.
+fn warp(f: &Array3<f32>, amp: f64) -> Array3<f32> {
+    let (nz, ny, nx) = f.dim();
+    let c = CubicCoefficients::from_volume(f.view());
+    let mut g = Array3::<f32>::zeros(f.raw_dim());
+    Zip::indexed(&mut g).par_for_each(|(k, j, i), v| {
+        let (x, y, z) = (i as f64 / nx as f64, j as f64 / ny as f64, k as f64 / nz as f64);
+        let w = [amp * (3.0 * z).sin() * 0.7, amp * (2.0 * x).cos() * 0.6, amp * (2.5 * y).sin() * 0.5];
+        *v = c.value([(i as f64 - w[0]) as f32, (j as f64 - w[1]) as f32, (k as f64 - w[2]) as f32]);
+    });
+    g
+}
+
+fn peak_rss_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM")).map(|l| l.to_string()))
+        .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
+        .map_or(f64::NAN, |kib| kib / 1024.0)
+}
+
+fn bench(shape: [usize; 3], h: f64) {
+    let nvox = shape.iter().product::<usize>() as f64;
+    let mvox = nvox / 1e6;
+    let f = texture(shape, 17);
+    let g = warp(&f, 3.0);
+    // A streaming pass over both volumes: Σ (f − g)².
+    let t = Instant::now();
+    let reps = 5;
+    for _ in 0..reps {
+        let s: f64 = f
+            .as_slice()
+            .unwrap()
+            .chunks(1 << 16)
+            .zip(g.as_slice().unwrap().chunks(1 << 16))
+            .map(|(a, b)| a.iter().zip(b).map(|(x, y)| ((x - y) * (x - y)) as f64).sum::<f64>())
+            .sum();
+        black_box(s);
+    }
+    let stream = t.elapsed().as_secs_f64() / reps as f64;
+    let rss0 = peak_rss_mib();
+    let t = Instant::now();
+    let images = DvcImages::new(f.view(), g.view(), None).unwrap();
+    let t_images = t.elapsed().as_secs_f64();
+    drop((f, g));
+    let mesh = StructuredTetMesh::over_volume(shape, [h; 3]).unwrap();
+    let t = Instant::now();
+    let sys = System::new(&images, &mesh).unwrap();
+    let t_system = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let w = sys.weights(50.0, 50.0);
+    let reg = sys.regulariser(&w);
+    let llt = sys.factorise(&reg, false).unwrap();
+    let t_factor = t.elapsed().as_secs_f64();
+    black_box(&llt);
+    let p = NodalFields::translation(mesh.n_nodes(), [0.5, -0.3, 0.2]).to_unknowns();
+    let mut ws = RhsWorkspace::default();
+    let _ = assemble_rhs(&images, &mesh, &sys.cells, &p, &mut ws);
+    let t = Instant::now();
+    let reps = 5;
+    for _ in 0..reps {
+        black_box(assemble_rhs(&images, &mesh, &sys.cells, &p, &mut ws));
+    }
+    let t_rhs = t.elapsed().as_secs_f64() / reps as f64;
+    let t = Instant::now();
+    let mut rhs = vec![0.0; p.len()];
+    for _ in 0..reps {
+        use faer::prelude::*;
+        rhs.iter_mut().for_each(|v| *v = 1.0);
+        llt.solve_in_place(ColMut::from_slice_mut(&mut rhs));
+    }
+    let t_solve = t.elapsed().as_secs_f64() / reps as f64;
+    let rss = peak_rss_mib();
+    println!(
+        "{}x{}x{} ({:.2} Mvox), h = {h}: {} nodes, {} unknowns, {} entries | streaming pass {:.4} s ({:.5} s/Mvox) | \
+         GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox | set-up: images {:.2} s, system {:.2} s, \
+         factorisation {:.2} s | images {:.1} B/voxel, peak RSS {:.0} MiB ({:.1} B/voxel; {:.0} MiB before set-up)",
+        shape[0],
+        shape[1],
+        shape[2],
+        mvox,
+        mesh.n_nodes(),
+        sys.pattern.n_dofs,
+        sys.pattern.nnz(),
+        stream,
+        stream / mvox,
+        t_rhs,
+        t_solve,
+        (t_rhs + t_solve) / mvox,
+        t_images,
+        t_system,
+        t_factor,
+        images.bytes() as f64 / nvox,
+        rss,
+        rss * 1048576.0 / nvox,
+        rss0
+    );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().map(String::as_str) == Some("scaling") {
+        for s in [[128, 64, 128], [256, 128, 256], [320, 160, 320]] {
+            bench(s, 16.0);
+        }
+        for h in [32.0, 16.0, 12.0] {
+            bench([256, 128, 256], h);
+        }
+        return;
+    }
+    let n: Vec<usize> = args.iter().take(3).map(|a| a.parse().expect("NX NY NZ")).collect();
+    let shape = if n.len() == 3 { [n[0], n[1], n[2]] } else { [256, 128, 256] };
+    let h = args.get(3).map_or(16.0, |a| a.parse().expect("element size"));
+    bench(shape, h);
+}
