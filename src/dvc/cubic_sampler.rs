@@ -1,9 +1,9 @@
 //! Cubic B-spline interpolation specialised for the correlation's inner loop.
 //!
 //! The volume `g` is turned once into B-spline coefficients `c` (the exact interpolating
-//! prefilter: along each axis the recursive filter with pole `z = √3 − 2`, gain 6, on
-//! whole-sample mirror boundaries), stored with a two-voxel mirrored margin so that evaluation
-//! needs no bounds checks. Then
+//! prefilter of [`crate::interp::bspline`], whole-sample mirror boundaries), stored here with a
+//! two-voxel mirrored margin so that single-precision evaluation needs no bounds checks and no
+//! boundary branches. Then
 //!
 //! `g(p) = Σ_{k,j,i} β(z − k) β(y − j) β(x − i) c[k][j][i]`,
 //!
@@ -12,13 +12,12 @@
 //! clamped onto its border (constant extension).
 
 use ndarray::{Array3, ArrayView3, Axis};
+
+use crate::interp::bspline::BSpline3;
 use rayon::prelude::*;
 
 /// Margin of mirrored coefficients on every side.
 const PAD: usize = 2;
-
-/// The pole of the cubic B-spline prefilter.
-const POLE: f64 = -0.267_949_192_431_122_7; // √3 − 2
 
 /// Cubic B-spline coefficients of a volume, padded for check-free evaluation.
 #[derive(Debug, Clone)]
@@ -34,48 +33,6 @@ pub struct CubicCoefficients {
     max: [f32; 3],
 }
 
-/// Applies the interpolating cubic B-spline prefilter in place to one line (mirror boundaries).
-pub fn prefilter_line(c: &mut [f64]) {
-    let n = c.len();
-    if n < 2 {
-        return;
-    }
-    let z = POLE;
-    for v in c.iter_mut() {
-        *v *= 6.0;
-    }
-    // Causal initialisation for whole-sample symmetric extension.
-    let horizon = 40usize;
-    if n > horizon {
-        let mut zk = 1.0;
-        let mut s = 0.0;
-        for &v in c.iter().take(horizon) {
-            s += zk * v;
-            zk *= z;
-        }
-        c[0] = s;
-    } else {
-        let z2n = z.powi(2 * n as i32 - 2);
-        let mut s = c[0] + z2n * c[n - 1];
-        let mut zk = z;
-        let iz = 1.0 / z;
-        let mut z2k = z2n * iz;
-        for &v in c.iter().take(n - 1).skip(1) {
-            s += (zk + z2k) * v;
-            zk *= z;
-            z2k *= iz;
-        }
-        c[0] = s / (1.0 - z2n);
-    }
-    for k in 1..n {
-        c[k] += z * c[k - 1];
-    }
-    c[n - 1] = (z / (z * z - 1.0)) * (c[n - 1] + z * c[n - 2]);
-    for k in (0..n - 1).rev() {
-        c[k] = z * (c[k + 1] - c[k]);
-    }
-}
-
 /// Whole-sample mirror of index `i` (may be negative or past the end) into `0..n`.
 fn mirror(i: isize, n: usize) -> usize {
     if n == 1 {
@@ -87,25 +44,6 @@ fn mirror(i: isize, n: usize) -> usize {
         m = period - m;
     }
     m as usize
-}
-
-/// Prefilters `vol` (`[z][y][x]`) along all three axes, in f64 lines.
-fn prefilter_volume(vol: &mut Array3<f32>) {
-    for axis in 0..3 {
-        let n = vol.len_of(Axis(axis));
-        vol.lanes_mut(Axis(axis)).into_iter().par_bridge().for_each_init(
-            || vec![0.0f64; n],
-            |buf, mut lane| {
-                for (b, &v) in buf.iter_mut().zip(lane.iter()) {
-                    *b = v as f64;
-                }
-                prefilter_line(buf);
-                for (v, &b) in lane.iter_mut().zip(buf.iter()) {
-                    *v = b as f32;
-                }
-            },
-        );
-    }
 }
 
 /// The four cubic B-spline weights at fractional offset `t ∈ [0, 1)`.
@@ -130,8 +68,8 @@ impl CubicCoefficients {
     /// The coefficients of `vol` (`[z][y][x]`).
     pub fn from_volume(vol: ArrayView3<f32>) -> Self {
         let (nz, ny, nx) = vol.dim();
-        let mut c = vol.to_owned();
-        prefilter_volume(&mut c);
+        let spline = BSpline3::from_volume(vol);
+        let c = spline.coefficients();
         let (px, py, pz) = (nx + 2 * PAD, ny + 2 * PAD, nz + 2 * PAD);
         let mut data = vec![0.0f32; px * py * pz];
         data.par_chunks_mut(px * py).enumerate().for_each(|(kp, plane)| {
@@ -254,5 +192,50 @@ impl CubicCoefficients {
             }
         });
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::interp::Interpolator;
+
+    #[test]
+    fn agrees_with_the_interpolation_module_inside_and_clamps_outside() {
+        let (nx, ny, nz) = (13, 9, 11);
+        let vol = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| {
+            ((i as f32 * 0.7).sin() + (j as f32 * 1.3).cos() * (k as f32 * 0.4).sin()) * 50.0 + 100.0
+        });
+        let ours = CubicCoefficients::from_volume(vol.view());
+        let reference = BSpline3::from_volume(vol.view());
+        let mut s = 7u64;
+        let mut rnd = |n: usize| {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 * (n - 1) as f64
+        };
+        for _ in 0..500 {
+            let p = [rnd(nx), rnd(ny), rnd(nz)];
+            let (v, g) = reference.value_gradient(p);
+            let pf = p.map(|x| x as f32);
+            assert!((ours.value(pf) as f64 - v).abs() < 1e-3, "value at {p:?}");
+            let (v2, g2) = ours.value_gradient(pf);
+            assert!((v2 as f64 - v).abs() < 1e-3);
+            for a in 0..3 {
+                assert!((g2[a] as f64 - g[a]).abs() < 1e-3, "gradient at {p:?}: {g2:?} vs {g:?}");
+            }
+        }
+        // At voxel centres the grid gradient is the spline's gradient and the value is the voxel.
+        let grid = ours.grid_gradient(vol.view());
+        for (k, j, i) in [(0, 0, 0), (5, 4, 6), (10, 8, 12), (3, 0, 7)] {
+            let (_, g) = reference.value_gradient([i as f64, j as f64, k as f64]);
+            let r = grid[[k, j, i]];
+            assert_eq!(r[0], vol[[k, j, i]]);
+            for a in 0..3 {
+                assert!((r[a + 1] as f64 - g[a]).abs() < 1e-3, "grid gradient at {:?}", (i, j, k));
+            }
+        }
+        // Outside, the point is clamped onto the border.
+        assert_eq!(ours.value([-3.0, 4.0, 5.0]), ours.value([0.0, 4.0, 5.0]));
+        assert_eq!(ours.value([20.0, 40.0, 5.5]), ours.value([12.0, 8.0, 5.5]));
     }
 }
