@@ -149,3 +149,66 @@ fn noisy_pair_with_grey_level_drift_recovers_displacement_gain_and_offset() {
         }
     }
 }
+
+#[test]
+fn register_command_writes_every_output_inside_its_folder() {
+    use std::process::Command;
+    use weavemap::volume::io::{read_volume, write_volume, ReadOptions};
+    use weavemap::volume::Volume;
+    let shape = [40, 32, 36];
+    let tex = Texture::new(3, 60, 6.0, 20.0, 100.0, 20.0);
+    let t = [0.8, -0.6, 0.3];
+    let pair = make_pair(shape, &tex, &move |_| t, &|_| 2.0, &|_| 0.0, 0.5, 9);
+    let dir = tempfile::tempdir().unwrap();
+    let (fp, gp, out) = (dir.path().join("f.tif"), dir.path().join("g.tif"), dir.path().join("out"));
+    write_volume(&fp, &Volume::new(pair.f.clone())).unwrap();
+    write_volume(&gp, &Volume::new(pair.g.clone())).unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_weavemap"))
+        .args(["register", fp.to_str().unwrap(), gp.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--element-size", "10,8,9", "--lengths", "200,40"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(run.stdout.is_empty(), "quiet by default: {}", String::from_utf8_lossy(&run.stdout));
+    let mut names: Vec<String> =
+        std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["convergence.csv", "convergence.png", "corrected.tif", "initial_difference.tif", "mesh.vtu", "residual.tif"]
+    );
+    let mut top: Vec<String> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    top.sort();
+    assert_eq!(top, ["f.tif", "g.tif", "out"], "nothing written beside the output folder");
+    // mesh.vtu through VTK: (40 − 1)/10, 31/8 and 35/9 round to 4 cells each: 5³ nodes, 6 · 4³ tetrahedra.
+    let check = Command::new("python3")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/check_vtu.py"))
+        .arg(out.join("mesh.vtu"))
+        .args(["125", "384", "u:3", "b:1", "c:1", "--cell", "residual:1"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success(), "{text} {}", String::from_utf8_lossy(&check.stderr));
+    let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+    let range = &v["arrays"]["u"]["range"];
+    // The vector range is the magnitude's: |t| = 1.04.
+    let mag = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+    assert!(
+        (range[0].as_f64().unwrap() - mag).abs() < 0.1 && (range[1].as_f64().unwrap() - mag).abs() < 0.1,
+        "{range}"
+    );
+    // Residual and initial difference as volumes: the residual is near the noise, f − g is not.
+    let rms = |name: &str| {
+        let v = read_volume(&out.join(name), &ReadOptions::default()).unwrap().into_f32();
+        assert_eq!(v.shape_xyz(), shape);
+        let interior = v.data.slice(ndarray::s![4..32, 4..28, 4..36]).to_owned();
+        (interior.iter().map(|x| (*x as f64).powi(2)).sum::<f64>() / interior.len() as f64).sqrt()
+    };
+    let (res, diff) = (rms("residual.tif"), rms("initial_difference.tif"));
+    // Noise 0.5 in each volume: √2 · 0.5 ≈ 0.71 is the floor.
+    assert!(res < 0.8 && diff > 5.0, "residual {res:.3}, initial difference {diff:.3}");
+    let csv = std::fs::read_to_string(out.join("convergence.csv")).unwrap();
+    assert!(csv.starts_with("stage,length,iteration,update_norm,residual_rms\n"));
+    assert!(csv.lines().count() > 3);
+}

@@ -251,8 +251,15 @@ pub fn assemble_rhs(
                 }
             }
             let x = [ijk[0] as f32 + fld[0], ijk[1] as f32 + fld[1], ijk[2] as f32 + fld[2]];
+            let mut out = 0.0f32;
             for a in 0..3 {
-                outside = outside.max(-x[a]).max(x[a] - gmax[a]);
+                out = out.max(-x[a]).max(x[a] - gmax[a]);
+            }
+            // A voxel whose sampling point left the real volume has no data to compare: it is
+            // left out of the sums (and counted in the divergence indicator).
+            if out > 0.0 {
+                outside = outside.max(out);
+                return;
             }
             let gv = images.g.value(x);
             let rf = reference[v];

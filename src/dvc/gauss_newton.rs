@@ -258,13 +258,15 @@ pub fn run_stage(
     Ok(StageResult { best, best_pass, converged, stopped })
 }
 
-/// The first node whose displaced position `x + u` leaves the real volume's voxels.
+/// The first node whose displaced position `x + u` left the real volume by more than one element
+/// size (a node may legitimately move a little past the border of the region it covers).
 fn node_outside(mesh: &StructuredTetMesh, p: &[f64], shape: [usize; 3]) -> Option<usize> {
     (0..mesh.n_nodes()).find(|&n| {
         let x = mesh.node_position(n);
         (0..3).any(|a| {
             let y = x[a] + p[DOFS_PER_NODE * n + a];
-            !(y >= -0.5 && y <= shape[a] as f64 - 0.5)
+            let margin = mesh.spacing[a];
+            !(y >= -margin && y <= shape[a] as f64 - 1.0 + margin)
         })
     })
 }

@@ -10,6 +10,7 @@ pub mod equilibrium_gap;
 pub mod functional;
 pub mod gauss_newton;
 pub mod laplacian;
+pub mod outputs;
 pub mod schedule;
 pub mod sparse_pattern;
 

@@ -1,0 +1,155 @@
+//! What a registration leaves behind, all inside one output folder:
+//!
+//! - `mesh.vtu`: the mesh with point data `u` (3 components, voxels), `b`, `c` and cell data
+//!   `residual` (RMS residual per element);
+//! - `residual.tif`: `R(x) = f(x)(1 + c(x)) + b(x) − g(x + u(x))` after registration;
+//! - `initial_difference.tif`: `f(x) − g(x)` before it;
+//! - `corrected.tif`: the corrected real volume `g(x + u(x))` on the reference grid;
+//! - `convergence.csv` (`stage,length,iteration,update_norm,residual_rms`) and
+//!   `convergence.png`, the residual against the iteration coloured by stage.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use ndarray::{Array3, Axis};
+use rayon::prelude::*;
+
+use super::functional::DvcImages;
+use super::gauss_newton::IterationRecord;
+use super::schedule::{NodalFields, Registration};
+use crate::atomic::{create_dir, write_atomic};
+use crate::error::{Error, Result};
+use crate::mesh::vtu::{write_vtu, DataArray};
+use crate::mesh::StructuredTetMesh;
+use crate::report::plot::{line_plot, PlotSpec, Series};
+use crate::volume::io::write_volume;
+use crate::volume::{Volume, VolumeMeta};
+
+/// Which volume to compute on the reference grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FieldVolume {
+    /// `f(1 + c) + b − g(x + u)` (0 outside the mesh).
+    Residual,
+    /// `g(x + u)` (`g(x)` outside the mesh).
+    Corrected,
+    /// `f − g`.
+    InitialDifference,
+}
+
+/// Computes `which` at every reference voxel.
+pub fn field_volume(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    fields: &NodalFields,
+    which: FieldVolume,
+) -> Array3<f32> {
+    let [nx, ny, nz] = images.shape();
+    let mut out = Array3::<f32>::zeros((nz, ny, nx));
+    out.axis_iter_mut(Axis(0)).into_par_iter().enumerate().for_each(|(k, mut plane)| {
+        for j in 0..ny {
+            for i in 0..nx {
+                let x = [i as f64, j as f64, k as f64];
+                let r = images.reference[[k, j, i]];
+                let (u, b, c) = match mesh.locate(x) {
+                    Some(loc) => {
+                        let nodes = mesh.element_nodes(loc.element);
+                        let mut u = [0.0; 3];
+                        let (mut b, mut c) = (0.0, 0.0);
+                        for a in 0..4 {
+                            let l = loc.lambda[a];
+                            for d in 0..3 {
+                                u[d] += l * fields.u[nodes[a]][d];
+                            }
+                            b += l * fields.b[nodes[a]];
+                            c += l * fields.c[nodes[a]];
+                        }
+                        (Some(u), b, c)
+                    }
+                    None => (None, 0.0, 0.0),
+                };
+                let at =
+                    |d: [f64; 3]| images.g.value([(x[0] + d[0]) as f32, (x[1] + d[1]) as f32, (x[2] + d[2]) as f32]);
+                plane[[j, i]] = match (which, u) {
+                    (FieldVolume::InitialDifference, _) => r[0] - at([0.0; 3]),
+                    (FieldVolume::Residual, Some(u)) => (r[0] as f64 * (1.0 + c) + b - at(u) as f64) as f32,
+                    (FieldVolume::Residual, None) => 0.0,
+                    (FieldVolume::Corrected, Some(u)) => at(u),
+                    (FieldVolume::Corrected, None) => at([0.0; 3]),
+                };
+            }
+        }
+    });
+    out
+}
+
+/// Writes the convergence log as CSV.
+pub fn write_convergence_csv(path: &Path, log: &[IterationRecord]) -> Result<()> {
+    write_atomic(path, |w| {
+        let io = |e| Error::io(path, e);
+        writeln!(w, "stage,length,iteration,update_norm,residual_rms").map_err(io)?;
+        for r in log {
+            let un = r.update_norm.map_or(String::new(), |v| format!("{v:.6e}"));
+            writeln!(w, "{},{},{},{},{:.6e}", r.stage, r.length, r.iteration, un, r.residual_rms).map_err(io)?;
+        }
+        Ok(())
+    })
+}
+
+/// Plots the residual RMS against the global iteration count, one series per stage.
+pub fn write_convergence_plot(path: &Path, log: &[IterationRecord]) -> Result<()> {
+    let mut series: Vec<Series> = Vec::new();
+    for (n, r) in log.iter().enumerate() {
+        let label = format!("l = {}", r.length);
+        match series.last_mut() {
+            Some(s) if s.label == label => s.points.push((n as f64, r.residual_rms)),
+            _ => series.push(Series { label, points: vec![(n as f64, r.residual_rms)] }),
+        }
+    }
+    line_plot(
+        path,
+        &series,
+        &PlotSpec {
+            title: "Residual against iteration, by regularisation length",
+            x_label: "iteration",
+            y_label: "residual RMS",
+            log_y: true,
+        },
+    )
+}
+
+/// Writes every output of `reg` into `dir` (created if needed); returns the paths written.
+pub fn write_outputs(dir: &Path, images: &DvcImages, reg: &Registration, meta: &VolumeMeta) -> Result<Vec<PathBuf>> {
+    create_dir(dir)?;
+    let mesh = &reg.mesh;
+    let mut written = Vec::new();
+    let u: Vec<f64> = reg.fields.u.iter().flatten().copied().collect();
+    let vtu = dir.join("mesh.vtu");
+    write_vtu(
+        &vtu,
+        mesh,
+        &[
+            DataArray { name: "u", components: 3, values: &u },
+            DataArray { name: "b", components: 1, values: &reg.fields.b },
+            DataArray { name: "c", components: 1, values: &reg.fields.c },
+        ],
+        &[DataArray { name: "residual", components: 1, values: &reg.element_residual }],
+    )?;
+    written.push(vtu);
+    for (name, which) in [
+        ("residual.tif", FieldVolume::Residual),
+        ("initial_difference.tif", FieldVolume::InitialDifference),
+        ("corrected.tif", FieldVolume::Corrected),
+    ] {
+        let path = dir.join(name);
+        let data = field_volume(images, mesh, &reg.fields, which);
+        write_volume(&path, &Volume { data, meta: meta.clone() })?;
+        written.push(path);
+    }
+    let csv = dir.join("convergence.csv");
+    write_convergence_csv(&csv, &reg.log)?;
+    written.push(csv);
+    let png = dir.join("convergence.png");
+    write_convergence_plot(&png, &reg.log)?;
+    written.push(png);
+    Ok(written)
+}
