@@ -1,0 +1,241 @@
+//! Cubic B-spline interpolation specialised for the correlation's inner loop.
+//!
+//! The volume `g` is turned once into B-spline coefficients `c` (the exact interpolating
+//! prefilter of [`crate::interp::bspline`], whole-sample mirror boundaries), stored here with a
+//! two-voxel mirrored margin so that single-precision evaluation needs no bounds checks and no
+//! boundary branches. Then
+//!
+//! `g(p) = Σ_{k,j,i} β(z − k) β(y − j) β(x − i) c[k][j][i]`,
+//!
+//! with the cubic B-spline `β`; at `t = p − ⌊p⌋` the four weights of taps `⌊p⌋ − 1 … ⌊p⌋ + 2` are
+//! `(1 − t)³/6, (3t³ − 6t² + 4)/6, (−3t³ + 3t² + 3t + 1)/6, t³/6`. A point outside the volume is
+//! clamped onto its border (constant extension).
+
+use ndarray::{Array3, ArrayView3, Axis};
+
+use crate::interp::bspline::BSpline3;
+use rayon::prelude::*;
+
+/// Margin of mirrored coefficients on every side.
+const PAD: usize = 2;
+
+/// Cubic B-spline coefficients of a volume, padded for check-free evaluation.
+#[derive(Debug, Clone)]
+pub struct CubicCoefficients {
+    /// Padded coefficients, x fastest, size `(nx + 4) (ny + 4) (nz + 4)`.
+    data: Vec<f32>,
+    /// Size of the original volume along (x, y, z).
+    shape: [usize; 3],
+    /// Strides of the padded array along y and z.
+    sy: usize,
+    sz: usize,
+    /// `n − 1` along each axis, as f32, for clamping.
+    max: [f32; 3],
+}
+
+/// Whole-sample mirror of index `i` (may be negative or past the end) into `0..n`.
+fn mirror(i: isize, n: usize) -> usize {
+    if n == 1 {
+        return 0;
+    }
+    let period = 2 * (n as isize - 1);
+    let mut m = i.rem_euclid(period);
+    if m >= n as isize {
+        m = period - m;
+    }
+    m as usize
+}
+
+/// The four cubic B-spline weights at fractional offset `t ∈ [0, 1)`.
+#[inline(always)]
+pub fn weights(t: f32) -> [f32; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    let s = 1.0 - t;
+    const SIXTH: f32 = 1.0 / 6.0;
+    [s * s * s * SIXTH, (3.0 * t3 - 6.0 * t2 + 4.0) * SIXTH, (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) * SIXTH, t3 * SIXTH]
+}
+
+/// Derivatives of the four weights with respect to `t`.
+#[inline(always)]
+pub fn weight_derivatives(t: f32) -> [f32; 4] {
+    let t2 = t * t;
+    let s = 1.0 - t;
+    [-0.5 * s * s, 1.5 * t2 - 2.0 * t, -1.5 * t2 + t + 0.5, 0.5 * t2]
+}
+
+impl CubicCoefficients {
+    /// The coefficients of `vol` (`[z][y][x]`).
+    pub fn from_volume(vol: ArrayView3<f32>) -> Self {
+        let (nz, ny, nx) = vol.dim();
+        let spline = BSpline3::from_volume(vol);
+        let c = spline.coefficients();
+        let (px, py, pz) = (nx + 2 * PAD, ny + 2 * PAD, nz + 2 * PAD);
+        let mut data = vec![0.0f32; px * py * pz];
+        data.par_chunks_mut(px * py).enumerate().for_each(|(kp, plane)| {
+            let k = mirror(kp as isize - PAD as isize, nz);
+            for jp in 0..py {
+                let j = mirror(jp as isize - PAD as isize, ny);
+                let row = &mut plane[jp * px..(jp + 1) * px];
+                for (ip, v) in row.iter_mut().enumerate() {
+                    *v = c[[k, j, mirror(ip as isize - PAD as isize, nx)]];
+                }
+            }
+        });
+        CubicCoefficients {
+            data,
+            shape: [nx, ny, nz],
+            sy: px,
+            sz: px * py,
+            max: [(nx - 1) as f32, (ny - 1) as f32, (nz - 1) as f32],
+        }
+    }
+
+    /// Size of the interpolated volume along (x, y, z).
+    pub fn shape(&self) -> [usize; 3] {
+        self.shape
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.data.len() * 4
+    }
+
+    /// Clamped integer base (padded index of tap 0) and fractional offset along each axis.
+    #[inline(always)]
+    fn base(&self, p: [f32; 3]) -> (usize, [f32; 3]) {
+        let mut t = [0.0f32; 3];
+        let mut idx = [0usize; 3];
+        for a in 0..3 {
+            let x = p[a].clamp(0.0, self.max[a]);
+            let f = x.floor();
+            t[a] = x - f;
+            idx[a] = f as usize + PAD - 1;
+        }
+        (idx[0] + self.sy * idx[1] + self.sz * idx[2], t)
+    }
+
+    /// `g(p)` at `p = [x, y, z]` (voxel coordinates).
+    #[inline(always)]
+    pub fn value(&self, p: [f32; 3]) -> f32 {
+        let (base, t) = self.base(p);
+        let (wx, wy, wz) = (weights(t[0]), weights(t[1]), weights(t[2]));
+        let d = &self.data;
+        let mut acc = 0.0f32;
+        for (kz, &cz) in wz.iter().enumerate() {
+            let mut az = 0.0f32;
+            for (ky, &cy) in wy.iter().enumerate() {
+                let o = base + kz * self.sz + ky * self.sy;
+                // The clamp in `base` keeps o..o + 4 inside the padded array.
+                let r = &d[o..o + 4];
+                az += cy * (wx[0] * r[0] + wx[1] * r[1] + wx[2] * r[2] + wx[3] * r[3]);
+            }
+            acc += cz * az;
+        }
+        acc
+    }
+
+    /// `g(p)` and `∇g(p)`; the gradient is 0 across a border the point was clamped onto.
+    pub fn value_gradient(&self, p: [f32; 3]) -> (f32, [f32; 3]) {
+        let (base, t) = self.base(p);
+        let w = [weights(t[0]), weights(t[1]), weights(t[2])];
+        let dw = [weight_derivatives(t[0]), weight_derivatives(t[1]), weight_derivatives(t[2])];
+        let d = &self.data;
+        let (mut v, mut g) = (0.0f32, [0.0f32; 3]);
+        for kz in 0..4 {
+            for ky in 0..4 {
+                let o = base + kz * self.sz + ky * self.sy;
+                let r = &d[o..o + 4];
+                let sx: f32 = (0..4).map(|i| w[0][i] * r[i]).sum();
+                let dx: f32 = (0..4).map(|i| dw[0][i] * r[i]).sum();
+                v += w[2][kz] * w[1][ky] * sx;
+                g[0] += w[2][kz] * w[1][ky] * dx;
+                g[1] += w[2][kz] * dw[1][ky] * sx;
+                g[2] += dw[2][kz] * w[1][ky] * sx;
+            }
+        }
+        for a in 0..3 {
+            if p[a] < 0.0 || p[a] > self.max[a] {
+                g[a] = 0.0;
+            }
+        }
+        (v, g)
+    }
+
+    /// The gradient of the interpolant at every voxel centre, with the grey level:
+    /// `[f, ∂f/∂x, ∂f/∂y, ∂f/∂z]` per voxel, `[z][y][x]`. At integer points the weights reduce to
+    /// `(1, 4, 1)/6` and derivative weights to `(−1, 0, 1)/2`.
+    pub fn grid_gradient(&self, f: ArrayView3<f32>) -> Array3<[f32; 4]> {
+        let [nx, ny, nz] = self.shape;
+        let mut out = Array3::from_elem((nz, ny, nx), [0.0f32; 4]);
+        const S: [f32; 3] = [1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0];
+        const D: [f32; 3] = [-0.5, 0.0, 0.5];
+        out.axis_iter_mut(Axis(0)).into_par_iter().enumerate().for_each(|(k, mut plane)| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    // Padded index of tap (i − 1, j − 1, k − 1).
+                    let base = (i + PAD - 1) + self.sy * (j + PAD - 1) + self.sz * (k + PAD - 1);
+                    let mut g = [0.0f32; 3];
+                    for kz in 0..3 {
+                        for ky in 0..3 {
+                            let o = base + kz * self.sz + ky * self.sy;
+                            let r = &self.data[o..o + 3];
+                            let sx = S[0] * r[0] + S[1] * r[1] + S[2] * r[2];
+                            let dx = 0.5 * (r[2] - r[0]);
+                            g[0] += S[kz] * S[ky] * dx;
+                            g[1] += S[kz] * D[ky] * sx;
+                            g[2] += D[kz] * S[ky] * sx;
+                        }
+                    }
+                    plane[[j, i]] = [f[[k, j, i]], g[0], g[1], g[2]];
+                }
+            }
+        });
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::interp::Interpolator;
+
+    #[test]
+    fn agrees_with_the_interpolation_module_inside_and_clamps_outside() {
+        let (nx, ny, nz) = (13, 9, 11);
+        let vol = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| {
+            ((i as f32 * 0.7).sin() + (j as f32 * 1.3).cos() * (k as f32 * 0.4).sin()) * 50.0 + 100.0
+        });
+        let ours = CubicCoefficients::from_volume(vol.view());
+        let reference = BSpline3::from_volume(vol.view());
+        let mut s = 7u64;
+        let mut rnd = |n: usize| {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 * (n - 1) as f64
+        };
+        for _ in 0..500 {
+            let p = [rnd(nx), rnd(ny), rnd(nz)];
+            let (v, g) = reference.value_gradient(p);
+            let pf = p.map(|x| x as f32);
+            assert!((ours.value(pf) as f64 - v).abs() < 1e-3, "value at {p:?}");
+            let (v2, g2) = ours.value_gradient(pf);
+            assert!((v2 as f64 - v).abs() < 1e-3);
+            for a in 0..3 {
+                assert!((g2[a] as f64 - g[a]).abs() < 1e-3, "gradient at {p:?}: {g2:?} vs {g:?}");
+            }
+        }
+        // At voxel centres the grid gradient is the spline's gradient and the value is the voxel.
+        let grid = ours.grid_gradient(vol.view());
+        for (k, j, i) in [(0, 0, 0), (5, 4, 6), (10, 8, 12), (3, 0, 7)] {
+            let (_, g) = reference.value_gradient([i as f64, j as f64, k as f64]);
+            let r = grid[[k, j, i]];
+            assert_eq!(r[0], vol[[k, j, i]]);
+            for a in 0..3 {
+                assert!((r[a + 1] as f64 - g[a]).abs() < 1e-3, "grid gradient at {:?}", (i, j, k));
+            }
+        }
+        // Outside, the point is clamped onto the border.
+        assert_eq!(ours.value([-3.0, 4.0, 5.0]), ours.value([0.0, 4.0, 5.0]));
+        assert_eq!(ours.value([20.0, 40.0, 5.5]), ours.value([12.0, 8.0, 5.5]));
+    }
+}

@@ -1,0 +1,214 @@
+//! Registration tests against known displacements and grey-level fields.
+
+#![allow(clippy::needless_range_loop)]
+
+mod common;
+
+use common::texture::{invert_warp, make_pair, Texture};
+use weavemap::dvc::equilibrium_gap::{bulk_operator, surface_operator};
+use weavemap::dvc::gauss_newton::POISSON_RATIO;
+use weavemap::dvc::{register, DvcImages, NodalFields, RegisterOptions};
+use weavemap::mesh::StructuredTetMesh;
+
+/// RMS and max nodal error of `u` against `truth` over the nodes `keep` accepts.
+fn nodal_error(
+    mesh: &StructuredTetMesh,
+    u: &[[f64; 3]],
+    truth: &dyn Fn([f64; 3]) -> [f64; 3],
+    keep: &dyn Fn(usize) -> bool,
+) -> (f64, f64) {
+    let (mut s, mut m, mut n) = (0.0, 0.0f64, 0);
+    for a in 0..mesh.n_nodes() {
+        if !keep(a) {
+            continue;
+        }
+        let t = truth(mesh.node_position(a));
+        let e2: f64 = (0..3).map(|d| (u[a][d] - t[d]).powi(2)).sum();
+        s += e2;
+        m = m.max(e2.sqrt());
+        n += 1;
+    }
+    ((s / n as f64).sqrt(), m)
+}
+
+fn patch(w: &(dyn Fn([f64; 3]) -> [f64; 3] + Sync)) -> (f64, f64) {
+    let shape = [48, 40, 44];
+    let tex = Texture::new(7, 60, 5.0, 16.0, 100.0, 20.0);
+    let pair = make_pair(shape, &tex, w, &|_| 0.0, &|_| 0.0, 0.0, 1);
+    let images = DvcImages::new(pair.f.view(), pair.g.view(), None).unwrap();
+    // Keep 5 voxels from the borders so that every sampling point x + u lies inside g.
+    let mesh = StructuredTetMesh::over_box([5.0; 3], shape.map(|n| (n - 6) as f64), [10.0; 3]).unwrap();
+    let opts = RegisterOptions { lengths: vec![40.0], tolerance: 1e-4, ..Default::default() };
+    let reg = register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), [0.0; 3]), &opts).unwrap();
+    assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
+    let e = nodal_error(&mesh, &reg.fields.u, &|x| invert_warp(w, x), &|_| true);
+    eprintln!("patch: rms {:.5}, max {:.5}, {} iterations", e.0, e.1, reg.log.len());
+    e
+}
+
+#[test]
+fn patch_test_translation_is_recovered_within_a_hundredth_of_a_voxel() {
+    let (rms, max) = patch(&|_| [1.3, -0.7, 0.4]);
+    assert!(max < 0.01, "translation: rms {rms:.4}, max {max:.4}");
+}
+
+#[test]
+fn patch_test_affine_field_is_recovered_within_a_hundredth_of_a_voxel() {
+    let c = [24.0, 20.0, 22.0];
+    let a = [[0.02, -0.01, 0.015], [0.01, -0.015, 0.0], [-0.01, 0.02, 0.01]];
+    let w = move |y: [f64; 3]| {
+        let d = [y[0] - c[0], y[1] - c[1], y[2] - c[2]];
+        [0, 1, 2].map(|i| 0.6 + (a[i][0] * d[0] + a[i][1] * d[1] + a[i][2] * d[2]))
+    };
+    let (rms, max) = patch(&w);
+    assert!(max < 0.01, "affine: rms {rms:.4}, max {max:.4}");
+}
+
+#[test]
+fn equilibrium_gap_vanishes_on_rigid_and_affine_fields_and_not_on_a_bend() {
+    let mesh = StructuredTetMesh::over_box([0.0; 3], [60.0, 40.0, 50.0], [10.0, 8.0, 12.5]).unwrap();
+    let bulk = bulk_operator(&mesh, POISSON_RATIO);
+    let surf = surface_operator(&mesh);
+    let field =
+        |f: &dyn Fn([f64; 3]) -> [f64; 3]| (0..mesh.n_nodes()).map(|n| f(mesh.node_position(n))).collect::<Vec<_>>();
+    let max_force = |u: &[[f64; 3]], op: &weavemap::dvc::equilibrium_gap::NodalOperator| {
+        op.apply(u).iter().map(|(_, f)| f.iter().map(|v| v.abs()).fold(0.0, f64::max)).fold(0.0, f64::max)
+    };
+    // Rigid: translation plus a small rotation (linearised); affine: a general gradient.
+    let rigid = field(&|x| {
+        [1.0 + 0.01 * x[1] - 0.02 * x[2], -2.0 - 0.01 * x[0] + 0.03 * x[2], 0.5 + 0.02 * x[0] - 0.03 * x[1]]
+    });
+    let affine =
+        field(&|x| [0.01 * x[0] + 0.02 * x[1], 0.03 * x[2] - 0.01 * x[0], 0.02 * x[0] + 0.01 * x[1] - 0.02 * x[2]]);
+    let bend = field(&|x| [0.0, 1e-3 * (x[0] - 30.0).powi(2), 0.0]);
+    assert_eq!(bulk.rows.len(), 5 * 4 * 3, "one row per interior node");
+    for (name, u) in [("rigid", &rigid), ("affine", &affine)] {
+        assert!(max_force(u, &bulk) < 1e-12, "{name}: bulk {}", max_force(u, &bulk));
+        assert!(max_force(u, &surf) < 1e-12, "{name}: surface {}", max_force(u, &surf));
+    }
+    assert!(max_force(&bend, &bulk) > 1e-4, "a bend is out of equilibrium: {}", max_force(&bend, &bulk));
+    assert!(max_force(&bend, &surf) > 1e-6, "a bend has surface curvature: {}", max_force(&bend, &surf));
+}
+
+/// Smooth modes plus a localised bend, in voxels, for a volume of about 64 × 48 × 56.
+fn smooth_and_bend(y: [f64; 3]) -> [f64; 3] {
+    use std::f64::consts::PI;
+    let (x, yy, z) = (y[0], y[1], y[2]);
+    let bend = 0.6 * (-((x - 34.0).powi(2) + (z - 26.0).powi(2)) / (2.0 * 20.0 * 20.0)).exp();
+    [
+        1.2 + 0.8 * (2.0 * PI * z / 200.0).sin() + 0.01 * (x - 32.0),
+        -0.8 + 0.6 * (2.0 * PI * x / 180.0).cos() + bend,
+        0.4 + 0.5 * (2.0 * PI * yy / 160.0).sin() - 0.008 * (z - 28.0),
+    ]
+}
+
+#[test]
+fn noisy_pair_with_grey_level_drift_recovers_displacement_gain_and_offset() {
+    let shape = [64, 48, 56];
+    let tex = Texture::new(11, 80, 5.0, 24.0, 100.0, 20.0);
+    let b = |x: [f64; 3]| 4.0 + 3.0 * (x[0] / 64.0) - 2.0 * (x[2] / 56.0).powi(2);
+    let c = |x: [f64; 3]| 0.05 + 0.05 * (x[1] / 48.0) + 0.04 * (x[0] / 64.0 - 0.5).powi(2);
+    let sigma = 2.0;
+    let pair = make_pair(shape, &tex, &smooth_and_bend, &b, &c, sigma, 5);
+    let images = DvcImages::new(pair.f.view(), pair.g.view(), None).unwrap();
+    let mesh = StructuredTetMesh::over_box([4.0; 3], shape.map(|n| (n - 5) as f64), [12.0; 3]).unwrap();
+    let opts = RegisterOptions::default();
+    let t0 = std::time::Instant::now();
+    let reg = register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), [1.0, -0.5, 0.5]), &opts).unwrap();
+    assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
+    let interior = |n: usize| !mesh.is_boundary_node(n);
+    let (rms, max) = nodal_error(&mesh, &reg.fields.u, &|x| invert_warp(&smooth_and_bend, x), &interior);
+    // b and c are nearly interchangeable through the mean grey level (b + 100 c), so check the
+    // correction they make together at that level, and the gain alone.
+    let (b_err, c_err) = (0..mesh.n_nodes()).filter(|&n| interior(n)).fold((0.0f64, 0.0f64), |(eb, ec), n| {
+        let x = mesh.node_position(n);
+        let (db, dc) = (reg.fields.b[n] - b(x), reg.fields.c[n] - c(x));
+        (eb.max((db + tex.mean * dc).abs()), ec.max(dc.abs()))
+    });
+    eprintln!(
+        "noisy pair: interior RMS {rms:.4}, max {max:.4}; max |b + 100 c error| {b_err:.3}, max |c error| {c_err:.4}; \
+         residual {:.3} (noise {:.3}); lengths {:?}; {} iterations in {:.1} s",
+        reg.residual_rms,
+        sigma * 2f64.sqrt(),
+        reg.lengths,
+        reg.log.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(rms <= 0.05, "interior nodal RMS error {rms:.4} > 0.05 voxel");
+    // The drift spans 3 grey levels in b and 0.05 in c (5 grey levels at the mean): recovered to a
+    // fraction of each.
+    assert!(b_err < 0.5 && c_err < 0.03, "b, c not recovered: {b_err:.3}, {c_err:.4}");
+    // The residual comes down to the noise of the two volumes, √2 σ, from far above it.
+    assert!(reg.residual_rms < 1.1 * sigma * 2f64.sqrt(), "residual {:.3}", reg.residual_rms);
+    let initial = reg.log[0].residual_rms;
+    assert!(initial > 3.0 * sigma * 2f64.sqrt(), "initial residual {initial:.3} should be far above the noise");
+    // Monotone decrease within each stage.
+    for w in reg.log.windows(2) {
+        if w[0].stage == w[1].stage {
+            assert!(w[1].residual_rms <= w[0].residual_rms * (1.0 + 1e-6), "residual grew: {:?} → {:?}", w[0], w[1]);
+        }
+    }
+}
+
+#[test]
+fn register_command_writes_every_output_inside_its_folder() {
+    use std::process::Command;
+    use weavemap::volume::io::{read_volume, write_volume, ReadOptions};
+    use weavemap::volume::Volume;
+    let shape = [40, 32, 36];
+    let tex = Texture::new(3, 60, 6.0, 20.0, 100.0, 20.0);
+    let t = [0.8, -0.6, 0.3];
+    let pair = make_pair(shape, &tex, &move |_| t, &|_| 2.0, &|_| 0.0, 0.5, 9);
+    let dir = tempfile::tempdir().unwrap();
+    let (fp, gp, out) = (dir.path().join("f.tif"), dir.path().join("g.tif"), dir.path().join("out"));
+    write_volume(&fp, &Volume::new(pair.f.clone())).unwrap();
+    write_volume(&gp, &Volume::new(pair.g.clone())).unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_weavemap"))
+        .args(["register", fp.to_str().unwrap(), gp.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--element-size", "10,8,9", "--lengths", "200,40"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(run.stdout.is_empty(), "quiet by default: {}", String::from_utf8_lossy(&run.stdout));
+    let mut names: Vec<String> =
+        std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["convergence.csv", "convergence.png", "corrected.tif", "initial_difference.tif", "mesh.vtu", "residual.tif"]
+    );
+    let mut top: Vec<String> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    top.sort();
+    assert_eq!(top, ["f.tif", "g.tif", "out"], "nothing written beside the output folder");
+    // mesh.vtu through VTK: (40 − 1)/10, 31/8 and 35/9 round to 4 cells each: 5³ nodes, 6 · 4³ tetrahedra.
+    let check = Command::new("python3")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/check_vtu.py"))
+        .arg(out.join("mesh.vtu"))
+        .args(["125", "384", "u:3", "b:1", "c:1", "--cell", "residual:1"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success(), "{text} {}", String::from_utf8_lossy(&check.stderr));
+    let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+    let range = &v["arrays"]["u"]["range"];
+    // The vector range is the magnitude's: |t| = 1.04.
+    let mag = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+    assert!(
+        (range[0].as_f64().unwrap() - mag).abs() < 0.1 && (range[1].as_f64().unwrap() - mag).abs() < 0.1,
+        "{range}"
+    );
+    // Residual and initial difference as volumes: the residual is near the noise, f − g is not.
+    let rms = |name: &str| {
+        let v = read_volume(&out.join(name), &ReadOptions::default()).unwrap().into_f32();
+        assert_eq!(v.shape_xyz(), shape);
+        let interior = v.data.slice(ndarray::s![4..32, 4..28, 4..36]).to_owned();
+        (interior.iter().map(|x| (*x as f64).powi(2)).sum::<f64>() / interior.len() as f64).sqrt()
+    };
+    let (res, diff) = (rms("residual.tif"), rms("initial_difference.tif"));
+    // Noise 0.5 in each volume: √2 · 0.5 ≈ 0.71 is the floor.
+    assert!(res < 0.8 && diff > 5.0, "residual {res:.3}, initial difference {diff:.3}");
+    let csv = std::fs::read_to_string(out.join("convergence.csv")).unwrap();
+    assert!(csv.starts_with("stage,length,iteration,update_norm,residual_rms\n"));
+    assert!(csv.lines().count() > 3);
+}
