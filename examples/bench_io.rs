@@ -7,7 +7,8 @@
 //! Writes an `N`³ u16 volume (default N = 1024: 2 GiB) to DIR (default: a temporary folder) as
 //! headerless raw, uncompressed TIFF and Deflate TIFF, then reads each in a fresh child process
 //! (so that the peak resident memory, `VmHWM` from /proc/self/status, belongs to that read
-//! alone): whole, a 64³ ROI at the centre, and a 64-slice slab. The files are in the page cache
+//! alone): whole, a 64³ ROI at the centre, and a 64-slice slab. The grey levels are a smooth
+//! pattern plus 6 bits of noise, so that Deflate compresses them about as much as CT data. The files are in the page cache
 //! after writing, so the times are warm-cache times. The files are removed at the end unless DIR
 //! was given.
 
@@ -16,6 +17,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use ndarray::Array3;
+use rayon::prelude::*;
 use weavemap::volume::io::{
     read_volume, write_volume, write_volume_with, Compression, RawSpec, ReadOptions, WriteOptions,
 };
@@ -65,7 +67,18 @@ fn main() {
     println!("volume {n}^3 u16 = {gib:.2} GiB in {}", dir.display());
 
     let t = Instant::now();
-    let vol = Volume::new(Array3::from_shape_fn((n, n, n), |(z, y, x)| ((x * 7 + y * 13 + z * 29) % 4096) as u16));
+    // CT-like grey levels: a smooth pattern plus 6 bits of hashed noise (so Deflate has work).
+    let voxels: Vec<u16> = (0..n * n * n)
+        .into_par_iter()
+        .map(|i| {
+            let (x, y, z) = (i % n, (i / n) % n, i / (n * n));
+            let smooth =
+                20_000.0 + 8_000.0 * ((x as f64 / 40.0).sin() * (y as f64 / 55.0).cos() + (z as f64 / 70.0).sin());
+            let h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 58;
+            (smooth as u64 + h) as u16
+        })
+        .collect();
+    let vol = Volume::new(Array3::from_shape_vec((n, n, n), voxels).expect("shape"));
     println!("generate           {:7.2} s", t.elapsed().as_secs_f64());
     let raw = dir.join("bench.raw");
     let tif = dir.join("bench.tif");

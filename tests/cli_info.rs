@@ -118,3 +118,21 @@ fn info_fails_on_bad_input_naming_the_file() {
     fs::write(&flat, "NDims = 2\nDimSize = 4 3\nElementType = MET_UCHAR\nElementDataFile = flat.raw\n").unwrap();
     assert_fails(&["info", p(&flat)], "flat.mhd", &["single"]);
 }
+
+#[test]
+fn info_no_stats_reads_only_the_header() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("v.nhdr");
+    write_volume(&path, &volume()).unwrap();
+    let o = weavemap(&["info", p(&path), "--no-stats", "--json", "--roi", "2:4,0:5,1:4"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(j["shape_xyz"], serde_json::json!([2, 5, 3]));
+    assert_eq!((j["dtype"].as_str(), j["format"].as_str()), (Some("u16"), Some("NrrdDetached")));
+    assert_eq!(j["origin"], serde_json::json!([1.0, 0.0, 0.75]));
+    assert!(j.get("stats").is_none());
+    // The header alone still checks the data file's size.
+    fs::write(dir.path().join("v.raw"), [0u8; 10]).unwrap();
+    assert_fails(&["info", p(&path), "--no-stats"], "v.raw", &["truncated"]);
+    assert_fails(&["info", p(&dir.path().join("v.raw.nhdr")), "--no-stats"], "v.raw.nhdr", &["no such file"]);
+}

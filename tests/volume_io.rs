@@ -211,23 +211,70 @@ fn tiff_truncated_file_is_refused_for_full_and_roi_reads() {
     assert_eq!(ok.data, vol.crop(&"0:10,0:10,0:2".parse().unwrap()).unwrap().data);
 }
 
-/// Byte position of the value of the StripOffsets entry (one strip, LONG) of page `page` in a
-/// little-endian classic TIFF.
+/// Byte position of the StripOffsets value (one strip, LONG) of page `page` of a little-endian
+/// classic TIFF.
 fn find_strip_offset_entry(b: &[u8], page: usize) -> usize {
+    let entry = find_entry(b, page, 273);
+    assert_eq!(u32::from_le_bytes(b[entry + 4..entry + 8].try_into().unwrap()), 1, "expected a single strip");
+    entry + 8
+}
+
+/// Byte position of the entry for `tag` in the directory of page `page` of a little-endian
+/// classic TIFF.
+fn find_entry(b: &[u8], page: usize, tag: u16) -> usize {
+    let u16_at = |p: usize| u16::from_le_bytes([b[p], b[p + 1]]) as usize;
+    let ifd = ifd_position(b, page);
+    (0..u16_at(ifd)).map(|e| ifd + 2 + 12 * e).find(|&e| u16_at(e) == tag as usize).expect("tag")
+}
+
+/// Byte position of the directory of page `page`.
+fn ifd_position(b: &[u8], page: usize) -> usize {
     let u16_at = |p: usize| u16::from_le_bytes([b[p], b[p + 1]]) as usize;
     let u32_at = |p: usize| u32::from_le_bytes([b[p], b[p + 1], b[p + 2], b[p + 3]]) as usize;
     let mut ifd = u32_at(4);
     for _ in 0..page {
         ifd = u32_at(ifd + 2 + 12 * u16_at(ifd));
     }
-    for e in 0..u16_at(ifd) {
-        let entry = ifd + 2 + 12 * e;
-        if u16_at(entry) == 273 {
-            assert_eq!(u32_at(entry + 4), 1, "expected a single strip");
-            return entry + 8;
-        }
+    ifd
+}
+
+#[test]
+fn tiff_unsupported_compression_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lzma.tif");
+    write_volume(&path, &ramp::<u8>(8, 6, 3)).unwrap();
+    let mut b = fs::read(&path).unwrap();
+    for page in 0..3 {
+        let e = find_entry(&b, page, 259);
+        b[e + 8..e + 10].copy_from_slice(&34925u16.to_le_bytes());
     }
-    panic!("no StripOffsets in page {page}");
+    fs::write(&path, &b).unwrap();
+    assert_read_error(&path, &opts(), &["unsupported", "compression", "LZMA"]);
+}
+
+#[test]
+fn imagej_stack_with_only_its_first_directory_is_read_contiguously() {
+    // ImageJ writes stacks over 4 GiB with one directory and `images=N`: cut the chain after the
+    // first directory of a contiguous stack and read all pages anyway.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ij.tif");
+    let vol = ramp::<u16>(9, 7, 4);
+    write_volume(&path, &vol).unwrap();
+    let mut b = fs::read(&path).unwrap();
+    let ifd = ifd_position(&b, 0);
+    let count = u16::from_le_bytes([b[ifd], b[ifd + 1]]) as usize;
+    b[ifd + 2 + 12 * count..ifd + 6 + 12 * count].copy_from_slice(&0u32.to_le_bytes());
+    fs::write(&path, &b).unwrap();
+    let back: Volume<u16> = typed(read_volume(&path, &opts()).unwrap());
+    assert_eq!(back.data, vol.data);
+    let part: Volume<u16> = typed(read_volume(&path, &opts().clone_with_roi("2:5,1:6,1:4")).unwrap());
+    assert_eq!(part.data, vol.crop(&"2:5,1:6,1:4".parse().unwrap()).unwrap().data);
+    assert_eq!(probe(&path, &opts()).unwrap().shape, [9, 7, 4]);
+    // The `images=` count promising more pages than the file holds.
+    let at = b.windows(8).position(|w| w == b"images=4").expect("ImageJ description");
+    b[at + 7] = b'5';
+    fs::write(&path, &b).unwrap();
+    assert_read_error(&path, &opts(), &["truncated", "5 pages", "images="]);
 }
 
 #[test]
@@ -507,6 +554,7 @@ fn raw_bad_layouts_are_refused() {
     assert_read_error(&path, &o([10, 10, 11], DType::U16), &["truncated", "2200 bytes", "2000 bytes"]);
     assert_read_error(&path, &o([10, 10, 10], DType::U8), &["1000 bytes", "2000 bytes", "wrong"]);
     assert_read_error(&path, &o([10, 200, 1], DType::U8), &["single"]);
+    assert_read_error(&path, &o([0, 200, 10], DType::U8), &["empty"]);
     assert_read_error(&path, &o([10, 10, 10], DType::U16).clone_with_roi("0:10,0:10,9:11"), &["z = 11"]);
     assert!(read_volume(&path, &o([10, 10, 10], DType::U16)).is_ok());
 }

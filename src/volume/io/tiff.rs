@@ -65,6 +65,8 @@ struct Layout {
     contiguous_from: Option<u64>,
     /// ImageJ's `images=` count.
     images_hint: usize,
+    /// Where the first directory is.
+    first_ifd: u64,
 }
 
 impl Layout {
@@ -245,6 +247,7 @@ fn read_layout(path: &Path) -> Result<Layout> {
         _ => String::new(),
     };
     let meta = read_meta(&mut dec, &desc);
+    let first_ifd = dec.ifd_pointer().map_or(0, |p| p.0);
     let mut pages = Vec::new();
     let mut ifd = 0usize;
     loop {
@@ -269,7 +272,7 @@ fn read_layout(path: &Path) -> Result<Layout> {
         ifd += 1;
         dec.next_image().map_err(|e| tiff_error(path, &format!("page {ifd}"), e))?;
     }
-    let mut layout = Layout { pages, endian, meta, contiguous_from: None, images_hint: 0 };
+    let mut layout = Layout { pages, endian, meta, contiguous_from: None, images_hint: 0, first_ifd };
     if layout.pages.is_empty() {
         return Err(Error::format(path, "the TIFF holds no full-resolution page"));
     }
@@ -294,6 +297,16 @@ fn check_strips(path: &Path, layout: &Layout, zs: std::ops::Range<usize>, file_l
             return Err(Error::format(
                 path,
                 format!("truncated: the ImageJ stack of {nz} pages needs {need} bytes but the file has {file_len}"),
+            ));
+        }
+        if layout.first_ifd >= start && layout.first_ifd < need {
+            return Err(Error::format(
+                path,
+                format!(
+                    "truncated or wrong `images=` count: the ImageJ stack of {nz} pages would span bytes {start}..{need} \
+                     but the first directory sits at byte {}",
+                    layout.first_ifd
+                ),
             ));
         }
         return Ok(());
@@ -384,20 +397,39 @@ fn read_typed<T: Voxel>(path: &Path, layout: &Layout, roi: &Roi) -> Result<Array
 
 static EMPTY_STRIPS: Strips = Strips { offsets: Vec::new(), byte_counts: Vec::new(), rows_per_strip: 1 };
 
-/// Decodes the ROI's pages one at a time with the `tiff` crate and crops them.
+/// Decodes the ROI's pages with the `tiff` crate and crops them: the pages are split into one
+/// run per worker thread, each with its own decoder and one page buffer.
 fn decode_pages<T: Voxel>(path: &Path, layout: &Layout, roi: &Roi) -> Result<Array3<T>> {
+    use rayon::prelude::*;
+    let [rx, ry, rz] = roi.shape_xyz();
+    let mut out = Array3::<T>::from_elem((rz, ry, rx), T::default());
+    let per_run = rz.div_ceil(rayon::current_num_threads().max(1)).max(1);
+    out.axis_chunks_iter_mut(ndarray::Axis(0), per_run).into_par_iter().enumerate().try_for_each(
+        |(run, mut part)| {
+            let z0 = roi.z.start + run * per_run;
+            decode_run(path, layout, roi, z0, &mut part)
+        },
+    )?;
+    Ok(out)
+}
+
+/// Decodes pages `z0..z0 + part.len()` into `part` (cropped to the ROI's rows and columns).
+fn decode_run<T: Voxel>(
+    path: &Path,
+    layout: &Layout,
+    roi: &Roi,
+    z0: usize,
+    part: &mut ndarray::ArrayViewMut3<T>,
+) -> Result<()> {
     let mut dec = open_decoder(path)?;
     let p0 = &layout.pages[0];
     let (w, h) = (p0.width, p0.height);
-    let [rx, ry, rz] = roi.shape_xyz();
-    let mut out = Array3::<T>::from_elem((rz, ry, rx), T::default());
-    let whole = rx == w && ry == h;
+    let whole = roi.x.len() == w && roi.y.len() == h;
     let mut page_buf: Vec<T> = if whole { Vec::new() } else { vec![T::default(); w * h] };
-    for (kz, z) in roi.z.clone().enumerate() {
-        let page = &layout.pages[z];
+    for (kz, mut slice) in part.outer_iter_mut().enumerate() {
+        let page = &layout.pages[z0 + kz];
         let what = format!("page {}", page.ifd);
         dec.seek_to_image(page.ifd).map_err(|e| tiff_error(path, &what, e))?;
-        let mut slice = out.index_axis_mut(ndarray::Axis(0), kz);
         if whole {
             let dst = slice.as_slice_mut().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
             dec.read_image_bytes(bytemuck::cast_slice_mut(dst)).map_err(|e| tiff_error(path, &what, e))?;
@@ -411,7 +443,7 @@ fn decode_pages<T: Voxel>(path: &Path, layout: &Layout, roi: &Roi) -> Result<Arr
             }
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Reads the whole of a single-page TIFF slice (or the ROI rows `roi.y`, `roi.x` of it) as one
