@@ -393,3 +393,174 @@ fn cell_command_writes_its_outputs_and_reports_errors() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("no `vectors` key"), "{err}");
 }
+
+// ---------------------------------------------------------------------------------------------
+// On the synthetic woven pseudo-CT, whose truth is known.
+
+mod on_synth {
+    use super::*;
+    use weavemap::synth::displacement::{BendConfig, DisplacementConfig};
+    use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig};
+
+    /// The `tiny` preset without displacement, enlarged to hold more whole cells.
+    fn undeformed_config() -> SynthConfig {
+        let mut cfg = SynthConfig::preset(Preset::Tiny);
+        cfg.shape = [96, 48, 96];
+        cfg.displacement = DisplacementConfig::default();
+        cfg
+    }
+
+    fn render(model: &Model, opts: RenderOptions) -> Array3<f32> {
+        model.render(&opts).unwrap().image.data
+    }
+
+    #[test]
+    fn undeformed_synth_cell_and_ideal_volume_reach_the_noise_limit() {
+        let cfg = undeformed_config();
+        let model = Model::new(&cfg).unwrap();
+        let lattice = model.lattice.clone();
+        let clean = render(&model, RenderOptions::clean_reference());
+        // The clean textile with white noise: everything that is not noise is periodic.
+        let noisy = render(&model, RenderOptions { noise: Some(7), ..RenderOptions::clean_reference() });
+        // The generator's blur replicates the border voxels, which is not periodic: compare on the
+        // interior, beyond the PSF's radius ⌈3σ⌉ = 3 voxels.
+        let inner = |a: &Array3<f32>| a.slice(ndarray::s![4..92, 4..44, 4..92]).to_owned();
+        let limit = ncc(&inner(&clean), &inner(&noisy));
+        let grid = CellGrid::new(&lattice, 1.0).unwrap();
+        let n_inside = grid.cells_inside(cfg.shape).len();
+        assert!(n_inside >= 8, "only {n_inside} whole cells");
+        let clean_s = BSpline3::from_volume(clean.view());
+        let noisy_s = BSpline3::from_volume(noisy.view());
+        let mut noise = Vec::new();
+        for k in [1usize, 2, 4, 8] {
+            let opts = CellOptions { average: k, ..CellOptions::default() };
+            let res = build(noisy.view(), &lattice, &opts).unwrap();
+            let r_noisy = ncc(&inner(&res.ideal), &inner(&noisy));
+            let r_clean = ncc(&inner(&res.ideal), &inner(&clean));
+            let truth_cell = unit_cell(&clean_s, &grid, k, Combine::Mean).unwrap();
+            let cell_r = ncc(&res.cell.data, &truth_cell.data);
+            let n = rms_diff(&unit_cell(&noisy_s, &grid, k, Combine::Mean).unwrap().data, &truth_cell.data);
+            println!(
+                "K = {k}: ncc(f, g) {r_noisy:.4} (noise limit {limit:.4}), ncc(f, clean) {r_clean:.4}, \
+                 cell vs clean cell {cell_r:.4}, cell noise {n:.4}"
+            );
+            noise.push((k, n));
+            assert!(r_clean > 0.99, "K = {k}: f vs the clean textile {r_clean}");
+            if k >= 4 {
+                assert!(r_noisy > limit - 0.002, "K = {k}: ncc(f, g) = {r_noisy}, noise limit {limit}");
+            }
+        }
+        let n1 = noise[0].1;
+        for &(k, n) in &noise[1..] {
+            let gain = n1 / n;
+            println!("K = {k}: SNR gain {gain:.3}, √K = {:.3}", (k as f64).sqrt());
+            assert!((gain / (k as f64).sqrt() - 1.0).abs() < 0.15, "K = {k}: gain {gain}");
+        }
+    }
+
+    #[test]
+    fn synth_cell_matches_the_generators_cell() {
+        let cfg = undeformed_config();
+        let model = Model::new(&cfg).unwrap();
+        let vol = model.render(&RenderOptions::undeformed()).unwrap().image.data;
+        let res = build(vol.view(), &model.lattice, &CellOptions { average: 4, ..CellOptions::default() }).unwrap();
+        let grid = &res.cell.grid;
+        // The generator's labels at the cell's samples against the cell's bright voxels, where the
+        // label is the same 1.5 voxels away along every axis (away from the blurred yarn surfaces).
+        let im = &cfg.imaging;
+        let mid = 0.5 * (im.background + im.yarn);
+        let (mut agree, mut total, mut all_agree, mut all) = (0usize, 0usize, 0usize, 0usize);
+        for ((c3, c2, c1), &v) in res.cell.data.indexed_iter() {
+            let p = grid.voxel_of(res.cell.anchor, [c1 as f64, c2 as f64, c3 as f64]);
+            let label = model.label(&p);
+            let bright = (v as f64) > mid;
+            all += 1;
+            all_agree += usize::from(bright == (label > 0));
+            let interior = (0..6).all(|n| {
+                let mut q = p;
+                q[n / 2] += if n % 2 == 0 { 1.5 } else { -1.5 };
+                (model.label(&q) > 0) == (label > 0)
+            });
+            if interior {
+                total += 1;
+                agree += usize::from(bright == (label > 0));
+            }
+        }
+        let frac = agree as f64 / total as f64;
+        println!(
+            "cell vs generator labels: {:.1} % of {total} interior samples agree ({:.1} % of all {all})",
+            100.0 * frac,
+            100.0 * all_agree as f64 / all as f64
+        );
+        assert!(total > all / 5, "only {total} of {all} samples away from yarn surfaces");
+        assert!(frac > 0.98, "only {:.1} % of the cell's interior agrees with the generator's yarns", 100.0 * frac);
+    }
+
+    #[test]
+    fn synth_ideal_volume_is_exactly_periodic() {
+        let model = Model::new(&SynthConfig::preset(Preset::Tiny)).unwrap();
+        let vol = model.render(&RenderOptions::real()).unwrap().image.data;
+        let res = build(vol.view(), &model.lattice, &CellOptions::default()).unwrap();
+        let shape = model.config.shape;
+        for a in 0..3 {
+            let d = model.lattice.vectors[a].map(|v| v as isize);
+            assert!(model.lattice.vectors[a].iter().all(|v| v.fract() == 0.0));
+            let mut worst = 0.0f32;
+            for ((k, j, i), &v) in res.ideal.indexed_iter() {
+                let q = [i as isize + d[0], j as isize + d[1], k as isize + d[2]];
+                if (0..3).all(|b| q[b] >= 0 && q[b] < shape[b] as isize) {
+                    worst = worst.max((res.ideal[[q[2] as usize, q[1] as usize, q[0] as usize]] - v).abs());
+                }
+            }
+            assert!(worst < 1e-5, "f(x + a{}) − f(x) up to {worst}", a + 1);
+        }
+    }
+
+    #[test]
+    fn periodicity_map_is_lowest_where_the_generator_bent_most() {
+        // Only the bend near the z = 0 face, u = B exp(−z/ℓ) q(y), against the same textile unbent.
+        let decay = 16.0;
+        let map_of = |bend: Option<BendConfig>| {
+            let mut cfg = SynthConfig::preset(Preset::Tiny);
+            cfg.shape = [64, 48, 112];
+            cfg.displacement = DisplacementConfig { bend, ..Default::default() };
+            let model = Model::new(&cfg).unwrap();
+            let g = model.render(&RenderOptions::real()).unwrap().image.data;
+            let opts = CellOptions { stride: 0.5, min_coverage: 0.6, ..CellOptions::default() };
+            build(g.view(), &model.lattice, &opts).unwrap().periodicity
+        };
+        let bent = map_of(Some(BendConfig { amplitude: [0.5, 0.0, 4.0], decay_length: decay }));
+        let control = map_of(None);
+        let mean = |m: &weavemap::cell::PeriodicityMap, near: bool| {
+            let v: Vec<f64> = m
+                .scored()
+                .filter(|w| if near { w.centre[2] < decay } else { w.centre[2] > 3.0 * decay })
+                .map(|w| w.correlation)
+                .collect();
+            assert!(v.len() >= 5, "too few windows");
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        let (bent_near, bent_far, ctl_near, ctl_far) =
+            (mean(&bent, true), mean(&bent, false), mean(&control, true), mean(&control, false));
+        let worst = bent.scored().min_by(|a, b| a.correlation.total_cmp(&b.correlation)).unwrap();
+        let ctl_worst = control.scored().map(|w| w.correlation).fold(f64::INFINITY, f64::min);
+        println!(
+            "bent: lowest {:.3} at {:?}, mean near the face {bent_near:.3}, far {bent_far:.3}; \
+             unbent: lowest {ctl_worst:.3}, near {ctl_near:.3}, far {ctl_far:.3}",
+            worst.correlation, worst.centre
+        );
+        assert!(
+            worst.centre[2] < decay,
+            "lowest correlation at z = {} (bend within {decay} of z = 0)",
+            worst.centre[2]
+        );
+        assert!(
+            worst.correlation < ctl_worst - 0.02,
+            "the bend lowers the worst window: {} vs {ctl_worst}",
+            worst.correlation
+        );
+        // The bend lowers the windows near the face, not those far from it.
+        assert!(bent_near < ctl_near - 0.015, "near the face: bent {bent_near}, unbent {ctl_near}");
+        assert!((bent_far - ctl_far).abs() < 0.005, "far from the face: bent {bent_far}, unbent {ctl_far}");
+    }
+}
