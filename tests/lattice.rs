@@ -140,3 +140,45 @@ fn downsampling_keeps_the_lattice() {
     assert_eq!(r.fit.downsample, 2);
     assert_same_lattice(&r.fit, &t, 0.5);
 }
+
+#[test]
+fn command_prints_json_and_writes_lattice_json_and_pictures() {
+    let t = basis([[16.0, 1.0, 5.0], [-1.0, 9.0, 1.0], [-6.0, 1.0, 15.0]]);
+    let motif = [([0.0, 0.0, 0.0], 1.0, 2.0), ([0.5, 0.45, 0.3], 0.7, 1.4)];
+    let f = periodic_blobs([70, 44, 64], &t, &motif, 10.0);
+    let dir = tempfile::tempdir().unwrap();
+    let tif = dir.path().join("weave.tif");
+    let vol = weavemap::volume::Volume::new(f.mapv(|v| v.round() as u16));
+    weavemap::volume::io::write_volume(&tif, &vol).unwrap();
+    let out_dir = dir.path().join("out");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_weavemap"))
+        .args(["-q", "lattice", "--json", "--roi", "3:67,0:44,2:62", "--out"])
+        .arg(&out_dir)
+        .arg(&tif)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("lattice.json")).unwrap()).unwrap();
+    assert_eq!(printed, written);
+    let v: [[f64; 3]; 3] = serde_json::from_value(printed["vectors"].clone()).unwrap();
+    assert!(unimodular_between(&t, &basis(v), 0.05).is_some(), "{v:?}");
+    assert_eq!(printed["region"], serde_json::json!([64, 44, 60]), "the ROI is analysed");
+    for name in ["autocorrelation_x0.png", "autocorrelation_y0.png", "autocorrelation_z0.png"] {
+        let img = image::open(out_dir.join(name)).unwrap();
+        assert!(img.width() >= 100 && img.height() >= 100, "{name}");
+    }
+    // A constant volume fails with a clear message and a non-zero exit.
+    let flat = dir.path().join("flat.tif");
+    weavemap::volume::io::write_volume(
+        &flat,
+        &weavemap::volume::Volume::new(Array3::<u16>::from_elem((20, 20, 20), 9)),
+    )
+    .unwrap();
+    let out =
+        std::process::Command::new(env!("CARGO_BIN_EXE_weavemap")).args(["-q", "lattice"]).arg(&flat).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("flat.tif") && err.contains("constant"), "{err}");
+}

@@ -168,7 +168,29 @@ pub fn autocorrelation(f: ArrayView3<f32>, half: [usize; 3]) -> Result<Correlati
     check_half(n, half)?;
     let (mean, std) = check_input(&f, "the volume")?;
     let plan = correlation_plan(n, half)?;
-    let mut spec = plan.forward_minus(f, mean as f32)?;
+    let spec = plan.forward_minus(f, mean as f32)?;
+    autocorrelation_from_spectrum(&plan, spec, n, half, std)
+}
+
+/// [`autocorrelation`] of an owned volume, which is freed as soon as its spectrum is computed
+/// (the peak memory is then the larger of volume + spectrum and spectrum + lag window).
+pub fn autocorrelation_owned(f: Array3<f32>, half: [usize; 3]) -> Result<Correlation> {
+    let n = shape_xyz(&f.view());
+    check_half(n, half)?;
+    let (mean, std) = check_input(&f.view(), "the volume")?;
+    let plan = correlation_plan(n, half)?;
+    let spec = plan.forward_minus(f.view(), mean as f32)?;
+    drop(f);
+    autocorrelation_from_spectrum(&plan, spec, n, half, std)
+}
+
+fn autocorrelation_from_spectrum(
+    plan: &RealFft3,
+    mut spec: Array3<realfft::num_complex::Complex32>,
+    n: [usize; 3],
+    half: [usize; 3],
+    std: f64,
+) -> Result<Correlation> {
     spec.par_mapv_inplace(|c| realfft::num_complex::Complex32::new(c.norm_sqr(), 0.0));
     let raw = plan.inverse_centred(spec, half)?;
     Ok(normalise(raw, n, half, std * std))

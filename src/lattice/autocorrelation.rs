@@ -22,7 +22,8 @@ use serde::Serialize;
 
 use super::detrend::{detrend, high_pass, Detrend};
 use crate::error::{Error, Result};
-use crate::fft::correlation::{autocorrelation as fft_autocorrelation, correlation_plan, Correlation};
+use crate::fft::correlation::{autocorrelation_owned, correlation_plan, Correlation};
+use crate::volume::Voxel;
 
 /// How the region is prepared and how far lags reach.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -46,31 +47,34 @@ pub fn max_lags(shape: [usize; 3], fraction: f64) -> [usize; 3] {
     shape.map(|n| (((n as f64) * fraction.clamp(0.05, 0.5)).floor() as usize).min(n.saturating_sub(1)))
 }
 
-/// Bytes the autocorrelation of a region of `shape` (x, y, z) needs at its peak: the prepared
-/// `f32` region, the half spectrum, and the lag window.
+/// Bytes the autocorrelation of a region of `shape` (x, y, z) needs at its peak beyond the input:
+/// the prepared `f32` region and the half spectrum, then the spectrum and the lag window.
 pub fn memory_bytes(shape: [usize; 3], fraction: f64) -> usize {
     let half = max_lags(shape, fraction);
     let spectrum = correlation_plan(shape, half).map(|p| p.spectrum_bytes()).unwrap_or(0);
     let region = shape.iter().product::<usize>() * 4;
     let window = half.iter().map(|h| 2 * h + 1).product::<usize>() * 4;
-    region + spectrum + window
+    spectrum + region.max(window)
 }
 
 /// The normalised autocorrelation of the prepared region `f` (`[z][y][x]`).
-pub fn weave_autocorrelation(f: ArrayView3<f32>, opts: &AutocorrelationOptions) -> Result<Correlation> {
+pub fn weave_autocorrelation<T: Voxel>(f: ArrayView3<T>, opts: &AutocorrelationOptions) -> Result<Correlation> {
     let (nz, ny, nx) = f.dim();
-    let bad = f.iter().filter(|v| !v.is_finite()).count();
+    let bad = f.iter().filter(|v| !v.to_f32().is_finite()).count();
     if bad > 0 {
         return Err(Error::Data(format!(
             "the region has {bad} non-finite voxels (NaN or infinite) of {}; crop them away with --roi",
             f.len()
         )));
     }
+    let clock = std::time::Instant::now();
     let mut g = detrend(f, opts.detrend);
     if let Some(s) = opts.highpass_sigma {
         high_pass(&mut g, s)?;
     }
-    let (lo, hi) = f.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    log::debug!("detrend: {:.2} s", clock.elapsed().as_secs_f64());
+    let (lo, hi) =
+        f.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v.to_f32()), b.max(v.to_f32())));
     let range = g.iter().fold(0.0f32, |a, v| a.max(v.abs()));
     if hi <= lo || range <= 1e-6 * lo.abs().max(hi.abs()) {
         return Err(Error::Data(if hi <= lo {
@@ -79,7 +83,7 @@ pub fn weave_autocorrelation(f: ArrayView3<f32>, opts: &AutocorrelationOptions) 
             format!("the region is a smooth trend ({lo} to {hi}) with nothing left after detrending: no structure")
         }));
     }
-    fft_autocorrelation(g.view(), max_lags([nx, ny, nz], opts.max_lag_fraction))
+    autocorrelation_owned(g, max_lags([nx, ny, nz], opts.max_lag_fraction))
 }
 
 /// The significance level of autocorrelation maxima (see the module documentation).

@@ -19,6 +19,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::volume::Voxel;
 
 /// The polynomial trend removed before the autocorrelation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -66,7 +67,7 @@ fn axis_polys(n: usize) -> [Vec<f64>; 3] {
 }
 
 /// `f` minus its polynomial trend of the given kind, as `f32` (the result has zero mean).
-pub fn detrend(f: ArrayView3<f32>, kind: Detrend) -> Array3<f32> {
+pub fn detrend<T: Voxel>(f: ArrayView3<T>, kind: Detrend) -> Array3<f32> {
     let (nz, ny, nx) = f.dim();
     let (px, py, pz) = (axis_polys(nx), axis_polys(ny), axis_polys(nz));
     let deg = kind.degree();
@@ -86,7 +87,7 @@ pub fn detrend(f: ArrayView3<f32>, kind: Detrend) -> Array3<f32> {
                 let mut rs = [0.0f64; 3];
                 for (x, &v) in row.iter().enumerate() {
                     for (a, r) in rs.iter_mut().enumerate().take(deg + 1) {
-                        *r += v as f64 * px[a][x];
+                        *r += v.to_f32() as f64 * px[a][x];
                     }
                 }
                 for (t, [a, b, c]) in acc.iter_mut().zip(&terms) {
@@ -109,11 +110,22 @@ pub fn detrend(f: ArrayView3<f32>, kind: Detrend) -> Array3<f32> {
             }
         })
         .collect();
+    // Per (z, y) row the trend is r₀ + r₁ q₁(x) + r₂ q₂(x): fold the y and z factors first.
     let mut out = Array3::<f32>::zeros(f.raw_dim());
-    Zip::indexed(&mut out).and(&f).par_for_each(|(z, y, x), o, &v| {
-        let trend: f64 = terms.iter().zip(&coef).map(|([a, b, c], k)| k * px[*a][x] * py[*b][y] * pz[*c][z]).sum();
-        *o = (v as f64 - trend) as f32;
-    });
+    out.axis_iter_mut(Axis(0)).into_par_iter().zip(f.axis_iter(Axis(0))).enumerate().for_each(
+        |(z, (mut plane, src))| {
+            for (y, (mut row, src_row)) in plane.axis_iter_mut(Axis(0)).zip(src.axis_iter(Axis(0))).enumerate() {
+                let mut r = [0.0f64; 3];
+                for ([a, b, c], k) in terms.iter().zip(&coef) {
+                    r[*a] += k * py[*b][y] * pz[*c][z];
+                }
+                for (x, (o, &v)) in row.iter_mut().zip(src_row.iter()).enumerate() {
+                    let trend = r[0] + r[1] * px[1][x] + r[2] * px[2][x];
+                    *o = (v.to_f32() as f64 - trend) as f32;
+                }
+            }
+        },
+    );
     out
 }
 

@@ -5,10 +5,12 @@
 use ndarray::{Array3, ArrayView3, Axis};
 use rayon::prelude::*;
 
+use crate::volume::Voxel;
+
 /// The block means of `f` over `k³` blocks; `f` itself (copied) for `k ≤ 1`.
-pub fn block_mean(f: ArrayView3<f32>, k: usize) -> Array3<f32> {
+pub fn block_mean<T: Voxel>(f: ArrayView3<T>, k: usize) -> Array3<f32> {
     if k <= 1 {
-        return f.to_owned();
+        return f.mapv(Voxel::to_f32);
     }
     let (nz, ny, nx) = f.dim();
     let (mz, my, mx) = (nz / k, ny / k, nx / k);
@@ -25,7 +27,7 @@ pub fn block_mean(f: ArrayView3<f32>, k: usize) -> Array3<f32> {
                         let src = src.index_axis(Axis(0), y * k + dy);
                         for (x, a) in acc.iter_mut().enumerate() {
                             for dx in 0..k {
-                                *a += src[x * k + dx] as f64;
+                                *a += src[x * k + dx].to_f32() as f64;
                             }
                         }
                     }

@@ -169,16 +169,9 @@ pub struct LatticeResult {
     pub autocorrelation: Correlation,
 }
 
-/// Finds the lattice of `vol` (any voxel type); see [`find_lattice`].
+/// Finds the lattice of `vol`; see [`find_lattice`].
 pub fn find_lattice_in<T: Voxel>(vol: &Volume<T>, opts: &LatticeOptions) -> Result<LatticeResult> {
-    if T::DTYPE == crate::volume::DType::F32 {
-        let v: &Volume<f32> = (vol as &dyn std::any::Any)
-            .downcast_ref()
-            .ok_or_else(|| Error::Numerical("f32 volume downcast failed".into()))?;
-        find_lattice(v.data.view(), opts)
-    } else {
-        find_lattice(vol.to_f32().data.view(), opts)
-    }
+    find_lattice(vol.data.view(), opts)
 }
 
 fn v3(a: [f64; 3]) -> Vector3<f64> {
@@ -304,7 +297,7 @@ fn fmt_vec(v: &[f64; 3]) -> String {
 }
 
 /// Finds the weave's lattice in the region `f` (`[z][y][x]`); see the module documentation.
-pub fn find_lattice(f: ArrayView3<f32>, opts: &LatticeOptions) -> Result<LatticeResult> {
+pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result<LatticeResult> {
     let (nz, ny, nx) = f.dim();
     let k = opts.downsample.max(1);
     let region = [nx, ny, nz];
@@ -320,13 +313,16 @@ pub fn find_lattice(f: ArrayView3<f32>, opts: &LatticeOptions) -> Result<Lattice
             }
         )));
     }
+    let clock = std::time::Instant::now();
     let c = if k > 1 {
         weave_autocorrelation(block_mean(f, k).view(), &opts.autocorrelation)?
     } else {
         weave_autocorrelation(f, &opts.autocorrelation)?
     };
+    log::debug!("autocorrelation: {:.2} s", clock.elapsed().as_secs_f64());
     let sig = Significance::of(&c, opts.min_height, opts.noise_sigmas);
     let all = local_maxima(&c, (0.25 * opts.min_height) as f32);
+    log::debug!("{} maxima: {:.2} s", all.len(), clock.elapsed().as_secs_f64());
     let significant: Vec<Peak> = all.iter().copied().filter(|p| p.height >= sig.level(&c, p.lag)).collect();
     let scale = k as f64;
     let Some(strongest) = significant.first().copied() else {
@@ -381,6 +377,7 @@ pub fn find_lattice(f: ArrayView3<f32>, opts: &LatticeOptions) -> Result<Lattice
             }
         }
     }
+    log::debug!("{} candidate lattices: {:.2} s", cands.len(), clock.elapsed().as_secs_f64());
     let dims = {
         let mut span = Vec::<Vector3<f64>>::new();
         for p in &significant {
