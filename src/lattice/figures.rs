@@ -59,7 +59,7 @@ pub fn plane_pictures(c: &Correlation, fit: &LatticeFit) -> Vec<(&'static str, P
             // The 2D slice's axes are the remaining array axes in order (slower first): rows, columns.
             let img = slice.to_owned();
             let (h, w) = img.dim();
-            let up = (360 / h.max(w).max(1)).max(1);
+            let up = 400usize.div_ceil(h.max(w).max(1)).clamp(1, 8);
             let mut pic = Picture::from_gray(img.view(), Some((-0.5, 1.0))).upscaled(up);
             for (p, colour, r) in &marks {
                 if p[normal].abs() > 1.5 {

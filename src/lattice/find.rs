@@ -135,8 +135,10 @@ pub struct LatticeFit {
     pub strong_peaks_explained: usize,
     /// RMS distance (voxels) of the explained strong maxima from their lattice points.
     pub rms_residual: f64,
+    /// The strongest maximum (among lags whose overlap is at least a quarter of the region):
+    /// heights are relative to it.
     pub strongest_peak: PeakReport,
-    /// The significance level at the strongest maximum, and how it was set.
+    /// The significance level there, and how it was set.
     pub level_at_strongest: f64,
     pub significance: Significance,
     pub significant_peaks: usize,
@@ -344,7 +346,11 @@ pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result
             c.half.map(|h| h * k)
         )));
     };
-    let h_max = strongest.height;
+    // The reference height: the strongest maximum whose overlap is at least a quarter of the
+    // region (long lags average few voxels and can overshoot).
+    let full = c.overlap([0.0; 3]);
+    let reference = significant.iter().find(|p| c.overlap(p.lag) >= 0.25 * full).copied().unwrap_or(strongest);
+    let h_max = reference.height;
 
     // Candidate generators: the strongest and the shortest significant maxima.
     let mut gens: Vec<Vector3<f64>> = significant.iter().take(16).map(|p| v3(p.lag)).collect();
@@ -403,7 +409,7 @@ pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result
              periods along the missing direction (lags up to ±{:?} voxels were searched), or not periodic along it",
             opts.strong_fraction,
             h_max,
-            fmt_vec(&strongest.lag.map(|v| v * scale)),
+            fmt_vec(&reference.lag.map(|v| v * scale)),
             if cands.is_empty() { dims.len() } else { dims.len().min(2) },
             found.join(", "),
             c.half.map(|h| h * k)
@@ -506,8 +512,8 @@ pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result
         strong_peaks: strong.len(),
         strong_peaks_explained: explained.len(),
         rms_residual: rms * scale,
-        strongest_peak: report(&strongest),
-        level_at_strongest: sig.level(&c, strongest.lag),
+        strongest_peak: report(&reference),
+        level_at_strongest: sig.level(&c, reference.lag),
         significance: sig,
         significant_peaks: significant.len(),
         near_symmetries: near,

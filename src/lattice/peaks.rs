@@ -27,7 +27,8 @@ pub fn in_half_space(d: [i64; 3]) -> bool {
     d[2] > 0 || (d[2] == 0 && (d[1] > 0 || (d[1] == 0 && d[0] > 0)))
 }
 
-/// All maxima of `c` in the half space with a voxel value of at least `floor`, strongest first.
+/// All maxima of `c` in the half space with a voxel value of at least `floor`, strongest first,
+/// without maxima within 2 voxels of a stronger one.
 pub fn local_maxima(c: &Correlation, floor: f32) -> Vec<Peak> {
     let data = &c.data;
     let (nz, ny, nx) = data.dim();
@@ -78,5 +79,23 @@ pub fn local_maxima(c: &Correlation, floor: f32) -> Vec<Peak> {
         })
         .collect();
     peaks.sort_by(|a, b| b.height.total_cmp(&a.height));
-    peaks
+    suppress_close(peaks, 2.0)
+}
+
+/// Keeps, strongest first, only the maxima farther than `radius` voxels from every stronger kept
+/// one (noise splits a flat-topped peak into neighbouring maxima). `peaks` must be sorted by
+/// decreasing height; at most the 20 000 strongest are examined.
+fn suppress_close(peaks: Vec<Peak>, radius: f64) -> Vec<Peak> {
+    let mut kept: Vec<Peak> = Vec::with_capacity(peaks.len().min(20_000));
+    for p in peaks.into_iter().take(20_000) {
+        let close = kept.iter().any(|q| {
+            let d2: f64 = (0..3).map(|a| (p.lag[a] - q.lag[a]).powi(2)).sum();
+            let m2: f64 = (0..3).map(|a| (p.lag[a] + q.lag[a]).powi(2)).sum();
+            d2.min(m2) <= radius * radius
+        });
+        if !close {
+            kept.push(p);
+        }
+    }
+    kept
 }
