@@ -9,7 +9,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use ndarray::{Array3, Zip};
-use weavemap::dvc::assemble::{assemble_rhs, RhsWorkspace};
+use weavemap::dvc::assemble::{assemble_rhs, assemble_rhs_with, cell_rhs_reference, RhsWorkspace};
 use weavemap::dvc::cubic_sampler::CubicCoefficients;
 use weavemap::dvc::gauss_newton::System;
 use weavemap::dvc::{DvcImages, NodalFields};
@@ -114,6 +114,12 @@ fn bench(shape: [usize; 3], h: f64) {
         black_box(assemble_rhs(&images, &mesh, &sys.cells, &p, &mut ws));
     }
     let t_rhs = t.elapsed().as_secs_f64() / reps as f64;
+    // The plain voxel-by-voxel kernel, for comparison.
+    let t = Instant::now();
+    for _ in 0..2 {
+        black_box(assemble_rhs_with(&images, &mesh, &sys.cells, &p, &mut ws, cell_rhs_reference));
+    }
+    let t_plain = t.elapsed().as_secs_f64() / 2.0;
     let t = Instant::now();
     let mut rhs = vec![0.0; p.len()];
     for _ in 0..reps {
@@ -125,7 +131,7 @@ fn bench(shape: [usize; 3], h: f64) {
     let rss = peak_rss_mib();
     println!(
         "{}x{}x{} ({:.2} Mvox), h = {h}: {} nodes, {} unknowns, {} entries | streaming pass {:.4} s ({:.5} s/Mvox) | \
-         GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox | set-up: images {:.2} s, system {:.2} s, \
+         GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox (plain scalar rhs {:.4} s/Mvox) | set-up: images {:.2} s, system {:.2} s, \
          factorisation {:.2} s | images {:.1} B/voxel, peak RSS {:.0} MiB ({:.1} B/voxel; {:.0} MiB before set-up)",
         shape[0],
         shape[1],
@@ -139,6 +145,7 @@ fn bench(shape: [usize; 3], h: f64) {
         t_rhs,
         t_solve,
         (t_rhs + t_solve) / mvox,
+        t_plain / mvox,
         t_images,
         t_system,
         t_factor,

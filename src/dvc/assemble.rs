@@ -16,7 +16,7 @@ use crate::mesh::locate::tet_in_cell;
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 
 /// Element unknowns: four nodes × five fields.
-const ED: usize = 4 * DOFS_PER_NODE;
+pub(crate) const ED: usize = 4 * DOFS_PER_NODE;
 /// Packed upper triangle of a 20 × 20 element matrix.
 const EPACK: usize = ED * (ED + 1) / 2;
 
@@ -169,12 +169,12 @@ pub fn assemble_matrix(
 #[derive(Debug, Clone, Copy)]
 pub struct CellSums {
     /// `Σ φ r` per tetrahedron and element unknown.
-    rhs: [[f64; ED]; 6],
+    pub(crate) rhs: [[f64; ED]; 6],
     /// `Σ r²` and voxel count per tetrahedron.
-    r2: [f64; 6],
-    count: [u32; 6],
+    pub(crate) r2: [f64; 6],
+    pub(crate) count: [u32; 6],
     /// Largest sampling-point excursion outside the real volume (voxels), for divergence checks.
-    outside: f32,
+    pub(crate) outside: f32,
 }
 
 impl Default for CellSums {
@@ -214,7 +214,7 @@ impl RhsPass {
 
 /// Gathers the nodal unknowns of hexahedron `h` as f32, corner-major.
 #[inline]
-fn gather(mesh: &StructuredTetMesh, h: usize, p: &[f64]) -> [[f32; DOFS_PER_NODE]; 8] {
+pub(crate) fn gather(mesh: &StructuredTetMesh, h: usize, p: &[f64]) -> [[f32; DOFS_PER_NODE]; 8] {
     let hex = mesh.cell_nodes(h);
     hex.map(|n| std::array::from_fn(|k| p[DOFS_PER_NODE * n + k] as f32))
 }
@@ -228,53 +228,24 @@ pub fn assemble_rhs(
     p: &[f64],
     ws: &mut RhsWorkspace,
 ) -> RhsPass {
-    let shape = images.shape();
-    let reference = images.reference.as_slice().expect("reference volume is contiguous");
-    let mask = images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"));
-    let gmax = images.g.shape().map(|n| (n - 1) as f32);
+    assemble_rhs_with(images, mesh, cells, p, ws, super::rhs_kernel::select())
+}
+
+/// [`assemble_rhs`] with a given per-hexahedron kernel (the fast one, or
+/// [`cell_rhs_reference`]).
+pub fn assemble_rhs_with(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    p: &[f64],
+    ws: &mut RhsWorkspace,
+    kernel: super::rhs_kernel::CellKernel,
+) -> RhsPass {
     let n_cells = mesh.n_cells();
     ws.cells.resize(n_cells, CellSums::default());
-    ws.cells.par_iter_mut().enumerate().for_each(|(h, s)| {
-        *s = CellSums::default();
+    ws.cells.par_iter_mut().enumerate().for_each_init(super::rhs_kernel::RowScratch::default, |scratch, (h, s)| {
         let loc = gather(mesh, h, p);
-        let mut outside = 0.0f32;
-        for_each_voxel(mesh, cells, shape, h, |v, ijk, t, l| {
-            if mask.is_some_and(|m| m[v] == 0) {
-                return;
-            }
-            let cs = &KUHN_TETS[t];
-            let mut fld = [0.0f32; DOFS_PER_NODE];
-            for a in 0..4 {
-                let n = &loc[cs[a]];
-                for k in 0..DOFS_PER_NODE {
-                    fld[k] += l[a] * n[k];
-                }
-            }
-            let x = [ijk[0] as f32 + fld[0], ijk[1] as f32 + fld[1], ijk[2] as f32 + fld[2]];
-            let mut out = 0.0f32;
-            for a in 0..3 {
-                out = out.max(-x[a]).max(x[a] - gmax[a]);
-            }
-            // A voxel whose sampling point left the real volume has no data to compare: it is
-            // left out of the sums (and counted in the divergence indicator).
-            if out > 0.0 {
-                outside = outside.max(out);
-                return;
-            }
-            let gv = images.g.value(x);
-            let rf = reference[v];
-            let r = rf[0] * (1.0 + fld[4]) + fld[3] - gv;
-            let q = [-rf[1] * r, -rf[2] * r, -rf[3] * r, r, rf[0] * r];
-            let e = &mut s.rhs[t];
-            for a in 0..4 {
-                for k in 0..DOFS_PER_NODE {
-                    e[DOFS_PER_NODE * a + k] += (l[a] * q[k]) as f64;
-                }
-            }
-            s.r2[t] += (r * r) as f64;
-            s.count[t] += 1;
-        });
-        s.outside = outside;
+        kernel(images, mesh, cells, h, &loc, scratch, s);
     });
     let mut out = RhsPass {
         rhs: vec![0.0; p.len()],
@@ -301,4 +272,60 @@ pub fn assemble_rhs(
         out.outside = out.outside.max(s.outside as f64);
     }
     out
+}
+
+/// The right-hand side sums of hexahedron `h`, voxel by voxel: the plain formulation that the
+/// fast kernel of [`super::rhs_kernel`] is checked against.
+pub fn cell_rhs_reference(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    h: usize,
+    loc: &[[f32; DOFS_PER_NODE]; 8],
+    _scratch: &mut super::rhs_kernel::RowScratch,
+    s: &mut CellSums,
+) {
+    let shape = images.shape();
+    let reference = images.reference.as_slice().expect("reference volume is contiguous");
+    let mask = images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"));
+    let gmax = images.g.shape().map(|n| (n - 1) as f32);
+    *s = CellSums::default();
+    let mut outside = 0.0f32;
+    for_each_voxel(mesh, cells, shape, h, |v, ijk, t, l| {
+        if mask.is_some_and(|m| m[v] == 0) {
+            return;
+        }
+        let cs = &KUHN_TETS[t];
+        let mut fld = [0.0f32; DOFS_PER_NODE];
+        for a in 0..4 {
+            let n = &loc[cs[a]];
+            for k in 0..DOFS_PER_NODE {
+                fld[k] += l[a] * n[k];
+            }
+        }
+        let x = [ijk[0] as f32 + fld[0], ijk[1] as f32 + fld[1], ijk[2] as f32 + fld[2]];
+        let mut out = 0.0f32;
+        for a in 0..3 {
+            out = out.max(-x[a]).max(x[a] - gmax[a]);
+        }
+        // A voxel whose sampling point left the real volume has no data to compare: it is
+        // left out of the sums (and counted in the divergence indicator).
+        if out > 0.0 {
+            outside = outside.max(out);
+            return;
+        }
+        let gv = images.g.value(x);
+        let rf = reference[v];
+        let r = rf[0] * (1.0 + fld[4]) + fld[3] - gv;
+        let q = [-rf[1] * r, -rf[2] * r, -rf[3] * r, r, rf[0] * r];
+        let e = &mut s.rhs[t];
+        for a in 0..4 {
+            for k in 0..DOFS_PER_NODE {
+                e[DOFS_PER_NODE * a + k] += (l[a] * q[k]) as f64;
+            }
+        }
+        s.r2[t] += (r * r) as f64;
+        s.count[t] += 1;
+    });
+    s.outside = outside;
 }

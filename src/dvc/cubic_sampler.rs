@@ -17,7 +17,7 @@ use crate::interp::bspline::BSpline3;
 use rayon::prelude::*;
 
 /// Margin of mirrored coefficients on every side.
-const PAD: usize = 2;
+pub(crate) const PAD: usize = 2;
 
 /// Cubic B-spline coefficients of a volume, padded for check-free evaluation.
 #[derive(Debug, Clone)]
@@ -89,6 +89,13 @@ impl CubicCoefficients {
             sz: px * py,
             max: [(nx - 1) as f32, (ny - 1) as f32, (nz - 1) as f32],
         }
+    }
+
+    /// The padded coefficients (x fastest) and their y and z strides; the coefficient of voxel
+    /// `(i, j, k)` is at `(i + PAD) + sy (j + PAD) + sz (k + PAD)`.
+    #[inline(always)]
+    pub(crate) fn padded(&self) -> (&[f32], usize, usize) {
+        (&self.data, self.sy, self.sz)
     }
 
     /// Size of the interpolated volume along (x, y, z).

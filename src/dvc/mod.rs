@@ -11,6 +11,7 @@ pub mod functional;
 pub mod gauss_newton;
 pub mod laplacian;
 pub mod outputs;
+pub mod rhs_kernel;
 pub mod schedule;
 pub mod sparse_pattern;
 

@@ -1,0 +1,394 @@
+//! The fast right-hand-side kernel: one hexahedron's `Σ φ r`, eight voxels at a time.
+//!
+//! Along a row of voxels (x fastest) inside a hexahedron, the tetrahedron changes at most twice,
+//! so the row splits into runs of one tetrahedron, on which the shape functions are affine in the
+//! voxel offset `n`: `λₐ(n) = λₐ⁰ + n Δλₐ`, and so are the fields `u, b, c`. The kernel therefore
+//! accumulates per run only `S_k = Σ q_k r` and `T_k = Σ n q_k r` (with `q = (−∇f, 1, f)`) and
+//! folds them into the nodes at the end of the run: `Σ λₐ q_k r = λₐ⁰ S_k + Δλₐ T_k`.
+//!
+//! The cubic B-spline of `g` is evaluated for eight consecutive voxels together: when their
+//! sampling points `x + u(x)` share the integer offset `⌊x + u⌋ − x` along each axis (the rule
+//! for a displacement that is smooth at the voxel scale), the four x-taps of the eight points
+//! form one contiguous run of eleven coefficients in each of the sixteen (y, z) rows, so each
+//! row costs four eight-wide multiply-adds. Blocks that do not qualify (offset changes, points
+//! outside `g`, run tails) are evaluated point by point. On x86-64 the kernel is compiled a
+//! second time for AVX2 + FMA and chosen at run time.
+
+use super::assemble::{CellSums, VoxelCells, ED};
+use super::cubic_sampler::{weights, PAD};
+use super::functional::DvcImages;
+use super::sparse_pattern::DOFS_PER_NODE;
+use crate::mesh::structured_tet_mesh::{KUHN_AXES, KUHN_SWAPPED, TET_FROM_ORDER};
+use crate::mesh::{StructuredTetMesh, KUHN_TETS};
+
+/// Voxels evaluated together.
+const W: usize = 8;
+
+/// The per-hexahedron kernel signature.
+pub type CellKernel =
+    fn(&DvcImages, &StructuredTetMesh, &VoxelCells, usize, &[[f32; DOFS_PER_NODE]; 8], &mut RowScratch, &mut CellSums);
+
+/// The fastest kernel this processor runs.
+pub fn select() -> CellKernel {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return cell_rhs_avx2;
+        }
+    }
+    cell_rhs_portable
+}
+
+/// The kernel compiled for the baseline instruction set.
+pub fn cell_rhs_portable(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    h: usize,
+    loc: &[[f32; DOFS_PER_NODE]; 8],
+    scratch: &mut RowScratch,
+    s: &mut CellSums,
+) {
+    cell_rhs_impl(images, mesh, cells, h, loc, scratch, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+fn cell_rhs_avx2(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    h: usize,
+    loc: &[[f32; DOFS_PER_NODE]; 8],
+    scratch: &mut RowScratch,
+    s: &mut CellSums,
+) {
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn inner(
+        images: &DvcImages,
+        mesh: &StructuredTetMesh,
+        cells: &VoxelCells,
+        h: usize,
+        loc: &[[f32; DOFS_PER_NODE]; 8],
+        scratch: &mut RowScratch,
+        s: &mut CellSums,
+    ) {
+        cell_rhs_impl(images, mesh, cells, h, loc, scratch, s)
+    }
+    // SAFETY: `select` returns this kernel only when the processor has AVX2 and FMA.
+    unsafe { inner(images, mesh, cells, h, loc, scratch, s) }
+}
+
+/// The tetrahedron (0..6) of local coordinates `xi` (clamped onto the cell).
+#[inline(always)]
+fn tet_of(xi: [f32; 3]) -> usize {
+    let code = (xi[0] >= xi[1]) as usize | ((xi[1] >= xi[2]) as usize) << 1 | ((xi[0] >= xi[2]) as usize) << 2;
+    TET_FROM_ORDER[code]
+}
+
+/// Barycentric coordinates in tetrahedron `t` (the affine formula, valid beyond it too).
+#[inline(always)]
+fn lambda_in(t: usize, xi: [f32; 3]) -> [f32; 4] {
+    let s = KUHN_AXES[t];
+    let (a, b, c) = (xi[s[0]], xi[s[1]], xi[s[2]]);
+    if KUHN_SWAPPED[t] {
+        [1.0 - a, b - c, a - b, c]
+    } else {
+        [1.0 - a, a - b, b - c, c]
+    }
+}
+
+/// Per-thread row buffers of the kernel, structure of arrays.
+#[derive(Debug, Clone, Default)]
+pub struct RowScratch {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    b: Vec<f32>,
+    c: Vec<f32>,
+    w: Vec<f32>,
+    g: Vec<f32>,
+}
+
+impl RowScratch {
+    fn resize(&mut self, n: usize) {
+        for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.b, &mut self.c, &mut self.w, &mut self.g] {
+            v.resize(n, 0.0);
+        }
+    }
+}
+
+/// One run of a row: voxels `start..end` (row offsets) in tetrahedron `t`, with
+/// `λ(n) = l0 + n dl` at run offset `n`.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    start: usize,
+    end: usize,
+    t: usize,
+    l0: [f32; 4],
+    dl: [f32; 4],
+}
+
+#[inline(always)]
+fn cell_rhs_impl(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    h: usize,
+    loc: &[[f32; DOFS_PER_NODE]; 8],
+    scratch: &mut RowScratch,
+    out: &mut CellSums,
+) {
+    *out = CellSums::default();
+    let shape = images.shape();
+    let reference = images.reference.as_slice().expect("reference volume is contiguous");
+    let mask = images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"));
+    let (coef, sy, sz) = images.g.padded();
+    let gmax = images.g.shape().map(|n| (n - 1) as f32);
+    let c = mesh.cell_ijk(h);
+    let [rx, ry, rz] = cells.of(c);
+    let len = rx.1 - rx.0;
+    if len == 0 {
+        return;
+    }
+    scratch.resize(len.div_ceil(W) * W);
+    let inv = mesh.spacing.map(|s| 1.0 / s);
+    let xi_of = |a: usize, i: usize| ((i as f64 - mesh.origin[a]) * inv[a] - c[a] as f64) as f32;
+    let dxi = inv[0] as f32;
+    let clamp = |v: f32| v.clamp(0.0, 1.0);
+    let mut outside = 0.0f32;
+    let mut runs = [Run { start: 0, end: 0, t: 0, l0: [0.0; 4], dl: [0.0; 4] }; 3];
+    for k in rz.0..rz.1 {
+        let xz = xi_of(2, k);
+        for j in ry.0..ry.1 {
+            let xy = xi_of(1, j);
+            let row = shape[0] * (j + shape[1] * k) + rx.0;
+            // (a) Runs of one tetrahedron, and the sampling points and grey-level fields.
+            let mut n_runs = 0;
+            let mut i = 0;
+            while i < len {
+                let xi0 = xi_of(0, rx.0 + i);
+                let t = tet_of([clamp(xi0), clamp(xy), clamp(xz)]);
+                let mut e = i + 1;
+                while e < len && tet_of([clamp(xi_of(0, rx.0 + e)), clamp(xy), clamp(xz)]) == t {
+                    e += 1;
+                }
+                let l0 = lambda_in(t, [xi0, xy, xz]);
+                let l1 = lambda_in(t, [xi0 + dxi, xy, xz]);
+                let dl: [f32; 4] = std::array::from_fn(|a| l1[a] - l0[a]);
+                let cs = &KUHN_TETS[t];
+                let mut f0 = [0.0f32; DOFS_PER_NODE];
+                let mut df = [0.0f32; DOFS_PER_NODE];
+                for a in 0..4 {
+                    let nv = &loc[cs[a]];
+                    for q in 0..DOFS_PER_NODE {
+                        f0[q] += l0[a] * nv[q];
+                        df[q] += dl[a] * nv[q];
+                    }
+                }
+                for v in i..e {
+                    let n = (v - i) as f32;
+                    scratch.x[v] = (rx.0 + v) as f32 + f0[0] + n * df[0];
+                    scratch.y[v] = j as f32 + f0[1] + n * df[1];
+                    scratch.z[v] = k as f32 + f0[2] + n * df[2];
+                    scratch.b[v] = f0[3] + n * df[3];
+                    scratch.c[v] = f0[4] + n * df[4];
+                }
+                // A row crosses at most three tetrahedra of its hexahedron; a fourth run can
+                // only come from rounding at a tie, and joins the previous one.
+                if n_runs < 3 {
+                    runs[n_runs] = Run { start: i, end: e, t, l0, dl };
+                    n_runs += 1;
+                } else {
+                    runs[2].end = e;
+                }
+                i = e;
+            }
+            // Voxels that count: in the row, in the mask, sampling point inside g.
+            for v in 0..len.div_ceil(W) * W {
+                if v >= len {
+                    // Padding lanes repeat the last voxel, with zero weight.
+                    scratch.x[v] = scratch.x[len - 1] + (v - len + 1) as f32;
+                    scratch.y[v] = scratch.y[len - 1];
+                    scratch.z[v] = scratch.z[len - 1];
+                    scratch.w[v] = 0.0;
+                    continue;
+                }
+                let o = (-scratch.x[v])
+                    .max(scratch.x[v] - gmax[0])
+                    .max(-scratch.y[v])
+                    .max(scratch.y[v] - gmax[1])
+                    .max(-scratch.z[v])
+                    .max(scratch.z[v] - gmax[2]);
+                let real = mask.is_none_or(|m| m[row + v] != 0);
+                scratch.w[v] = if o > 0.0 {
+                    if real {
+                        outside = outside.max(o);
+                    }
+                    0.0
+                } else if real {
+                    1.0
+                } else {
+                    0.0
+                };
+            }
+            // (b) g at the sampling points, eight at a time.
+            for b0 in (0..len).step_by(W) {
+                let bx: &[f32; W] = scratch.x[b0..b0 + W].try_into().expect("block");
+                let by: &[f32; W] = scratch.y[b0..b0 + W].try_into().expect("block");
+                let bz: &[f32; W] = scratch.z[b0..b0 + W].try_into().expect("block");
+                let mut fl = [[0.0f32; W]; 3];
+                let mut inside = true;
+                for l in 0..W {
+                    fl[0][l] = bx[l].floor();
+                    fl[1][l] = by[l].floor();
+                    fl[2][l] = bz[l].floor();
+                    inside &= bx[l] >= 0.0
+                        && bx[l] <= gmax[0]
+                        && by[l] >= 0.0
+                        && by[l] <= gmax[1]
+                        && bz[l] >= 0.0
+                        && bz[l] <= gmax[2];
+                }
+                let same = inside
+                    && (1..W).all(|l| fl[0][l] - l as f32 == fl[0][0] && fl[1][l] == fl[1][0] && fl[2][l] == fl[2][0]);
+                let gv: &mut [f32; W] = (&mut scratch.g[b0..b0 + W]).try_into().expect("block");
+                if same {
+                    let mut wx = [[0.0f32; W]; 4];
+                    let mut wy = [[0.0f32; W]; 4];
+                    let mut wz = [[0.0f32; W]; 4];
+                    for l in 0..W {
+                        let ax = weights(bx[l] - fl[0][l]);
+                        let ay = weights(by[l] - fl[1][l]);
+                        let az = weights(bz[l] - fl[2][l]);
+                        for m in 0..4 {
+                            wx[m][l] = ax[m];
+                            wy[m][l] = ay[m];
+                            wz[m][l] = az[m];
+                        }
+                    }
+                    // Padded index of tap 0 of lane 0.
+                    let base = (fl[0][0] as usize + PAD - 1)
+                        + sy * (fl[1][0] as usize + PAD - 1)
+                        + sz * (fl[2][0] as usize + PAD - 1);
+                    let mut acc = [0.0f32; W];
+                    for kz in 0..4 {
+                        let mut az = [0.0f32; W];
+                        for ky in 0..4 {
+                            let o = base + kz * sz + ky * sy;
+                            let r: &[f32; W + 3] = coef[o..o + W + 3].try_into().expect("row inside the padding");
+                            for l in 0..W {
+                                let sx =
+                                    wx[0][l] * r[l] + wx[1][l] * r[l + 1] + wx[2][l] * r[l + 2] + wx[3][l] * r[l + 3];
+                                az[l] += wy[ky][l] * sx;
+                            }
+                        }
+                        for l in 0..W {
+                            acc[l] += wz[kz][l] * az[l];
+                        }
+                    }
+                    *gv = acc;
+                } else {
+                    for l in 0..W {
+                        gv[l] = if scratch.w[b0 + l] != 0.0 { images.g.value([bx[l], by[l], bz[l]]) } else { 0.0 };
+                    }
+                }
+            }
+            // (c) Residuals, summed per run as S_k = Σ q_k r and T_k = Σ n q_k r, then (d)
+            // folded into the run's tetrahedron.
+            for run in &runs[..n_runs] {
+                let mut sums = [0.0f32; DOFS_PER_NODE];
+                let mut tsum = [0.0f32; DOFS_PER_NODE];
+                let mut r2 = 0.0f32;
+                let mut count = 0.0f32;
+                for v in run.start..run.end {
+                    let rf = reference[row + v];
+                    let w = scratch.w[v];
+                    let r = w * (rf[0] * (1.0 + scratch.c[v]) + scratch.b[v] - scratch.g[v]);
+                    let n = (v - run.start) as f32;
+                    let q = [-rf[1] * r, -rf[2] * r, -rf[3] * r, r, rf[0] * r];
+                    for d in 0..DOFS_PER_NODE {
+                        sums[d] += q[d];
+                        tsum[d] += n * q[d];
+                    }
+                    r2 += r * r;
+                    count += w;
+                }
+                let e = &mut out.rhs[run.t];
+                for d in 0..DOFS_PER_NODE {
+                    for a in 0..4 {
+                        e[DOFS_PER_NODE * a + d] += (run.l0[a] * sums[d] + run.dl[a] * tsum[d]) as f64;
+                    }
+                }
+                out.r2[run.t] += r2 as f64;
+                out.count[run.t] += count as u32;
+            }
+        }
+    }
+    out.outside = outside;
+    debug_assert_eq!(ED, 4 * DOFS_PER_NODE);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dvc::assemble::{cell_rhs_reference, gather};
+    use ndarray::Array3;
+
+    #[test]
+    fn fast_kernel_matches_the_voxel_by_voxel_sums() {
+        let (nx, ny, nz) = (37, 29, 23);
+        let tex = |x: f64, y: f64, z: f64| {
+            100.0 + 20.0 * ((0.7 * x + 0.3 * y).sin() + (0.5 * y - 0.4 * z).cos() + (0.35 * z + 0.6 * x).sin())
+        };
+        let f = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| tex(i as f64, j as f64, k as f64) as f32);
+        let g =
+            Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| tex(i as f64 - 0.7, j as f64 + 0.4, k as f64 - 0.2) as f32);
+        let mask = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| ((i * 7 + j * 3 + k) % 11 != 0) as u8);
+        for with_mask in [false, true] {
+            let images = DvcImages::new(f.view(), g.view(), with_mask.then(|| mask.clone())).unwrap();
+            let mesh = StructuredTetMesh::over_box([0.0; 3], [36.0, 28.0, 22.0], [18.0, 9.0, 7.0]).unwrap();
+            let cells = VoxelCells::new(&mesh, images.shape());
+            // A smooth field that pushes some sampling points out of g at the borders.
+            let p: Vec<f64> = (0..mesh.n_nodes())
+                .flat_map(|n| {
+                    let x = mesh.node_position(n);
+                    [0.7 + 0.0213 * x[1], -0.4 + 0.0307 * x[2], 0.2 - 0.0113 * x[0], 1.0 + 0.1 * x[0], 0.01 * x[1]]
+                })
+                .collect();
+            let mut scratch = RowScratch::default();
+            for kernel in [cell_rhs_portable as CellKernel, select()] {
+                for h in 0..mesh.n_cells() {
+                    let loc = gather(&mesh, h, &p);
+                    let (mut a, mut b) = (CellSums::default(), CellSums::default());
+                    cell_rhs_reference(&images, &mesh, &cells, h, &loc, &mut scratch, &mut a);
+                    kernel(&images, &mesh, &cells, h, &loc, &mut scratch, &mut b);
+                    // Voxels on a face between two tetrahedra may go to either (same fields there):
+                    // compare per hexahedron and per hexahedron corner.
+                    let count = |s: &CellSums| s.count.iter().sum::<u32>();
+                    assert_eq!(count(&a), count(&b), "cell {h}");
+                    assert!((a.outside - b.outside).abs() < 1e-4);
+                    let (ra, rb) = (a.r2.iter().sum::<f64>(), b.r2.iter().sum::<f64>());
+                    assert!((ra - rb).abs() <= 1e-4 * (1.0 + ra), "r2 {ra} vs {rb}");
+                    let corners = |s: &CellSums| {
+                        let mut c = [[0.0f64; DOFS_PER_NODE]; 8];
+                        for t in 0..6 {
+                            for n in 0..4 {
+                                for d in 0..DOFS_PER_NODE {
+                                    c[KUHN_TETS[t][n]][d] += s.rhs[t][DOFS_PER_NODE * n + d];
+                                }
+                            }
+                        }
+                        c
+                    };
+                    let (ca, cb) = (corners(&a), corners(&b));
+                    let scale = 1.0 + ca.iter().flatten().map(|v| v.abs()).fold(0.0, f64::max);
+                    for n in 0..8 {
+                        for d in 0..DOFS_PER_NODE {
+                            assert!((ca[n][d] - cb[n][d]).abs() <= 1e-4 * scale, "cell {h} corner {n} dof {d}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
