@@ -63,6 +63,19 @@ fn warp(f: &Array3<f32>, amp: f64) -> Array3<f32> {
     g
 }
 
+/// CPU seconds (user + system) this process has used, from /proc/self/stat: on a shared machine
+/// the wall time of a parallel section depends on the other load, its CPU time much less.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit(')').next().unwrap_or("");
+    // Fields 14 and 15 (utime, stime, in 1/100 s) are the 12th and 13th after the command name.
+    let f: Vec<&str> = after.split_whitespace().collect();
+    match (f.get(11).and_then(|v| v.parse::<f64>().ok()), f.get(12).and_then(|v| v.parse::<f64>().ok())) {
+        (Some(u), Some(s)) => (u + s) / 100.0,
+        _ => f64::NAN,
+    }
+}
+
 fn peak_rss_mib() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
@@ -92,9 +105,8 @@ fn bench(shape: [usize; 3], h: f64) {
     let stream = t.elapsed().as_secs_f64() / reps as f64;
     let rss0 = peak_rss_mib();
     let t = Instant::now();
-    let images = DvcImages::new(f.view(), g.view(), None).unwrap();
+    let images = DvcImages::from_volumes(f, g, None).unwrap();
     let t_images = t.elapsed().as_secs_f64();
-    drop((f, g));
     let mesh = StructuredTetMesh::over_volume(shape, [h; 3]).unwrap();
     let t = Instant::now();
     let sys = System::new(&images, &mesh).unwrap();
@@ -109,17 +121,21 @@ fn bench(shape: [usize; 3], h: f64) {
     let mut ws = RhsWorkspace::default();
     let _ = assemble_rhs(&images, &mesh, &sys.cells, &p, &mut ws);
     let t = Instant::now();
-    let reps = 5;
+    let c0 = cpu_seconds();
+    let reps = 10;
     for _ in 0..reps {
         black_box(assemble_rhs(&images, &mesh, &sys.cells, &p, &mut ws));
     }
     let t_rhs = t.elapsed().as_secs_f64() / reps as f64;
+    let cpu_rhs = (cpu_seconds() - c0) / reps as f64;
     // The plain voxel-by-voxel kernel, for comparison.
     let t = Instant::now();
-    for _ in 0..2 {
+    let c0 = cpu_seconds();
+    for _ in 0..3 {
         black_box(assemble_rhs_with(&images, &mesh, &sys.cells, &p, &mut ws, cell_rhs_reference));
     }
-    let t_plain = t.elapsed().as_secs_f64() / 2.0;
+    let t_plain = t.elapsed().as_secs_f64() / 3.0;
+    let cpu_plain = (cpu_seconds() - c0) / 3.0;
     let t = Instant::now();
     let mut rhs = vec![0.0; p.len()];
     for _ in 0..reps {
@@ -131,7 +147,7 @@ fn bench(shape: [usize; 3], h: f64) {
     let rss = peak_rss_mib();
     println!(
         "{}x{}x{} ({:.2} Mvox), h = {h}: {} nodes, {} unknowns, {} entries | streaming pass {:.4} s ({:.5} s/Mvox) | \
-         GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox (plain scalar rhs {:.4} s/Mvox) | set-up: images {:.2} s, system {:.2} s, \
+         GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox (rhs CPU {:.4} s/Mvox; plain scalar rhs {:.4} s/Mvox, CPU {:.4}) | set-up: images {:.2} s, system {:.2} s, \
          factorisation {:.2} s | images {:.1} B/voxel, peak RSS {:.0} MiB ({:.1} B/voxel; {:.0} MiB before set-up)",
         shape[0],
         shape[1],
@@ -145,7 +161,9 @@ fn bench(shape: [usize; 3], h: f64) {
         t_rhs,
         t_solve,
         (t_rhs + t_solve) / mvox,
+        cpu_rhs / mvox,
         t_plain / mvox,
+        cpu_plain / mvox,
         t_images,
         t_system,
         t_factor,

@@ -39,6 +39,14 @@ impl DvcImages {
     /// Prepares `f` (the reference) and `g` (the real volume), both `[z][y][x]`; `mask` (same
     /// shape as `f`) restricts the sums to its non-zero voxels.
     pub fn new(f: ArrayView3<f32>, g: ArrayView3<f32>, mask: Option<Array3<u8>>) -> Result<Self> {
+        Self::check(f, g, mask.as_ref())?;
+        let reference = CubicCoefficients::from_volume(f).grid_gradient(f);
+        let g = CubicCoefficients::from_volume(g);
+        Ok(DvcImages { reference, g, mask })
+    }
+
+    /// Checks sizes, finiteness and the mask's shape.
+    fn check(f: ArrayView3<f32>, g: ArrayView3<f32>, mask: Option<&Array3<u8>>) -> Result<()> {
         let (fz, fy, fx) = f.dim();
         let (gz, gy, gx) = g.dim();
         if [fx, fy, fz, gx, gy, gz].iter().any(|&n| n < 2) {
@@ -50,7 +58,7 @@ impl DvcImages {
         if !finite(&f) || !finite(&g) {
             return Err(Error::Data("a volume to register holds NaN or infinite grey levels".into()));
         }
-        if let Some(m) = &mask {
+        if let Some(m) = mask {
             if m.dim() != f.dim() {
                 return Err(Error::InvalidInput(format!(
                     "mask of {:?} voxels does not match the reference's {:?}",
@@ -59,9 +67,18 @@ impl DvcImages {
                 )));
             }
         }
-        let reference = CubicCoefficients::from_volume(f).grid_gradient(f);
-        let g = CubicCoefficients::from_volume(g);
-        Ok(DvcImages { reference, g, mask })
+        Ok(())
+    }
+
+    /// [`DvcImages::new`] taking the volumes, each released as soon as it has been converted, so
+    /// that the peak memory stays at the images' own size plus one coefficient volume.
+    pub fn from_volumes(f: Array3<f32>, g: Array3<f32>, mask: Option<Array3<u8>>) -> Result<Self> {
+        DvcImages::check(f.view(), g.view(), mask.as_ref())?;
+        let reference = CubicCoefficients::from_volume(f.view()).grid_gradient(f.view());
+        drop(f);
+        let g_coef = CubicCoefficients::from_volume(g.view());
+        drop(g);
+        Ok(DvcImages { reference, g: g_coef, mask })
     }
 
     /// Size of the reference along (x, y, z).

@@ -78,6 +78,25 @@ fn cell_rhs_avx2(
     unsafe { inner(images, mesh, cells, h, loc, scratch, s) }
 }
 
+/// Hints the processor to load `data[start..start + len]` (no effect past the end).
+#[inline(always)]
+fn prefetch(data: &[[f32; 4]], start: usize, len: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let end = (start + len).min(data.len());
+        let mut v = start;
+        while v < end {
+            // SAFETY: the pointer is inside `data`; prefetching never faults or writes.
+            unsafe {
+                std::arch::x86_64::_mm_prefetch(data.as_ptr().add(v) as *const i8, std::arch::x86_64::_MM_HINT_T0)
+            };
+            v += 4;
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (data, start, len);
+}
+
 /// The tetrahedron (0..6) of local coordinates `xi` (clamped onto the cell).
 #[inline(always)]
 fn tet_of(xi: [f32; 3]) -> usize {
@@ -107,11 +126,18 @@ pub struct RowScratch {
     c: Vec<f32>,
     w: Vec<f32>,
     g: Vec<f32>,
+    r: Vec<f32>,
+    q: [Vec<f32>; DOFS_PER_NODE],
 }
 
 impl RowScratch {
     fn resize(&mut self, n: usize) {
-        for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.b, &mut self.c, &mut self.w, &mut self.g] {
+        for v in
+            [&mut self.x, &mut self.y, &mut self.z, &mut self.b, &mut self.c, &mut self.w, &mut self.g, &mut self.r]
+        {
+            v.resize(n, 0.0);
+        }
+        for v in self.q.iter_mut() {
             v.resize(n, 0.0);
         }
     }
@@ -162,14 +188,19 @@ fn cell_rhs_impl(
         for j in ry.0..ry.1 {
             let xy = xi_of(1, j);
             let row = shape[0] * (j + shape[1] * k) + rx.0;
+            // The reference rows of a hexahedron are far apart in memory: ask for the next one now.
+            let next = if j + 1 < ry.1 { row + shape[0] } else { row + shape[0] * (shape[1] - (ry.1 - ry.0 - 1)) };
+            prefetch(reference, next, len);
             // (a) Runs of one tetrahedron, and the sampling points and grey-level fields.
+            let xr0 = xi_of(0, rx.0);
+            let (cy, cz) = (clamp(xy), clamp(xz));
             let mut n_runs = 0;
             let mut i = 0;
             while i < len {
-                let xi0 = xi_of(0, rx.0 + i);
-                let t = tet_of([clamp(xi0), clamp(xy), clamp(xz)]);
+                let xi0 = xr0 + i as f32 * dxi;
+                let t = tet_of([clamp(xi0), cy, cz]);
                 let mut e = i + 1;
-                while e < len && tet_of([clamp(xi_of(0, rx.0 + e)), clamp(xy), clamp(xz)]) == t {
+                while e < len && tet_of([clamp(xr0 + e as f32 * dxi), cy, cz]) == t {
                     e += 1;
                 }
                 let l0 = lambda_in(t, [xi0, xy, xz]);
@@ -185,13 +216,17 @@ fn cell_rhs_impl(
                         df[q] += dl[a] * nv[q];
                     }
                 }
-                for v in i..e {
-                    let n = (v - i) as f32;
-                    scratch.x[v] = (rx.0 + v) as f32 + f0[0] + n * df[0];
-                    scratch.y[v] = j as f32 + f0[1] + n * df[1];
-                    scratch.z[v] = k as f32 + f0[2] + n * df[2];
-                    scratch.b[v] = f0[3] + n * df[3];
-                    scratch.c[v] = f0[4] + n * df[4];
+                f0[0] += (rx.0 + i) as f32;
+                df[0] += 1.0;
+                f0[1] += j as f32;
+                f0[2] += k as f32;
+                for (d, buf) in [&mut scratch.x, &mut scratch.y, &mut scratch.z, &mut scratch.b, &mut scratch.c]
+                    .into_iter()
+                    .enumerate()
+                {
+                    for (n, v) in buf[i..e].iter_mut().enumerate() {
+                        *v = f0[d] + n as f32 * df[d];
+                    }
                 }
                 // A row crosses at most three tetrahedra of its hexahedron; a fourth run can
                 // only come from rounding at a tie, and joins the previous one.
@@ -203,33 +238,28 @@ fn cell_rhs_impl(
                 }
                 i = e;
             }
+            // Padding lanes repeat the last voxel's point one voxel further on, with zero weight.
+            let padded_len = len.div_ceil(W) * W;
+            for v in len..padded_len {
+                scratch.x[v] = scratch.x[len - 1] + (v - len + 1) as f32;
+                scratch.y[v] = scratch.y[len - 1];
+                scratch.z[v] = scratch.z[len - 1];
+                scratch.b[v] = 0.0;
+                scratch.c[v] = 0.0;
+            }
             // Voxels that count: in the row, in the mask, sampling point inside g.
-            for v in 0..len.div_ceil(W) * W {
-                if v >= len {
-                    // Padding lanes repeat the last voxel, with zero weight.
-                    scratch.x[v] = scratch.x[len - 1] + (v - len + 1) as f32;
-                    scratch.y[v] = scratch.y[len - 1];
-                    scratch.z[v] = scratch.z[len - 1];
-                    scratch.w[v] = 0.0;
-                    continue;
-                }
+            for v in 0..padded_len {
                 let o = (-scratch.x[v])
                     .max(scratch.x[v] - gmax[0])
                     .max(-scratch.y[v])
                     .max(scratch.y[v] - gmax[1])
                     .max(-scratch.z[v])
                     .max(scratch.z[v] - gmax[2]);
-                let real = mask.is_none_or(|m| m[row + v] != 0);
-                scratch.w[v] = if o > 0.0 {
-                    if real {
-                        outside = outside.max(o);
-                    }
-                    0.0
-                } else if real {
-                    1.0
-                } else {
-                    0.0
-                };
+                let real = v < len && mask.is_none_or(|m| m[row + v] != 0);
+                if real && o > outside {
+                    outside = o;
+                }
+                scratch.w[v] = if real && o <= 0.0 { 1.0 } else { 0.0 };
             }
             // (b) g at the sampling points, eight at a time.
             for b0 in (0..len).step_by(W) {
@@ -293,34 +323,32 @@ fn cell_rhs_impl(
                     }
                 }
             }
-            // (c) Residuals, summed per run as S_k = Σ q_k r and T_k = Σ n q_k r, then (d)
-            // folded into the run's tetrahedron.
+            // (c) Residuals and q r = (−∇f, 1, f) r.
+            let refs = &reference[row..row + len];
+            for v in 0..len {
+                let rf = refs[v];
+                let r = scratch.w[v] * (rf[0] * (1.0 + scratch.c[v]) + scratch.b[v] - scratch.g[v]);
+                scratch.r[v] = r;
+                scratch.q[0][v] = -rf[1] * r;
+                scratch.q[1][v] = -rf[2] * r;
+                scratch.q[2][v] = -rf[3] * r;
+                scratch.q[3][v] = r;
+                scratch.q[4][v] = rf[0] * r;
+            }
+            // (d) Per run, S_k = Σ q_k r and T_k = Σ n q_k r, folded into its tetrahedron.
             for run in &runs[..n_runs] {
-                let mut sums = [0.0f32; DOFS_PER_NODE];
-                let mut tsum = [0.0f32; DOFS_PER_NODE];
-                let mut r2 = 0.0f32;
-                let mut count = 0.0f32;
-                for v in run.start..run.end {
-                    let rf = reference[row + v];
-                    let w = scratch.w[v];
-                    let r = w * (rf[0] * (1.0 + scratch.c[v]) + scratch.b[v] - scratch.g[v]);
-                    let n = (v - run.start) as f32;
-                    let q = [-rf[1] * r, -rf[2] * r, -rf[3] * r, r, rf[0] * r];
-                    for d in 0..DOFS_PER_NODE {
-                        sums[d] += q[d];
-                        tsum[d] += n * q[d];
-                    }
-                    r2 += r * r;
-                    count += w;
-                }
+                let (a0, a1) = (run.start, run.end);
                 let e = &mut out.rhs[run.t];
                 for d in 0..DOFS_PER_NODE {
+                    let qd = &scratch.q[d][a0..a1];
+                    let sum: f32 = qd.iter().sum();
+                    let tsum: f32 = qd.iter().enumerate().map(|(n, &x)| n as f32 * x).sum();
                     for a in 0..4 {
-                        e[DOFS_PER_NODE * a + d] += (run.l0[a] * sums[d] + run.dl[a] * tsum[d]) as f64;
+                        e[DOFS_PER_NODE * a + d] += (run.l0[a] * sum + run.dl[a] * tsum) as f64;
                     }
                 }
-                out.r2[run.t] += r2 as f64;
-                out.count[run.t] += count as u32;
+                out.r2[run.t] += scratch.r[a0..a1].iter().map(|&r| r * r).sum::<f32>() as f64;
+                out.count[run.t] += scratch.w[a0..a1].iter().sum::<f32>() as u32;
             }
         }
     }

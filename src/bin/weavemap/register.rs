@@ -61,9 +61,8 @@ pub fn run(args: Args) -> Result<()> {
     let f = args.input.read(&args.reference)?.into_f32();
     let g = args.input.read(&args.real)?.into_f32();
     let meta = f.meta.clone();
-    let images = DvcImages::new(f.data.view(), g.data.view(), None)
+    let images = DvcImages::from_volumes(f.data, g.data, None)
         .with_context(|| format!("cannot register {} onto {}", args.reference.display(), args.real.display()))?;
-    drop((f, g));
     let mesh = StructuredTetMesh::over_volume(images.shape(), args.element_size)?;
     let quality = mesh.quality();
     log::info!(
