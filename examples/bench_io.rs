@@ -68,12 +68,13 @@ fn main() {
 
     let t = Instant::now();
     // CT-like grey levels: a smooth pattern plus 6 bits of hashed noise (so Deflate has work).
+    let table = |period: f64, f: fn(f64) -> f64| (0..n).map(|i| f(i as f64 / period)).collect::<Vec<f64>>();
+    let (sx, cy, sz) = (table(40.0, f64::sin), table(55.0, f64::cos), table(70.0, f64::sin));
     let voxels: Vec<u16> = (0..n * n * n)
         .into_par_iter()
         .map(|i| {
             let (x, y, z) = (i % n, (i / n) % n, i / (n * n));
-            let smooth =
-                20_000.0 + 8_000.0 * ((x as f64 / 40.0).sin() * (y as f64 / 55.0).cos() + (z as f64 / 70.0).sin());
+            let smooth = 20_000.0 + 8_000.0 * (sx[x] * cy[y] + sz[z]);
             let h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 58;
             (smooth as u64 + h) as u16
         })

@@ -97,6 +97,21 @@ fn tiff_round_trips_every_dtype_and_compression() {
 }
 
 #[test]
+fn deflate_tiff_compresses_smooth_data() {
+    // A smooth u16 volume: horizontal differencing leaves small steps that Deflate packs tightly.
+    let dir = tempfile::tempdir().unwrap();
+    let vol = Volume::new(Array3::from_shape_fn((4, 256, 256), |(z, y, x)| (1000 + 3 * x + 5 * y + 7 * z) as u16));
+    let plain = dir.path().join("plain.tif");
+    let packed = dir.path().join("packed.tif");
+    write_volume(&plain, &vol).unwrap();
+    write_volume_with(&packed, &vol, &WriteOptions { compression: Compression::Deflate, ..Default::default() })
+        .unwrap();
+    let (a, b) = (fs::metadata(&plain).unwrap().len(), fs::metadata(&packed).unwrap().len());
+    assert!(b * 100 < a, "Deflate with predictor: {b} bytes against {a} uncompressed");
+    assert_eq!(typed::<u16>(read_volume(&packed, &opts()).unwrap()).data, vol.data);
+}
+
+#[test]
 fn tiff_keeps_the_stored_dtype_and_probe_reads_only_the_header() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("v.tif");

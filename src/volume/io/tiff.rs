@@ -560,8 +560,8 @@ pub(super) fn write_single_page<T: Voxel>(
     })
 }
 
-/// Writes the pages of `vol`: uncompressed through [`write_contiguous`], compressed through the
-/// `tiff` crate's strip encoder.
+/// Writes the pages of `vol`: uncompressed through [`write_contiguous`], Deflate through
+/// [`write_deflate`], LZW and PackBits through the `tiff` crate's strip encoder.
 fn write_pages<W: Write + Seek, K: TiffKind, T: Voxel>(
     enc: TiffEncoder<W, K>,
     path: &Path,
@@ -570,7 +570,7 @@ fn write_pages<W: Write + Seek, K: TiffKind, T: Voxel>(
 ) -> Result<()> {
     let c = match compression {
         Compression::None => return write_contiguous(enc, path, vol),
-        Compression::Deflate => tiff::encoder::Compression::Deflate(tiff::encoder::DeflateLevel::Balanced),
+        Compression::Deflate => return write_deflate(enc, path, vol),
         Compression::Lzw => tiff::encoder::Compression::Lzw,
         Compression::PackBits => tiff::encoder::Compression::Packbits,
     };
@@ -618,6 +618,63 @@ fn page_size<T: Voxel>(path: &Path, vol: &Volume<T>) -> Result<(u32, u32)> {
     Ok((fit(nx, "x")?, fit(ny, "y")?))
 }
 
+/// The directory entries of one single-strip page.
+struct PageTags<'a> {
+    width: u32,
+    height: u32,
+    dtype: DType,
+    /// TIFF compression code: 1 none, 8 Adobe Deflate.
+    compression: u16,
+    /// TIFF predictor: 1 none, 2 horizontal differencing.
+    predictor: u16,
+    resolution: Option<&'a (Rational, Rational)>,
+    /// The ImageJ description (first page only).
+    description: Option<&'a str>,
+}
+
+/// Writes the directory of one page with a single strip; `strip` writes the strip's data (or
+/// none, when it is written already) and returns its offset and byte count.
+fn write_page_directory<W: Write + Seek, K: TiffKind>(
+    enc: &mut TiffEncoder<W, K>,
+    path: &Path,
+    tags: &PageTags,
+    strip: impl FnOnce(&mut tiff::encoder::DirectoryEncoder<'_, W, K>) -> Result<(u64, u64)>,
+) -> Result<()> {
+    let e = |err| tiff_error(path, "writing", err);
+    let (bits, format): (u16, u16) = match tags.dtype {
+        DType::U8 => (8, 1),
+        DType::U16 => (16, 1),
+        DType::F32 => (32, 3),
+    };
+    let mut dir = enc.image_directory().map_err(e)?;
+    let (offset, count) = strip(&mut dir)?;
+    if let Some(d) = tags.description {
+        dir.write_tag(Tag::ImageDescription, d).map_err(e)?;
+    }
+    dir.write_tag(Tag::NewSubfileType, 0u32).map_err(e)?;
+    dir.write_tag(Tag::ImageWidth, tags.width).map_err(e)?;
+    dir.write_tag(Tag::ImageLength, tags.height).map_err(e)?;
+    dir.write_tag(Tag::BitsPerSample, bits).map_err(e)?;
+    dir.write_tag(Tag::Compression, tags.compression).map_err(e)?;
+    dir.write_tag(Tag::PhotometricInterpretation, 1u16).map_err(e)?;
+    dir.write_tag(Tag::StripOffsets, K::convert_offset(offset).map_err(e)?).map_err(e)?;
+    dir.write_tag(Tag::SamplesPerPixel, 1u16).map_err(e)?;
+    dir.write_tag(Tag::RowsPerStrip, tags.height).map_err(e)?;
+    dir.write_tag(Tag::StripByteCounts, K::convert_offset(count).map_err(e)?).map_err(e)?;
+    let (rx, ry) = match tags.resolution {
+        Some((rx, ry)) => (rx.clone(), ry.clone()),
+        None => (Rational { n: 1, d: 1 }, Rational { n: 1, d: 1 }),
+    };
+    dir.write_tag(Tag::XResolution, rx).map_err(e)?;
+    dir.write_tag(Tag::YResolution, ry).map_err(e)?;
+    dir.write_tag(Tag::ResolutionUnit, 1u16).map_err(e)?;
+    if tags.predictor != 1 {
+        dir.write_tag(Tag::Predictor, tags.predictor).map_err(e)?;
+    }
+    dir.write_tag(Tag::SampleFormat, format).map_err(e)?;
+    dir.finish().map_err(e)
+}
+
 /// Writes an uncompressed stack the way ImageJ does: all page data first, contiguous (page z at
 /// `start + z * page_bytes`, one strip per page), then one directory per page. Readers that
 /// expect ImageJ's layout (tifffile treats an ImageJ description as a promise of contiguous
@@ -627,7 +684,7 @@ fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
     path: &Path,
     vol: &Volume<T>,
 ) -> Result<()> {
-    let (w, h) = page_size(path, vol)?;
+    let (width, height) = page_size(path, vol)?;
     let [nx, ny, nz] = vol.shape_xyz();
     let data = vol.data.as_standard_layout();
     let all = data.as_slice().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
@@ -635,50 +692,109 @@ fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
     let res = vol.meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1])));
     let e = |err| tiff_error(path, "writing", err);
     let page_bytes = (nx * ny * T::DTYPE.size()) as u64;
-    let (bits, format): (u16, u16) = match T::DTYPE {
-        DType::U8 => (8, 1),
-        DType::U16 => (16, 1),
-        DType::F32 => (32, 3),
+    let mut tags = PageTags {
+        width,
+        height,
+        dtype: T::DTYPE,
+        compression: 1,
+        predictor: 1,
+        resolution: res.as_ref(),
+        description: Some(&desc),
     };
     let mut offsets = Vec::with_capacity(nz);
     for z in 0..nz {
-        let mut dir = enc.image_directory().map_err(e)?;
-        if z == 0 {
-            for zz in 0..nz {
-                let page = &all[zz * nx * ny..(zz + 1) * nx * ny];
-                let off = match T::DTYPE {
-                    DType::U8 => dir.write_data(bytemuck::cast_slice::<T, u8>(page)),
-                    DType::U16 => dir.write_data(bytemuck::cast_slice::<T, u16>(page)),
-                    DType::F32 => dir.write_data(bytemuck::cast_slice::<T, f32>(page)),
+        write_page_directory(&mut enc, path, &tags, |dir| {
+            if z == 0 {
+                // All pages' data go before the first directory.
+                for zz in 0..nz {
+                    let page = &all[zz * nx * ny..(zz + 1) * nx * ny];
+                    let off = match T::DTYPE {
+                        DType::U8 => dir.write_data(bytemuck::cast_slice::<T, u8>(page)),
+                        DType::U16 => dir.write_data(bytemuck::cast_slice::<T, u16>(page)),
+                        DType::F32 => dir.write_data(bytemuck::cast_slice::<T, f32>(page)),
+                    }
+                    .map_err(e)?;
+                    offsets.push(off);
                 }
-                .map_err(e)?;
-                offsets.push(off);
             }
-            dir.write_tag(Tag::ImageDescription, desc.as_str()).map_err(e)?;
-        }
-        dir.write_tag(Tag::NewSubfileType, 0u32).map_err(e)?;
-        dir.write_tag(Tag::ImageWidth, w).map_err(e)?;
-        dir.write_tag(Tag::ImageLength, h).map_err(e)?;
-        dir.write_tag(Tag::BitsPerSample, bits).map_err(e)?;
-        dir.write_tag(Tag::Compression, 1u16).map_err(e)?;
-        dir.write_tag(Tag::PhotometricInterpretation, 1u16).map_err(e)?;
-        dir.write_tag(Tag::StripOffsets, K::convert_offset(offsets[z]).map_err(e)?).map_err(e)?;
-        dir.write_tag(Tag::SamplesPerPixel, 1u16).map_err(e)?;
-        dir.write_tag(Tag::RowsPerStrip, h).map_err(e)?;
-        dir.write_tag(Tag::StripByteCounts, K::convert_offset(page_bytes).map_err(e)?).map_err(e)?;
-        match &res {
-            Some((rx, ry)) => {
-                dir.write_tag(Tag::XResolution, rx.clone()).map_err(e)?;
-                dir.write_tag(Tag::YResolution, ry.clone()).map_err(e)?;
-            }
-            None => {
-                dir.write_tag(Tag::XResolution, Rational { n: 1, d: 1 }).map_err(e)?;
-                dir.write_tag(Tag::YResolution, Rational { n: 1, d: 1 }).map_err(e)?;
+            Ok((offsets[z], page_bytes))
+        })?;
+        tags.description = None;
+    }
+    Ok(())
+}
+
+/// Horizontal differencing (TIFF predictor 2) of one row, in place: `v[x] -= v[x - 1]`,
+/// wrapping, from the right so that each difference uses the original left neighbour.
+fn difference_row<T: Voxel>(row: &mut [T]) {
+    match T::DTYPE {
+        DType::U8 => {
+            let r: &mut [u8] = bytemuck::cast_slice_mut(row);
+            for x in (1..r.len()).rev() {
+                r[x] = r[x].wrapping_sub(r[x - 1]);
             }
         }
-        dir.write_tag(Tag::ResolutionUnit, 1u16).map_err(e)?;
-        dir.write_tag(Tag::SampleFormat, format).map_err(e)?;
-        dir.finish().map_err(e)?;
+        DType::U16 => {
+            let r: &mut [u16] = bytemuck::cast_slice_mut(row);
+            for x in (1..r.len()).rev() {
+                r[x] = r[x].wrapping_sub(r[x - 1]);
+            }
+        }
+        DType::F32 => {}
+    }
+}
+
+/// The zlib stream of one page (predictor applied to integer samples).
+fn deflate_page<T: Voxel>(page: &[T], nx: usize) -> std::io::Result<Vec<u8>> {
+    let mut z = flate2::write::ZlibEncoder::new(Vec::with_capacity(page.len()), flate2::Compression::new(6));
+    let mut row = vec![T::default(); nx];
+    for src in page.chunks_exact(nx) {
+        row.copy_from_slice(src);
+        difference_row(&mut row);
+        z.write_all(bytemuck::cast_slice(&row))?;
+    }
+    z.finish()
+}
+
+/// Writes a Deflate-compressed stack (Adobe Deflate, horizontal predictor for integer samples,
+/// one strip per page), compressing batches of pages in parallel: each page's data, then its
+/// directory.
+fn write_deflate<W: Write + Seek, K: TiffKind, T: Voxel>(
+    mut enc: TiffEncoder<W, K>,
+    path: &Path,
+    vol: &Volume<T>,
+) -> Result<()> {
+    use rayon::prelude::*;
+    let (width, height) = page_size(path, vol)?;
+    let [nx, ny, nz] = vol.shape_xyz();
+    let data = vol.data.as_standard_layout();
+    let all = data.as_slice().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
+    let desc = imagej_description(nz, &vol.meta, T::DTYPE);
+    let res = vol.meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1])));
+    let e = |err| tiff_error(path, "writing", err);
+    let mut tags = PageTags {
+        width,
+        height,
+        dtype: T::DTYPE,
+        compression: 8,
+        predictor: if T::DTYPE == DType::F32 { 1 } else { 2 },
+        resolution: res.as_ref(),
+        description: Some(&desc),
+    };
+    let batch = 2 * rayon::current_num_threads().max(1);
+    for z0 in (0..nz).step_by(batch) {
+        let zs = z0..(z0 + batch).min(nz);
+        let pages: Vec<Vec<u8>> = zs
+            .into_par_iter()
+            .map(|z| deflate_page(&all[z * nx * ny..(z + 1) * nx * ny], nx))
+            .collect::<std::io::Result<_>>()
+            .map_err(|err| Error::io(path, err))?;
+        for strip in &pages {
+            write_page_directory(&mut enc, path, &tags, |dir| {
+                Ok((dir.write_data(strip.as_slice()).map_err(e)?, strip.len() as u64))
+            })?;
+            tags.description = None;
+        }
     }
     Ok(())
 }
