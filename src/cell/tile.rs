@@ -2,7 +2,7 @@
 //! and mapped back onto the region's (x, y, z) grid.
 //!
 //! The cell's samples are interpolated by a periodic cubic B-spline `P` (period `N_i` along cell
-//! axis `i`, [`Boundary::Periodic`]), and the ideal volume at voxel position `x` is
+//! axis `i`, [`Boundary::Periodic`](crate::interp::bspline::Boundary::Periodic)), and the ideal volume at voxel position `x` is
 //!
 //! ```text
 //! f(x) = P(c(x)),        c(x) = diag(N) (T⁻ᵀ (x − origin) − anchor)       (grid_from_voxel)
