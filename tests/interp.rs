@@ -179,10 +179,16 @@ fn outside_policy_is_explicit() {
         let (_, gm) = ext.value_gradient(m);
         assert!((gp[a] + gm[a]).abs() < 1e-6, "mirrored derivative changes sign");
     }
+    // Far points fold without overflow: x = 7 + 14·10¹⁴ is x = 7 of the mirror extension (period 14).
+    let far = [7.0 + 14.0e14, 3.0, 2.0];
+    assert!((ext.value(far) - ext.value([7.0, 3.0, 2.0])).abs() < 1e-6);
+    assert!((text.value(far) - text.value([7.0, 3.0, 2.0])).abs() < 1e-6);
+    assert!(ext.value([1e300, -1e300, 2.0]).is_finite());
     let beyond = [7.4, 3.0, 2.0];
     assert!((ext.value(beyond) - ext.value([6.6, 3.0, 2.0])).abs() < 1e-9);
     // Periodic spline: defined everywhere, period = shape.
     let per = BSpline3::from_volume_periodic(vol.view());
+    assert!(per.value([1e300, 4.0, -1e300]).is_finite());
     let p = [2.3, 1.7, 3.9];
     for (a, &n) in shape.iter().enumerate() {
         let mut q = p;

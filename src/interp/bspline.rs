@@ -62,6 +62,19 @@ pub fn weight_derivatives(t: f64) -> [f64; 4] {
     [-0.5 * u * u, 1.5 * t2 - 2.0 * t, -1.5 * t2 + t + 0.5, 0.5 * t2]
 }
 
+/// Beyond this distance from the origin (voxels) a coordinate is first folded into one period of
+/// the extension, so that index arithmetic cannot overflow.
+const FAR: f64 = 1e12;
+
+/// `x` moved by whole periods of the boundary extension into `[0, period)`.
+fn fold_far(x: f64, n: usize, boundary: Boundary) -> f64 {
+    let period = match boundary {
+        Boundary::Mirror => 2.0 * (n.max(2) - 1) as f64,
+        Boundary::Periodic => n.max(1) as f64,
+    };
+    x.rem_euclid(period)
+}
+
 impl BSpline3 {
     /// The interpolant of `samples` (`[z][y][x]`) with mirror boundary conditions and NaN outside.
     pub fn from_volume(samples: ArrayView3<f32>) -> Self {
@@ -108,6 +121,7 @@ impl BSpline3 {
     #[inline(always)]
     fn support(&self, x: f64, a: usize) -> ([usize; 4], f64) {
         let n = self.shape[a];
+        let x = if x.abs() > FAR { fold_far(x, n, self.boundary) } else { x };
         let fl = x.floor();
         let t = x - fl;
         let base = fl as isize - 1;

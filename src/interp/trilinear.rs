@@ -50,6 +50,8 @@ impl<'a> Trilinear<'a> {
         if n == 1 {
             return ([0, 0], 0.0);
         }
+        // Far points fold by whole mirror periods first, so that index arithmetic cannot overflow.
+        let x = if x.abs() > 1e12 { x.rem_euclid(2.0 * (n - 1) as f64) } else { x };
         let fl = x.floor() as isize;
         if inside {
             let i0 = fl.clamp(0, n as isize - 2);
