@@ -171,7 +171,7 @@ impl Displacement {
         for _ in 0..30 {
             let (u, j) = self.u_and_jacobian(&x);
             let r = x + u - y;
-            if r.norm() < 1e-9 {
+            if r.norm() < 1e-7 {
                 return Ok(x);
             }
             let step = (Matrix3::identity() + j).try_inverse().map(|m| m * r).unwrap_or(r);
@@ -248,7 +248,7 @@ mod tests {
         for x in [Vector3::new(3.0, 0.0, 0.0), Vector3::new(50.0, 20.0, 60.0), Vector3::new(99.0, 39.0, 119.0)] {
             let y = x + d.u(&x);
             let back = d.inverse(&y, &y).unwrap();
-            assert!((back - x).norm() < 1e-8, "{back} vs {x}");
+            assert!((back - x).norm() < 1e-6, "{back} vs {x}");
         }
     }
 

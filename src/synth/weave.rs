@@ -185,6 +185,9 @@ struct Prepared {
     jets: Vec<[Vector3<f64>; 4]>,
     /// Largest offset component along P̂, and largest offset norm.
     off_par: f64,
+    /// Largest extent of a section along P̂: how far along P a point of the tube can be from its
+    /// closest centreline point.
+    extent_par: f64,
     /// An orthonormal basis of the plane normal to P (`e[0]` nearest y), the bounding box of the
     /// offsets' components on it, and the largest extent of a section along each: a point whose
     /// components are farther than the extent (plus margin) from the box is outside the copy.
@@ -205,7 +208,7 @@ impl Prepared {
         let n = self.jets.len();
         let k = floor_i64(t * n as f64 + 0.5);
         let d = t - k as f64 / n as f64;
-        let [c, d1, d2, d3] = &self.jets[k.rem_euclid(n as i64) as usize];
+        let [c, d1, d2, d3] = &self.jets[(k & (n as i64 - 1)) as usize];
         CurvePoint {
             c: c + (d1 + (d2 + d3 * (d / 3.0)) * (d / 2.0)) * d,
             d1: d1 + (d2 + d3 * (d / 2.0)) * d,
@@ -273,13 +276,15 @@ impl YarnSet {
                 q[1].dot(&e_frame[1]),
             );
             let q_inv = q_e.try_inverse().ok_or_else(|| Error::InvalidInput("degenerate yarn lattice".into()))?;
-            let m = (p_len2.sqrt() / COARSE_STEP).ceil().max(16.0) as usize;
+            // A power of two, so that wrapping a node index is a mask.
+            let m = ((p_len2.sqrt() / COARSE_STEP).ceil().max(16.0) as usize).next_power_of_two();
             let table: Vec<Vector3<f64>> = (0..m).map(|k| y.offset(k as f64 / m as f64).c).collect();
             let jets: Vec<[Vector3<f64>; 4]> = (0..m).map(|k| y.offset_jet(k as f64 / m as f64)).collect();
             let off_par = table.iter().map(|o| o.dot(&ph).abs()).fold(0.0, f64::max);
             let e = e_frame;
             let mut off_box = [[f64::INFINITY, f64::NEG_INFINITY]; 2];
             let mut extent = [0.0f64; 2];
+            let mut extent_par = 0.0f64;
             // Fine samples between the table's, so that the box holds the whole curve.
             for k in 0..4 * m {
                 let cp = y.offset(k as f64 / (4 * m) as f64);
@@ -291,6 +296,8 @@ impl YarnSet {
                         ((y.semi_axes[0] * eu.dot(&e[a])).powi(2) + (y.semi_axes[1] * ev.dot(&e[a])).powi(2)).sqrt();
                     extent[a] = extent[a].max(support);
                 }
+                let support = ((y.semi_axes[0] * eu.dot(&ph)).powi(2) + (y.semi_axes[1] * ev.dot(&ph)).powi(2)).sqrt();
+                extent_par = extent_par.max(support);
             }
             let off_max = table.iter().map(|o| o.norm()).fold(0.0, f64::max);
             prepared.push(Prepared {
@@ -304,6 +311,7 @@ impl YarnSet {
                 table,
                 jets,
                 off_par,
+                extent_par,
                 e,
                 off_box,
                 extent,
@@ -443,12 +451,14 @@ impl YarnSet {
         let n = pr.table.len();
         let plen = pr.p_len2.sqrt();
         let semi_max = pr.semi[0].max(pr.semi[1]);
-        let window = (pr.off_par + semi_max + self.margin) / plen;
+        // The closest point's position along P is within the section's extent along P̂ (plus
+        // the margin and the offset's own component along P̂) of the point's.
+        let window = (pr.off_par + pr.extent_par + self.margin + COARSE_STEP) / plen;
         let k_lo = floor_i64((tau - window) * n as f64);
         let k_hi = -floor_i64(-(tau + window) * n as f64);
         let mut best_k = k_lo;
         let mut best_d2 = f64::INFINITY;
-        let mut wrap = k_lo.rem_euclid(n as i64) as usize;
+        let mut wrap = (k_lo & (n as i64 - 1)) as usize;
         let dp = pr.p / n as f64;
         let mut base = pr.p * (k_lo as f64 / n as f64) - p;
         for k in k_lo..=k_hi {
