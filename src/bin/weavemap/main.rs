@@ -5,6 +5,7 @@ mod info;
 mod input;
 mod lattice;
 mod register;
+mod run;
 mod segment;
 mod synth;
 
@@ -32,6 +33,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the whole pipeline (lattice, cell, registration) on a volume, or on the embedded
+    /// synthetic default.
+    Run(run::Args),
     /// Print a volume's shape, dtype, voxel size and grey-level statistics.
     Info(info::Args),
     /// Generate a synthetic woven pseudo-CT volume with its ground truth.
@@ -57,6 +61,7 @@ fn main() {
         }
     }
     let result: Result<()> = match cli.command {
+        Command::Run(a) => run::run(a),
         Command::Info(a) => info::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Lattice(a) => lattice::run(a),

@@ -1,0 +1,98 @@
+//! `weavemap run [VOLUME] --out DIR`: the whole pipeline, stage after stage, each stage exactly the
+//! subcommand of the same name writing into its own sub-folder of DIR:
+//!
+//! ```text
+//! DIR/synth/     (only without VOLUME) the embedded default: a synthetic woven volume + truth
+//! DIR/lattice/   weavemap lattice VOLUME --out DIR/lattice
+//! DIR/cell/      weavemap cell VOLUME --lattice DIR/lattice/lattice.json --out DIR/cell
+//! DIR/register/  weavemap register DIR/cell/ideal.tif VOLUME --out DIR/register
+//! ```
+//!
+//! Options of a stage are passed through with `--lattice-args`, `--cell-args` and
+//! `--register-args` (one quoted string each, parsed exactly as that subcommand's options).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Args as ClapArgs, Parser};
+
+use crate::{cell, lattice, register, synth};
+
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// The CT volume. Without it, the embedded default: a synthetic woven volume (`--preset`).
+    pub volume: Option<PathBuf>,
+    /// Output folder; each stage writes into its own sub-folder.
+    #[arg(long, default_value = "weavemap-demo")]
+    pub out: PathBuf,
+    /// Synthetic preset used when no VOLUME is given: tiny, demo, paper, hard or near-symmetric.
+    #[arg(long, default_value = "demo")]
+    pub preset: String,
+    /// Extra options of the lattice stage, e.g. "--downsample 2".
+    #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
+    pub lattice_args: String,
+    /// Extra options of the cell stage, e.g. "--average 4".
+    #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
+    pub cell_args: String,
+    /// Extra options of the register stage, e.g. "--element-size 16 --lengths 200,100,50".
+    #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
+    pub register_args: String,
+}
+
+/// A stage's options parsed from an argument list, as its subcommand would parse them.
+#[derive(Debug, Parser)]
+#[command(no_binary_name = true)]
+struct StageArgs<T: ClapArgs> {
+    #[command(flatten)]
+    inner: T,
+}
+
+fn stage_args<T: ClapArgs>(stage: &str, fixed: Vec<String>, extra: &str) -> Result<T> {
+    let argv = fixed.into_iter().chain(extra.split_whitespace().map(str::to_string));
+    StageArgs::<T>::try_parse_from(argv).map(|a| a.inner).with_context(|| format!("bad options for the {stage} stage"))
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let t0 = Instant::now();
+    let out = &args.out;
+    let volume = match &args.volume {
+        Some(v) => v.clone(),
+        None => {
+            let dir = out.join("synth");
+            eprintln!("[1/4] synth: preset {} → {}", args.preset, dir.display());
+            synth::run(stage_args(
+                "synth",
+                vec!["--preset".into(), args.preset.clone(), "--out".into(), s(&dir)],
+                "",
+            )?)?;
+            dir.join("real.tif")
+        }
+    };
+    let lattice_dir = out.join("lattice");
+    eprintln!("[2/4] lattice: {} → {}", volume.display(), lattice_dir.display());
+    lattice::run(stage_args("lattice", vec![s(&volume), "--out".into(), s(&lattice_dir)], &args.lattice_args)?)?;
+
+    let cell_dir = out.join("cell");
+    eprintln!("[3/4] cell → {}", cell_dir.display());
+    let lattice_json = lattice_dir.join("lattice.json");
+    cell::run(stage_args(
+        "cell",
+        vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)],
+        &args.cell_args,
+    )?)?;
+
+    let register_dir = out.join("register");
+    eprintln!("[4/4] register → {}", register_dir.display());
+    register::run(stage_args(
+        "register",
+        vec![s(&cell_dir.join("ideal.tif")), s(&volume), "--out".into(), s(&register_dir)],
+        &args.register_args,
+    )?)?;
+    eprintln!("done in {:.1} s: results in {}", t0.elapsed().as_secs_f64(), out.display());
+    Ok(())
+}
