@@ -60,39 +60,40 @@ fn s(p: &Path) -> String {
 pub fn run(args: Args) -> Result<()> {
     let t0 = Instant::now();
     let out = &args.out;
-    let volume = match &args.volume {
-        Some(v) => v.clone(),
+    let synth_dir = out.join("synth");
+    let volume = args.volume.clone().unwrap_or_else(|| synth_dir.join("real.tif"));
+    let (lattice_dir, cell_dir, register_dir) = (out.join("lattice"), out.join("cell"), out.join("register"));
+    let lattice_json = lattice_dir.join("lattice.json");
+    // Every stage's options are checked before any work starts.
+    let synth_args: Option<synth::Args> = match args.volume {
+        Some(_) => None,
         None => {
-            let dir = out.join("synth");
-            eprintln!("[1/4] synth: preset {} → {}", args.preset, dir.display());
-            synth::run(stage_args(
-                "synth",
-                vec!["--preset".into(), args.preset.clone(), "--out".into(), s(&dir)],
-                "",
-            )?)?;
-            dir.join("real.tif")
+            Some(stage_args("synth", vec!["--preset".into(), args.preset.clone(), "--out".into(), s(&synth_dir)], "")?)
         }
     };
-    let lattice_dir = out.join("lattice");
-    eprintln!("[2/4] lattice: {} → {}", volume.display(), lattice_dir.display());
-    lattice::run(stage_args("lattice", vec![s(&volume), "--out".into(), s(&lattice_dir)], &args.lattice_args)?)?;
-
-    let cell_dir = out.join("cell");
-    eprintln!("[3/4] cell → {}", cell_dir.display());
-    let lattice_json = lattice_dir.join("lattice.json");
-    cell::run(stage_args(
+    let lattice_args: lattice::Args =
+        stage_args("lattice", vec![s(&volume), "--out".into(), s(&lattice_dir)], &args.lattice_args)?;
+    let cell_args: cell::Args = stage_args(
         "cell",
         vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)],
         &args.cell_args,
-    )?)?;
-
-    let register_dir = out.join("register");
-    eprintln!("[4/4] register → {}", register_dir.display());
-    register::run(stage_args(
+    )?;
+    let register_args: register::Args = stage_args(
         "register",
         vec![s(&cell_dir.join("ideal.tif")), s(&volume), "--out".into(), s(&register_dir)],
         &args.register_args,
-    )?)?;
+    )?;
+
+    if let Some(a) = synth_args {
+        eprintln!("[1/4] synth: preset {} → {}", args.preset, synth_dir.display());
+        synth::run(a)?;
+    }
+    eprintln!("[2/4] lattice: {} → {}", volume.display(), lattice_dir.display());
+    lattice::run(lattice_args)?;
+    eprintln!("[3/4] cell → {}", cell_dir.display());
+    cell::run(cell_args)?;
+    eprintln!("[4/4] register → {}", register_dir.display());
+    register::run(register_args)?;
     eprintln!("done in {:.1} s: results in {}", t0.elapsed().as_secs_f64(), out.display());
     Ok(())
 }

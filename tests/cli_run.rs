@@ -1,0 +1,92 @@
+//! The whole pipeline through the binary: `weavemap run` on the embedded synthetic default (the
+//! `tiny` preset, to stay fast), checked against the generator's truth.
+
+use std::path::Path;
+use std::process::Command;
+
+fn weavemap(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_weavemap")).args(args).output().expect("the weavemap binary runs")
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn matrix(v: &serde_json::Value) -> nalgebra::Matrix3<f64> {
+    let rows: Vec<Vec<f64>> = serde_json::from_value(v.clone()).unwrap();
+    nalgebra::Matrix3::from_fn(|r, c| rows[r][c])
+}
+
+#[test]
+fn run_on_the_synthetic_default_finds_the_lattice_and_registers() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = weavemap(&["-q", "run", "--preset", "tiny", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "weavemap run failed: {}", String::from_utf8_lossy(&o.stderr));
+
+    for f in [
+        "synth/real.tif",
+        "synth/truth.json",
+        "lattice/lattice.json",
+        "cell/cell.tif",
+        "cell/ideal.tif",
+        "cell/periodicity.tif",
+        "register/mesh.vtu",
+        "register/residual.tif",
+        "register/initial_difference.tif",
+        "register/corrected.tif",
+        "register/convergence.csv",
+        "register/convergence.png",
+    ] {
+        assert!(out.join(f).is_file(), "missing output {f}");
+    }
+
+    // The found lattice generates the true one: T_found = M T_true with M unimodular. The volume is
+    // deformed (a few percent of strain at most), so M is within 0.1 of an integer matrix.
+    let truth = json(&out.join("synth/truth.json"));
+    let found = json(&out.join("lattice/lattice.json"));
+    let t_true = matrix(&truth["lattice"]["vectors"]);
+    let t_found = matrix(&found["vectors"]);
+    let m = t_found * t_true.try_inverse().unwrap();
+    let rounded = m.map(f64::round);
+    assert!((m - rounded).abs().max() < 0.1, "found lattice is not the true one: M = {m}");
+    assert!((rounded.determinant().abs() - 1.0).abs() < 1e-9, "found cell is not the true repeat: M = {rounded}");
+
+    // The registration lowers the residual below its starting value.
+    let csv = std::fs::read_to_string(out.join("register/convergence.csv")).unwrap();
+    let rms: Vec<f64> = csv.lines().skip(1).map(|l| l.rsplit(',').next().unwrap().parse().unwrap()).collect();
+    assert!(rms.len() >= 2);
+    assert!(rms[rms.len() - 1] < 0.9 * rms[0], "residual did not drop: {rms:?}");
+}
+
+#[test]
+fn run_on_a_missing_volume_names_it_and_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("no-such-scan.tif");
+    let out = dir.path().join("out");
+    let o = weavemap(&["-q", "run", missing.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no-such-scan.tif"), "error does not name the file: {err}");
+}
+
+#[test]
+fn bad_stage_options_are_reported_with_the_stage() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o =
+        weavemap(&["-q", "run", "--preset", "tiny", "--out", out.to_str().unwrap(), "--cell-args", "--no-such-flag"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cell stage") && err.contains("--no-such-flag"), "{err}");
+}
+
+#[test]
+fn stage_options_are_checked_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = weavemap(&["-q", "run", "--out", out.to_str().unwrap(), "--register-args", "--element-size x"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("register stage"));
+    assert!(!out.join("synth").exists(), "the synthetic stage ran before the options were checked");
+}
