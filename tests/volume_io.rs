@@ -100,7 +100,8 @@ fn tiff_round_trips_every_dtype_and_compression() {
 fn deflate_tiff_compresses_smooth_data() {
     // A smooth u16 volume: horizontal differencing leaves small steps that Deflate packs tightly.
     let dir = tempfile::tempdir().unwrap();
-    let vol = Volume::new(Array3::from_shape_fn((4, 256, 256), |(z, y, x)| (1000 + 3 * x + 5 * y + 7 * z) as u16));
+    // 420 KB pages: two strips of 436 rows each.
+    let vol = Volume::new(Array3::from_shape_fn((3, 700, 300), |(z, y, x)| (1000 + 3 * x + 5 * y + 7 * z) as u16));
     let plain = dir.path().join("plain.tif");
     let packed = dir.path().join("packed.tif");
     write_volume(&plain, &vol).unwrap();
@@ -109,6 +110,11 @@ fn deflate_tiff_compresses_smooth_data() {
     let (a, b) = (fs::metadata(&plain).unwrap().len(), fs::metadata(&packed).unwrap().len());
     assert!(b * 100 < a, "Deflate with predictor: {b} bytes against {a} uncompressed");
     assert_eq!(typed::<u16>(read_volume(&packed, &opts()).unwrap()).data, vol.data);
+    // A ROI across the strip boundary decodes both strips; one inside a strip decodes one.
+    for r in ["10:290,400:480,0:3", "0:300,0:100,1:2", "5:6,699:700,2:3"] {
+        let part: Volume<u16> = typed(read_volume(&packed, &opts().clone_with_roi(r)).unwrap());
+        assert_eq!(part.data, vol.crop(&r.parse().unwrap()).unwrap().data, "ROI {r}");
+    }
 }
 
 #[test]

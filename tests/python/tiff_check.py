@@ -86,7 +86,10 @@ def write_theirs(out):
         ("big_endian_u16.tif", u16, dict(byteorder=">")),
         ("big_endian_f32.tif", f32, dict(byteorder=">")),
         ("strips_u16.tif", u16, dict(rowsperstrip=5)),
-        ("tiles_zlib_u8.tif", np.pad(u8, ((0, 0), (0, 11), (0, 3))), dict(tile=(16, 16), compression="zlib")),
+        ("tiles_zlib_u8.tif", u8, dict(tile=(16, 16), compression="zlib")),
+        ("tiles_u16.tif", u16, dict(tile=(16, 32))),
+        ("strips_zlib_u16.tif", u16, dict(rowsperstrip=4, compression="zlib")),
+        ("strips_lzw_predictor_f32.tif", f32, dict(rowsperstrip=6, compression="lzw", predictor=True)),
         ("multipage_f32.tif", f32, dict()),
         (
             "imagej_u16.tif",

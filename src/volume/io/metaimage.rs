@@ -238,7 +238,7 @@ fn header_text<T: Voxel>(vol: &Volume<T>, compression: Compression, data_file: &
 
 fn write_data<T: Voxel>(w: &mut impl Write, path: &Path, vol: &Volume<T>, compression: Compression) -> Result<()> {
     if compression == Compression::Deflate {
-        let mut z = flate2::write::ZlibEncoder::new(w, flate2::Compression::new(6));
+        let mut z = flate2::write::ZlibEncoder::new(w, flate2::Compression::new(super::DEFLATE_LEVEL));
         raw::write_voxels(&mut z, path, vol)?;
         z.finish().map_err(|e| Error::io(path, e))?;
         Ok(())

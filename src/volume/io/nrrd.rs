@@ -362,7 +362,7 @@ fn header_text<T: Voxel>(vol: &Volume<T>, compression: Compression, data_file: O
 /// Writes the voxels of `vol`, gzip-compressed or not.
 fn write_data<T: Voxel>(w: &mut impl Write, path: &Path, vol: &Volume<T>, compression: Compression) -> Result<()> {
     if compression == Compression::Deflate {
-        let mut gz = flate2::write::GzEncoder::new(w, flate2::Compression::new(6));
+        let mut gz = flate2::write::GzEncoder::new(w, flate2::Compression::new(super::DEFLATE_LEVEL));
         raw::write_voxels(&mut gz, path, vol)?;
         gz.finish().map_err(|e| Error::io(path, e))?;
         Ok(())

@@ -425,20 +425,44 @@ fn decode_run<T: Voxel>(
     let p0 = &layout.pages[0];
     let (w, h) = (p0.width, p0.height);
     let whole = roi.x.len() == w && roi.y.len() == h;
-    let mut page_buf: Vec<T> = if whole { Vec::new() } else { vec![T::default(); w * h] };
+    let mut chunk_buf: Vec<T> = Vec::new();
     for (kz, mut slice) in part.outer_iter_mut().enumerate() {
         let page = &layout.pages[z0 + kz];
         let what = format!("page {}", page.ifd);
-        dec.seek_to_image(page.ifd).map_err(|e| tiff_error(path, &what, e))?;
+        let err = |e| tiff_error(path, &what, e);
+        dec.seek_to_image(page.ifd).map_err(err)?;
         if whole {
             let dst = slice.as_slice_mut().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
-            dec.read_image_bytes(bytemuck::cast_slice_mut(dst)).map_err(|e| tiff_error(path, &what, e))?;
-        } else {
-            dec.read_image_bytes(bytemuck::cast_slice_mut(&mut page_buf)).map_err(|e| tiff_error(path, &what, e))?;
-            for (ky, y) in roi.y.clone().enumerate() {
-                let src = &page_buf[y * w + roi.x.start..y * w + roi.x.end];
-                for (d, &v) in slice.row_mut(ky).iter_mut().zip(src) {
-                    *d = v;
+            dec.read_image_bytes(bytemuck::cast_slice_mut(dst)).map_err(err)?;
+            continue;
+        }
+        // Only the strips or tiles the ROI overlaps: chunk (cx, cy) covers columns
+        // cx * cw .. and rows cy * ch .., numbered row by row.
+        let (cw, ch) = dec.chunk_dimensions();
+        let (cw, ch) = (cw.max(1) as usize, ch.max(1) as usize);
+        let across = w.div_ceil(cw);
+        let n_chunks = match dec.get_chunk_type() {
+            tiff::decoder::ChunkType::Strip => dec.strip_count().map_err(err)? as usize,
+            tiff::decoder::ChunkType::Tile => dec.tile_count().map_err(err)? as usize,
+        };
+        for cy in roi.y.start / ch..=(roi.y.end - 1) / ch {
+            for cx in roi.x.start / cw..=(roi.x.end - 1) / cw {
+                let c = cy * across + cx;
+                if c >= n_chunks {
+                    return Err(Error::format(path, format!("{what} has {n_chunks} chunks; chunk {c} is missing")));
+                }
+                let (dw, dh) = dec.chunk_data_dimensions(c as u32);
+                let (dw, dh) = (dw as usize, dh as usize);
+                chunk_buf.resize(dw * dh, T::default());
+                dec.read_chunk_bytes(c as u32, bytemuck::cast_slice_mut(&mut chunk_buf)).map_err(err)?;
+                let (x0, y0) = (cx * cw, cy * ch);
+                let xs = roi.x.start.max(x0)..roi.x.end.min(x0 + dw);
+                for y in roi.y.start.max(y0)..roi.y.end.min(y0 + dh) {
+                    let src = &chunk_buf[(y - y0) * dw + xs.start - x0..(y - y0) * dw + xs.end - x0];
+                    let mut row = slice.row_mut(y - roi.y.start);
+                    for (d, &v) in row.iter_mut().skip(xs.start - roi.x.start).zip(src) {
+                        *d = v;
+                    }
                 }
             }
         }
@@ -627,18 +651,19 @@ struct PageTags<'a> {
     compression: u16,
     /// TIFF predictor: 1 none, 2 horizontal differencing.
     predictor: u16,
+    rows_per_strip: u32,
     resolution: Option<&'a (Rational, Rational)>,
     /// The ImageJ description (first page only).
     description: Option<&'a str>,
 }
 
-/// Writes the directory of one page with a single strip; `strip` writes the strip's data (or
-/// none, when it is written already) and returns its offset and byte count.
+/// Writes the directory of one page; `strips` writes the strips' data (or none, when they are
+/// written already) and returns their offsets and byte counts.
 fn write_page_directory<W: Write + Seek, K: TiffKind>(
     enc: &mut TiffEncoder<W, K>,
     path: &Path,
     tags: &PageTags,
-    strip: impl FnOnce(&mut tiff::encoder::DirectoryEncoder<'_, W, K>) -> Result<(u64, u64)>,
+    strips: impl FnOnce(&mut tiff::encoder::DirectoryEncoder<'_, W, K>) -> Result<(Vec<u64>, Vec<u64>)>,
 ) -> Result<()> {
     let e = |err| tiff_error(path, "writing", err);
     let (bits, format): (u16, u16) = match tags.dtype {
@@ -647,7 +672,9 @@ fn write_page_directory<W: Write + Seek, K: TiffKind>(
         DType::F32 => (32, 3),
     };
     let mut dir = enc.image_directory().map_err(e)?;
-    let (offset, count) = strip(&mut dir)?;
+    let (offsets, counts) = strips(&mut dir)?;
+    let convert = |v: Vec<u64>| v.into_iter().map(K::convert_offset).collect::<Result<Vec<_>, _>>().map_err(e);
+    let (offsets, counts) = (convert(offsets)?, convert(counts)?);
     if let Some(d) = tags.description {
         dir.write_tag(Tag::ImageDescription, d).map_err(e)?;
     }
@@ -657,10 +684,10 @@ fn write_page_directory<W: Write + Seek, K: TiffKind>(
     dir.write_tag(Tag::BitsPerSample, bits).map_err(e)?;
     dir.write_tag(Tag::Compression, tags.compression).map_err(e)?;
     dir.write_tag(Tag::PhotometricInterpretation, 1u16).map_err(e)?;
-    dir.write_tag(Tag::StripOffsets, K::convert_offset(offset).map_err(e)?).map_err(e)?;
+    dir.write_tag(Tag::StripOffsets, K::convert_slice(&offsets)).map_err(e)?;
     dir.write_tag(Tag::SamplesPerPixel, 1u16).map_err(e)?;
-    dir.write_tag(Tag::RowsPerStrip, tags.height).map_err(e)?;
-    dir.write_tag(Tag::StripByteCounts, K::convert_offset(count).map_err(e)?).map_err(e)?;
+    dir.write_tag(Tag::RowsPerStrip, tags.rows_per_strip).map_err(e)?;
+    dir.write_tag(Tag::StripByteCounts, K::convert_slice(&counts)).map_err(e)?;
     let (rx, ry) = match tags.resolution {
         Some((rx, ry)) => (rx.clone(), ry.clone()),
         None => (Rational { n: 1, d: 1 }, Rational { n: 1, d: 1 }),
@@ -698,6 +725,7 @@ fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
         dtype: T::DTYPE,
         compression: 1,
         predictor: 1,
+        rows_per_strip: height,
         resolution: res.as_ref(),
         description: Some(&desc),
     };
@@ -717,7 +745,7 @@ fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
                     offsets.push(off);
                 }
             }
-            Ok((offsets[z], page_bytes))
+            Ok((vec![offsets[z]], vec![page_bytes]))
         })?;
         tags.description = None;
     }
@@ -744,21 +772,32 @@ fn difference_row<T: Voxel>(row: &mut [T]) {
     }
 }
 
-/// The zlib stream of one page (predictor applied to integer samples).
-fn deflate_page<T: Voxel>(page: &[T], nx: usize) -> std::io::Result<Vec<u8>> {
-    let mut z = flate2::write::ZlibEncoder::new(Vec::with_capacity(page.len()), flate2::Compression::new(6));
+/// The zlib streams of one page's strips of `rows` rows (predictor applied to integer samples).
+fn deflate_page<T: Voxel>(page: &[T], nx: usize, rows: usize) -> std::io::Result<Vec<Vec<u8>>> {
     let mut row = vec![T::default(); nx];
-    for src in page.chunks_exact(nx) {
-        row.copy_from_slice(src);
-        difference_row(&mut row);
-        z.write_all(bytemuck::cast_slice(&row))?;
-    }
-    z.finish()
+    page.chunks(nx * rows)
+        .map(|strip| {
+            let level = flate2::Compression::new(super::DEFLATE_LEVEL);
+            let mut z = flate2::write::ZlibEncoder::new(Vec::with_capacity(strip.len()), level);
+            for src in strip.chunks_exact(nx) {
+                row.copy_from_slice(src);
+                difference_row(&mut row);
+                z.write_all(bytemuck::cast_slice(&row))?;
+            }
+            z.finish()
+        })
+        .collect()
+}
+
+/// Rows per compressed strip: about 256 KiB of voxels, so that a ROI decodes only the strips
+/// it overlaps.
+fn deflate_rows_per_strip(nx: usize, ny: usize, size: usize) -> usize {
+    ((256 << 10) / (nx * size).max(1)).clamp(1, ny.max(1))
 }
 
 /// Writes a Deflate-compressed stack (Adobe Deflate, horizontal predictor for integer samples,
-/// one strip per page), compressing batches of pages in parallel: each page's data, then its
-/// directory.
+/// strips of about 256 KiB), compressing batches of pages in parallel: each page's strips, then
+/// its directory.
 fn write_deflate<W: Write + Seek, K: TiffKind, T: Voxel>(
     mut enc: TiffEncoder<W, K>,
     path: &Path,
@@ -778,20 +817,26 @@ fn write_deflate<W: Write + Seek, K: TiffKind, T: Voxel>(
         dtype: T::DTYPE,
         compression: 8,
         predictor: if T::DTYPE == DType::F32 { 1 } else { 2 },
+        rows_per_strip: deflate_rows_per_strip(nx, ny, T::DTYPE.size()) as u32,
         resolution: res.as_ref(),
         description: Some(&desc),
     };
     let batch = 2 * rayon::current_num_threads().max(1);
     for z0 in (0..nz).step_by(batch) {
         let zs = z0..(z0 + batch).min(nz);
-        let pages: Vec<Vec<u8>> = zs
+        let rows = tags.rows_per_strip as usize;
+        let pages: Vec<Vec<Vec<u8>>> = zs
             .into_par_iter()
-            .map(|z| deflate_page(&all[z * nx * ny..(z + 1) * nx * ny], nx))
+            .map(|z| deflate_page(&all[z * nx * ny..(z + 1) * nx * ny], nx, rows))
             .collect::<std::io::Result<_>>()
             .map_err(|err| Error::io(path, err))?;
-        for strip in &pages {
+        for strips in &pages {
             write_page_directory(&mut enc, path, &tags, |dir| {
-                Ok((dir.write_data(strip.as_slice()).map_err(e)?, strip.len() as u64))
+                let mut offsets = Vec::with_capacity(strips.len());
+                for strip in strips {
+                    offsets.push(dir.write_data(strip.as_slice()).map_err(e)?);
+                }
+                Ok((offsets, strips.iter().map(|s| s.len() as u64).collect()))
             })?;
             tags.description = None;
         }

@@ -75,14 +75,17 @@ pub(super) fn read(dir: &Path, roi: Option<&Roi>) -> Result<(AnyVolume, Vec<Path
     Ok((vol, files))
 }
 
+/// Reads the ROI's slice files in parallel, each straight into its z slice of the output.
 fn read_typed<T: Voxel>(files: &[PathBuf], roi: &Roi) -> Result<Array3<T>> {
+    use rayon::prelude::*;
     let [rx, ry, rz] = roi.shape_xyz();
     let mut out = Array3::<T>::from_elem((rz, ry, rx), T::default());
-    let per = rx * ry;
-    let dst = out.as_slice_mut().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
-    for (kz, z) in roi.z.clone().enumerate() {
-        tiff::read_slice_into(&files[z], roi, &mut dst[kz * per..(kz + 1) * per])?;
-    }
+    out.axis_iter_mut(ndarray::Axis(0)).into_par_iter().zip(&files[roi.z.clone()]).try_for_each(
+        |(mut slice, file)| {
+            let dst = slice.as_slice_mut().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
+            tiff::read_slice_into(file, roi, dst)
+        },
+    )?;
     Ok(out)
 }
 
