@@ -297,6 +297,11 @@ fn bad_lattices_and_small_regions_are_clear_errors() {
     assert!(e.contains("only 8 whole cells"), "{e}");
     let opts = CellOptions { spacing: 0.0, ..CellOptions::default() };
     assert!(build(vol.view(), &small, &opts).is_err());
+    for stride in [0.0, 0.01, 1.5, f64::NAN] {
+        let opts = CellOptions { stride, ..CellOptions::default() };
+        let e = build(vol.view(), &small, &opts).unwrap_err().to_string();
+        assert!(e.contains("stride"), "{e}");
+    }
 }
 
 #[test]

@@ -25,7 +25,7 @@ pub use lattice_resample::{CellGrid, CellIndex};
 pub use periodicity_map::PeriodicityMap;
 pub use tile::PeriodicCell;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::interp::bspline::BSpline3;
 use crate::lattice::Lattice;
 
@@ -49,6 +49,27 @@ impl Default for CellOptions {
     }
 }
 
+impl CellOptions {
+    /// An error naming the first option out of range.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: String| Err(Error::InvalidInput(what));
+        if !(self.spacing.is_finite() && self.spacing > 0.0) {
+            return bad(format!("cell sample spacing must be positive, got {}", self.spacing));
+        }
+        if self.average == 0 {
+            return bad("the number of cells to average must be at least 1".into());
+        }
+        let min = periodicity_map::MIN_STRIDE;
+        if !(self.stride.is_finite() && (min..=1.0).contains(&self.stride)) {
+            return bad(format!("the periodicity window stride must lie in [{min}, 1] cell, got {}", self.stride));
+        }
+        if !(0.0..=1.0).contains(&self.min_coverage) {
+            return bad(format!("the least window coverage must lie in [0, 1], got {}", self.min_coverage));
+        }
+        Ok(())
+    }
+}
+
 /// Everything [`build`] derives from a region and its lattice.
 #[derive(Debug, Clone)]
 pub struct CellResult {
@@ -64,6 +85,7 @@ pub struct CellResult {
 /// periodicity map. Errors: a lattice whose vectors are nearly dependent, a region that holds no
 /// whole cell (or fewer than `options.average`), bad options.
 pub fn build(region: ArrayView3<f32>, lattice: &Lattice, options: &CellOptions) -> Result<CellResult> {
+    options.validate()?;
     let grid = CellGrid::new(lattice, options.spacing)?;
     let (nz, ny, nx) = region.dim();
     let shape = [nx, ny, nz];

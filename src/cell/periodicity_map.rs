@@ -26,6 +26,10 @@ use crate::error::{Error, Result};
 use crate::interp::affine_resample::map_grid;
 use crate::interp::Interpolator;
 
+/// The smallest stride between windows, in cells: the work grows as `1/h³`, and finer steps only
+/// oversample a map whose windows are a whole cell wide.
+pub const MIN_STRIDE: f64 = 0.1;
+
 /// One scored window.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Window {
@@ -70,8 +74,13 @@ pub fn periodicity_map<I: Interpolator + ?Sized>(
     stride: f64,
     min_coverage: f64,
 ) -> Result<PeriodicityMap> {
-    if !(stride.is_finite() && stride > 0.0 && stride <= 1.0) {
-        return Err(Error::InvalidInput(format!("the window stride must lie in (0, 1] cell, got {stride}")));
+    if !(stride.is_finite() && (MIN_STRIDE..=1.0).contains(&stride)) {
+        return Err(Error::InvalidInput(format!(
+            "the periodicity window stride must lie in [{MIN_STRIDE}, 1] cell, got {stride}"
+        )));
+    }
+    if !(0.0..=1.0).contains(&min_coverage) {
+        return Err(Error::InvalidInput(format!("the least window coverage must lie in [0, 1], got {min_coverage}")));
     }
     let shape = region.shape_xyz();
     let grid = &cell.grid;
