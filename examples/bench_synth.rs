@@ -1,9 +1,11 @@
 //! Time of each synthetic preset, and checks of its geometry.
 //!
 //! `cargo run --release --example bench_synth [PRESET...]` (default: all presets). For each preset
-//! it prints the time to compile the model, to render g and f with their labels (`generate`), the
-//! voxel rate, the yarn volume fraction, and the number of points of a 0.5-voxel grid over a
-//! whole unit cell that lie inside two yarns (0 when the yarns interlace without interpenetrating).
+//! it prints the wall time of `generate` (compiling the model, rendering g and f with their
+//! labels, the truth), the process CPU time over the same span (on Linux; it shows how much of the
+//! wall time other processes took on a shared machine), the rendered voxels per wall second, the
+//! yarn volume fraction, and the number of points of a 0.5-voxel grid over a whole unit cell that
+//! lie inside two yarns (0 when the yarns interlace without interpenetrating).
 
 use std::time::Instant;
 
@@ -19,8 +21,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     println!("threads: {}", rayon::current_num_threads());
     println!(
-        "{:<16} {:>16} {:>10} {:>10} {:>12} {:>9} {:>9}",
-        "preset", "shape", "model s", "total s", "Mvoxel/s", "yarn %", "overlaps"
+        "{:<16} {:>12} {:>8} {:>8} {:>8} {:>10} {:>7} {:>8}",
+        "preset", "shape", "model s", "wall s", "cpu s", "Mvoxel/s", "yarn %", "overlaps"
     );
     for p in presets {
         let cfg = SynthConfig::preset(p);
@@ -30,24 +32,38 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         // A box holding a whole unit cell: the parallelepiped spanned by a1, a2, a3 from its centre.
         let (lo, hi) = cell_box(&model);
         let overlaps = model.overlap_count(lo, hi, 0.5);
-        let t1 = Instant::now();
+        let (t1, c1) = (Instant::now(), cpu_seconds());
         let s = generate(&cfg)?;
         let t_gen = t1.elapsed().as_secs_f64();
+        let cpu = match (c1, cpu_seconds()) {
+            (Some(a), Some(b)) => format!("{:.2}", b - a),
+            _ => "-".into(),
+        };
         let n = s.real.len() as f64;
         let inside = s.labels.data.iter().filter(|&&l| l != 0).count() as f64;
         let [nx, ny, nz] = cfg.shape;
         println!(
-            "{:<16} {:>16} {:>10.3} {:>10.3} {:>12.2} {:>9.1} {:>9}",
+            "{:<16} {:>12} {:>8.3} {:>8.2} {:>8} {:>10.2} {:>7.1} {:>8}",
             p.name(),
             format!("{nx}x{ny}x{nz}"),
             t_model,
-            t_gen + t_model,
+            t_gen,
+            cpu,
             2.0 * n / t_gen / 1e6,
             100.0 * inside / n,
             overlaps
         );
     }
     Ok(())
+}
+
+/// User plus system CPU time of this process, from `/proc/self/stat` (Linux only).
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let fields: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    // The kernel reports in USER_HZ, 100 on every common Linux configuration.
+    Some(ticks / 100.0)
 }
 
 fn cell_box(model: &Model) -> (Vector3<f64>, Vector3<f64>) {

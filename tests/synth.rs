@@ -337,3 +337,45 @@ fn near_symmetric_preset_has_a_strong_but_imperfect_sub_cell_repeat() {
     assert!(top > 0.85, "lattice shifts correlate at {lattice:?}");
     assert!(sub > 0.2 * top && sub < 0.85 * top, "sub-cell shift {d:?} correlates at {sub:.3} against {top:.3}");
 }
+
+#[test]
+fn written_data_set_reads_back() {
+    use weavemap::volume::io::{read_volume, ReadOptions};
+    use weavemap::volume::AnyVolume;
+    let s = generate(&tiny()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    s.write(dir.path()).unwrap();
+    let read = |name: &str| read_volume(&dir.path().join(name), &ReadOptions::default()).unwrap();
+    match read("real.tif") {
+        AnyVolume::F32(v) => assert_eq!(v.data, s.real.data),
+        other => panic!("real.tif read as {}", other.dtype()),
+    }
+    match read("undeformed.tif") {
+        AnyVolume::F32(v) => assert_eq!(v.data, s.undeformed.data),
+        other => panic!("undeformed.tif read as {}", other.dtype()),
+    }
+    match read("labels.tif") {
+        AnyVolume::U16(v) => assert_eq!(v.data, s.labels.data),
+        other => panic!("labels.tif read as {}", other.dtype()),
+    }
+    // The displacement grid holds u at x = spacing · (i, j, k).
+    let spacing = weavemap::synth::truth::DISPLACEMENT_GRID_SPACING;
+    let ux = read("ux.tif").into_f32();
+    let uz = read("uz.tif").into_f32();
+    let x = Vector3::new(3.0, 2.0, 5.0) * spacing as f64;
+    let u = s.truth.u(&x);
+    assert!((ux.data[[5, 2, 3]] as f64 - u.x).abs() < 1e-5 && (uz.data[[5, 2, 3]] as f64 - u.z).abs() < 1e-5);
+    // yarns.csv is the truth's centrelines; truth.json names the lattice and the cell yarns.
+    let yarns = weavemap::yarns::read_csv(&dir.path().join("yarns.csv")).unwrap();
+    assert_eq!(yarns.len(), s.truth.yarns.len());
+    assert_eq!(yarns[0].points.len(), s.truth.yarns[0].points.len());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("truth.json")).unwrap()).unwrap();
+    assert_eq!(json["lattice"]["vectors"][0][0].as_f64(), Some(s.truth.lattice.vectors[0][0]));
+    assert_eq!(json["cell_yarns"].as_array().unwrap().len(), s.truth.cell_yarns.len());
+    assert_eq!(json["cell_yarns"][0]["kind"], "weft");
+    assert_eq!(json["copies"].as_array().unwrap().len(), s.truth.copies.len());
+    // config.toml regenerates the same configuration.
+    let cfg = SynthConfig::from_file(&dir.path().join("config.toml")).unwrap();
+    assert_eq!(cfg, s.truth.config);
+}
