@@ -146,6 +146,8 @@ pub fn register(
         divergence_window: opts.divergence_window,
         displacement_only: !opts.grey_level_correction,
     };
+    let setup = t0.elapsed().as_secs_f64();
+    let t_iter = std::time::Instant::now();
     let mut p = initial.to_unknowns();
     let mut log = Vec::new();
     let mut stopped = None;
@@ -172,6 +174,14 @@ pub fn register(
         }
     }
     pb.finish_and_clear();
+    let iterations = log.iter().filter(|r: &&IterationRecord| r.update_norm.is_some()).count();
+    let t_all = t_iter.elapsed().as_secs_f64();
+    log::info!(
+        "set-up {setup:.2} s; {iterations} Gauss-Newton iterations and {} factorisations in {t_all:.2} s \
+         ({:.3} s per iteration, factorisations included)",
+        lengths.len(),
+        t_all / iterations.max(1) as f64
+    );
     let pass = match last {
         Some(r) => r.best_pass,
         None => return Err(Error::Numerical("no registration stage ran".into())),
