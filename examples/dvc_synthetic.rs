@@ -1,14 +1,16 @@
 //! Registration accuracy on the synthetic woven pseudo-CT: the interior nodal displacement RMS
 //! error against the generator's analytic truth.
 //!
-//! `cargo run --release --example dvc_synthetic -- PRESET [clean|textured] [H] [LENGTHS]`
+//! `cargo run --release --example dvc_synthetic -- PRESET [clean|textured] [H] [LENGTHS] [bc|nobc] [TOL]`
 //!
 //! - `clean`: the clean undeformed reference (uniform yarns, no noise, no cupping: what an
 //!   averaged, tiled cell gives) against the real volume (deformed, textured, noisy, cupped);
 //! - `textured`: an undeformed reference with the material's texture and independent noise.
 //!
 //! H is the element size (default 16), LENGTHS the comma-separated regularisation lengths
-//! (default the paper's schedule). Prints the error, the residuals, the time and peak memory.
+//! (default the paper's schedule), `nobc` turns the grey-level correction off, TOL is the stage
+//! tolerance (default 0.01 voxel). The start is the generator's mean translation. Prints the
+//! error, the residuals, the time and peak memory; `DVC_LOG=1` also prints the convergence log.
 
 use std::time::Instant;
 
@@ -48,7 +50,7 @@ fn main() -> anyhow::Result<()> {
     let t = Instant::now();
     let images = DvcImages::from_volumes(reference.data, real.data, None)?;
     let mesh = StructuredTetMesh::over_volume(shape, [h; 3])?;
-    let grey = args.get(4).map_or(true, |a| a != "nobc");
+    let grey = args.get(4).is_none_or(|a| a != "nobc");
     let tolerance: f64 = args.get(5).map_or(Ok(0.01), |a| a.parse())?;
     let opts = RegisterOptions { lengths, grey_level_correction: grey, tolerance, ..Default::default() };
     let init = NodalFields::translation(mesh.n_nodes(), truth.displacement.translation);
