@@ -9,12 +9,12 @@
 //!
 //! H is the element size (default 16), LENGTHS the comma-separated regularisation lengths
 //! (default the paper's schedule), `nobc` turns the grey-level correction off, TOL is the stage
-//! tolerance (default 0.01 voxel). The start is the generator's mean translation. Prints the
+//! tolerance (default 0.01 voxel). The start is the rigid translation from the FFT cross-correlation. Prints the
 //! error, the residuals, the time and peak memory; `DVC_LOG=1` also prints the convergence log.
 
 use std::time::Instant;
 
-use weavemap::dvc::{register, DvcImages, NodalFields, RegisterOptions, DEFAULT_LENGTHS};
+use weavemap::dvc::{register, rigid_translation, DvcImages, NodalFields, RegisterOptions, DEFAULT_LENGTHS};
 use weavemap::mesh::StructuredTetMesh;
 use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig, Truth};
 
@@ -48,12 +48,13 @@ fn main() -> anyhow::Result<()> {
     let t_gen = t.elapsed().as_secs_f64();
     let shape = reference.shape_xyz();
     let t = Instant::now();
+    let t0 = rigid_translation(reference.data.view(), real.data.view(), None)?;
     let images = DvcImages::from_volumes(reference.data, real.data, None)?;
     let mesh = StructuredTetMesh::over_volume(shape, [h; 3])?;
     let grey = args.get(4).is_none_or(|a| a != "nobc");
     let tolerance: f64 = args.get(5).map_or(Ok(0.01), |a| a.parse())?;
     let opts = RegisterOptions { lengths, grey_level_correction: grey, tolerance, ..Default::default() };
-    let init = NodalFields::translation(mesh.n_nodes(), truth.displacement.translation);
+    let init = NodalFields::translation(mesh.n_nodes(), t0);
     let reg = register(&images, &mesh, &init, &opts)?;
     let t_reg = t.elapsed().as_secs_f64();
     if std::env::var_os("DVC_LOG").is_some() {

@@ -212,3 +212,19 @@ fn register_command_writes_every_output_inside_its_folder() {
     assert!(csv.starts_with("stage,length,iteration,update_norm,residual_rms\n"));
     assert!(csv.lines().count() > 3);
 }
+
+#[test]
+fn rigid_initial_translation_comes_from_the_cross_correlation() {
+    let shape = [48, 40, 44];
+    let tex = Texture::new(21, 60, 6.0, 20.0, 100.0, 20.0);
+    let t = [3.4, -2.2, 1.7];
+    let pair = make_pair(shape, &tex, &move |_| t, &|_| 0.0, &|_| 0.0, 1.0, 4);
+    let est = weavemap::dvc::rigid_translation(pair.f.view(), pair.g.view(), None).unwrap();
+    for a in 0..3 {
+        assert!((est[a] - t[a]).abs() < 0.25, "estimated {est:?}, true {t:?}");
+    }
+    // A real volume of another size is compared on the common region.
+    let g_small = pair.g.slice(ndarray::s![..40, ..36, ..44]).to_owned();
+    let est2 = weavemap::dvc::rigid_translation(pair.f.view(), g_small.view(), None).unwrap();
+    assert!((0..3).all(|a| (est2[a] - t[a]).abs() < 0.3), "{est2:?}");
+}

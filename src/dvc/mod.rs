@@ -12,8 +12,10 @@ pub mod gauss_newton;
 pub mod laplacian;
 pub mod outputs;
 pub mod rhs_kernel;
+pub mod rigid_init;
 pub mod schedule;
 pub mod sparse_pattern;
 
 pub use functional::DvcImages;
+pub use rigid_init::rigid_translation;
 pub use schedule::{register, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS};

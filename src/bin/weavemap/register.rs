@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args as ClapArgs;
 use weavemap::dvc::outputs::write_outputs;
-use weavemap::dvc::{register, DvcImages, NodalFields, RegisterOptions, DEFAULT_LENGTHS};
+use weavemap::dvc::{register, rigid_translation, DvcImages, NodalFields, RegisterOptions, DEFAULT_LENGTHS};
 use weavemap::mesh::StructuredTetMesh;
 
 use crate::input::VolumeArgs;
@@ -38,7 +38,7 @@ pub struct Args {
     /// Stage convergence: RMS nodal displacement update below this, voxels.
     #[arg(long, default_value_t = 0.01)]
     pub tolerance: f64,
-    /// Initial translation x,y,z in voxels (default: zero).
+    /// Initial translation x,y,z in voxels (default: from the FFT cross-correlation of the two).
     #[arg(long, value_name = "TX,TY,TZ", value_parser = parse_triple)]
     pub translation: Option<[f64; 3]>,
     #[command(flatten)]
@@ -61,6 +61,11 @@ pub fn run(args: Args) -> Result<()> {
     let f = args.input.read(&args.reference)?.into_f32();
     let g = args.input.read(&args.real)?.into_f32();
     let meta = f.meta.clone();
+    let translation = match args.translation {
+        Some(t) => t,
+        None => rigid_translation(f.data.view(), g.data.view(), None)
+            .context("cannot estimate the initial rigid translation")?,
+    };
     let images = DvcImages::from_volumes(f.data, g.data, None)
         .with_context(|| format!("cannot register {} onto {}", args.reference.display(), args.real.display()))?;
     let mesh = StructuredTetMesh::over_volume(images.shape(), args.element_size)?;
@@ -81,7 +86,7 @@ pub fn run(args: Args) -> Result<()> {
         tolerance: args.tolerance,
         ..Default::default()
     };
-    let initial = NodalFields::translation(mesh.n_nodes(), args.translation.unwrap_or([0.0; 3]));
+    let initial = NodalFields::translation(mesh.n_nodes(), translation);
     let reg = register(&images, &mesh, &initial, &opts)?;
     let written = write_outputs(&args.out, &images, &reg, &meta)?;
     if let Some(why) = &reg.stopped {
