@@ -228,3 +228,37 @@ fn rigid_initial_translation_comes_from_the_cross_correlation() {
     let est2 = weavemap::dvc::rigid_translation(pair.f.view(), g_small.view(), None).unwrap();
     assert!((0..3).all(|a| (est2[a] - t[a]).abs() < 0.3), "{est2:?}");
 }
+
+/// The registration this tool exists for, at the `demo` preset's size: the clean undeformed
+/// reference with uniform yarns (what an averaged, tiled cell gives) against the deformed, noisy,
+/// cupped real volume, 16-voxel elements, final length 50, started from the FFT translation.
+#[test]
+fn woven_clean_reference_against_the_real_volume() {
+    use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig, Truth};
+    let cfg = SynthConfig::preset(Preset::Demo);
+    let model = Model::new(&cfg).unwrap();
+    let real = model.render(&RenderOptions::real()).unwrap().image;
+    let reference = model.render(&RenderOptions::clean_reference()).unwrap().image;
+    let truth = Truth::new(&model);
+    let shape = reference.shape_xyz();
+    let t0 = weavemap::dvc::rigid_translation(reference.data.view(), real.data.view(), None).unwrap();
+    let images = DvcImages::from_volumes(reference.data, real.data, None).unwrap();
+    let mesh = StructuredTetMesh::over_volume(shape, [16.0; 3]).unwrap();
+    let reg =
+        register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), t0), &RegisterOptions::default()).unwrap();
+    assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
+    let truth_u = |x: [f64; 3]| {
+        let u = truth.u(&nalgebra::Vector3::from(x));
+        [u[0], u[1], u[2]]
+    };
+    let (rms, max) = nodal_error(&mesh, &reg.fields.u, &truth_u, &|n| !mesh.is_boundary_node(n));
+    let initial = reg.log[0].residual_rms;
+    eprintln!("woven demo: interior RMS {rms:.4}, max {max:.3}; residual {:.4} from {initial:.4}", reg.residual_rms);
+    assert!(rms <= 0.10, "interior nodal RMS error {rms:.4} > 0.10 voxel");
+    assert!(reg.residual_rms < 0.6 * initial);
+    for w in reg.log.windows(2) {
+        if w[0].stage == w[1].stage {
+            assert!(w[1].residual_rms <= w[0].residual_rms * (1.0 + 1e-6), "residual grew: {:?} → {:?}", w[0], w[1]);
+        }
+    }
+}
