@@ -8,6 +8,9 @@
 //! DIR/register/  weavemap register DIR/cell/ideal.tif VOLUME --out DIR/register
 //! ```
 //!
+//! and then `DIR/overview_normal_y.png` and `DIR/overview_normal_x.png`: f, g and the corrected g̃ on
+//! the mid planes, over the initial difference f − g and the residual R on one signed scale.
+//!
 //! Options of a stage are passed through with `--lattice-args`, `--cell-args` and
 //! `--register-args` (one quoted string each, parsed exactly as that subcommand's options).
 
@@ -16,6 +19,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::{Args as ClapArgs, Parser};
+
+use weavemap::report::overview::{registration_overview, Plane, RegistrationVolumes};
+use weavemap::volume::io::{read_volume, ReadOptions};
+use weavemap::volume::Volume;
 
 use crate::{cell, lattice, register, synth};
 
@@ -26,6 +33,9 @@ pub struct Args {
     /// Output folder; each stage writes into its own sub-folder.
     #[arg(long, default_value = "weavemap-demo")]
     pub out: PathBuf,
+    /// Region of interest of VOLUME, passed to every stage: x0:x1,y0:y1,z0:z1.
+    #[arg(long, value_name = "x0:x1,y0:y1,z0:z1")]
+    pub roi: Option<String>,
     /// Synthetic preset used when no VOLUME is given: tiny, demo, paper, hard or near-symmetric.
     #[arg(long, default_value = "demo")]
     pub preset: String,
@@ -53,6 +63,40 @@ fn stage_args<T: ClapArgs>(stage: &str, fixed: Vec<String>, extra: &str) -> Resu
     StageArgs::<T>::try_parse_from(argv).map(|a| a.inner).with_context(|| format!("bad options for the {stage} stage"))
 }
 
+/// The registration overview pictures (see `weavemap::report::overview`) of the finished run.
+fn write_overview(
+    register_dir: &Path,
+    ideal: &Path,
+    real: &Path,
+    real_opts: &ReadOptions,
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    let read = |p: &Path, opts: &ReadOptions| -> Result<Volume<f32>> {
+        Ok(read_volume(p, opts).with_context(|| format!("cannot read {}", p.display()))?.into_f32())
+    };
+    let plain = ReadOptions::default();
+    let f = read(ideal, &plain)?;
+    let g = read(real, real_opts)?;
+    let corrected = read(&register_dir.join("corrected.tif"), &plain)?;
+    let initial = read(&register_dir.join("initial_difference.tif"), &plain)?;
+    let residual = read(&register_dir.join("residual.tif"), &plain)?;
+    let vols = RegistrationVolumes {
+        reference: f.data.view(),
+        real: g.data.view(),
+        corrected: corrected.data.view(),
+        initial_difference: initial.data.view(),
+        residual: residual.data.view(),
+    };
+    let mut written = Vec::new();
+    for (plane, name) in [(Plane::Y, "overview_normal_y.png"), (Plane::X, "overview_normal_x.png")] {
+        let path = out.join(name);
+        let longest = f.shape_xyz().into_iter().max().unwrap_or(1);
+        registration_overview(&vols, plane, (400 / longest).clamp(1, 4))?.save_png(&path)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
 fn s(p: &Path) -> String {
     p.display().to_string()
 }
@@ -64,6 +108,7 @@ pub fn run(args: Args) -> Result<()> {
     let volume = args.volume.clone().unwrap_or_else(|| synth_dir.join("real.tif"));
     let (lattice_dir, cell_dir, register_dir) = (out.join("lattice"), out.join("cell"), out.join("register"));
     let lattice_json = lattice_dir.join("lattice.json");
+    let roi: Vec<String> = args.roi.iter().flat_map(|r| ["--roi".to_string(), r.clone()]).collect();
     // Every stage's options are checked before any work starts.
     let synth_args: Option<synth::Args> = match args.volume {
         Some(_) => None,
@@ -71,11 +116,14 @@ pub fn run(args: Args) -> Result<()> {
             Some(stage_args("synth", vec!["--preset".into(), args.preset.clone(), "--out".into(), s(&synth_dir)], "")?)
         }
     };
-    let lattice_args: lattice::Args =
-        stage_args("lattice", vec![s(&volume), "--out".into(), s(&lattice_dir)], &args.lattice_args)?;
+    let lattice_args: lattice::Args = stage_args(
+        "lattice",
+        [vec![s(&volume), "--out".into(), s(&lattice_dir)], roi.clone()].concat(),
+        &args.lattice_args,
+    )?;
     let cell_args: cell::Args = stage_args(
         "cell",
-        vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)],
+        [vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)], roi.clone()].concat(),
         &args.cell_args,
     )?;
     let register_args: register::Args = stage_args(
@@ -93,7 +141,12 @@ pub fn run(args: Args) -> Result<()> {
     eprintln!("[3/4] cell → {}", cell_dir.display());
     cell::run(cell_args)?;
     eprintln!("[4/4] register → {}", register_dir.display());
+    let real_opts = register_args.input.options()?;
     register::run(register_args)?;
+    let pictures = write_overview(&register_dir, &cell_dir.join("ideal.tif"), &volume, &real_opts, out)?;
+    for p in &pictures {
+        eprintln!("overview    {}", p.display());
+    }
     eprintln!("done in {:.1} s: results in {}", t0.elapsed().as_secs_f64(), out.display());
     Ok(())
 }
