@@ -851,3 +851,26 @@ fn detached_data_files_are_inputs_too() {
     assert!(e.contains("scan.raw"), "{e}");
     assert_eq!(fs::read(dir.path().join("scan.raw")).unwrap().len(), 5 * 4 * 3 * 2);
 }
+
+#[test]
+fn files_with_other_names_are_recognised_by_their_first_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = ramp::<u16>(6, 5, 4);
+    let tif = dir.path().join("stack.tif");
+    write_volume(&tif, &vol).unwrap();
+    let dat = dir.path().join("scan.dat");
+    fs::copy(&tif, &dat).unwrap();
+    assert_eq!(typed::<u16>(read_volume(&dat, &opts()).unwrap()).data, vol.data);
+    let nrrd = dir.path().join("v.nrrd");
+    write_volume(&nrrd, &vol).unwrap();
+    let plain = dir.path().join("volume_no_extension");
+    fs::copy(&nrrd, &plain).unwrap();
+    assert_eq!(typed::<u16>(read_volume(&plain, &opts()).unwrap()).data, vol.data);
+    assert_eq!(probe(&plain, &opts()).unwrap().format, Format::Nrrd);
+    // Raw voxels without a header: a layout is needed, and then used even without an extension.
+    let raw = dir.path().join("voxels");
+    fs::write(&raw, le_bytes(&vol)).unwrap();
+    assert_read_error(&raw, &opts(), &["--raw-shape"]);
+    let o = ReadOptions { raw: Some(raw_spec([6, 5, 4], DType::U16)), ..opts() };
+    assert_eq!(typed::<u16>(read_volume(&raw, &o).unwrap()).data, vol.data);
+}

@@ -103,8 +103,27 @@ pub enum Format {
 }
 
 impl Format {
-    /// The format of `path`: a folder is TIFF slices, otherwise the extension decides (unknown
-    /// extensions are raw).
+    /// The format to read `path` in: a folder is TIFF slices; a known extension decides; other
+    /// files are raw when a raw layout is given, else recognised by their first bytes (TIFF or
+    /// BigTIFF signature, NRRD magic), else raw.
+    pub fn to_read(path: &Path, raw_given: bool) -> Format {
+        match Format::of_path(path) {
+            Format::Raw | Format::TiffSlices if path.is_file() && !raw_given => {
+                let mut magic = [0u8; 8];
+                let n = std::fs::File::open(path).and_then(|mut f| raw::read_full(&mut f, &mut magic)).unwrap_or(0);
+                match &magic[..n.min(8)] {
+                    [b'I', b'I', 42 | 43, 0, ..] | [b'M', b'M', 0, 42 | 43, ..] => Format::Tiff,
+                    m if m.starts_with(b"NRRD000") => Format::Nrrd,
+                    _ => Format::Raw,
+                }
+            }
+            Format::TiffSlices if path.is_file() => Format::Raw,
+            f => f,
+        }
+    }
+
+    /// The format of `path` from its name: a folder is TIFF slices, otherwise the extension
+    /// decides (no extension: a folder of slices to write; unknown extensions are raw).
     pub fn of_path(path: &Path) -> Format {
         if path.is_dir() {
             return Format::TiffSlices;
@@ -144,7 +163,7 @@ pub fn read_volume(path: &Path, opts: &ReadOptions) -> Result<AnyVolume> {
     if !path.exists() {
         return Err(Error::format(path, "no such file or folder"));
     }
-    let format = Format::of_path(path);
+    let format = Format::to_read(path, opts.raw.is_some());
     let (mut vol, inputs) = match format {
         Format::Tiff => tiff::read(path, opts.roi.as_ref())?,
         Format::TiffSlices => tiff_slices::read(path, opts.roi.as_ref())?,
@@ -179,7 +198,7 @@ pub fn probe(path: &Path, opts: &ReadOptions) -> Result<VolumeInfo> {
     if !path.exists() {
         return Err(Error::format(path, "no such file or folder"));
     }
-    let format = Format::of_path(path);
+    let format = Format::to_read(path, opts.raw.is_some());
     let (shape, dtype, mut meta) = match format {
         Format::Tiff => tiff::probe(path)?,
         Format::TiffSlices => tiff_slices::probe(path)?,
