@@ -178,6 +178,16 @@ fn tiff_single_page_and_empty_volumes_are_refused() {
     let path = dir.path().join("one.tif");
     write_pages_u8(&path, &[(10, 6)], false);
     assert_read_error(&path, &opts(), &["single", "slice"]);
+    // A stack whose every page is marked reduced-resolution (NewSubfileType 1): no slice at all.
+    let thumbs = dir.path().join("thumbnails.tif");
+    write_volume(&thumbs, &ramp::<u8>(6, 4, 3)).unwrap();
+    let mut b = fs::read(&thumbs).unwrap();
+    for page in 0..3 {
+        let e = find_entry(&b, page, 254);
+        b[e + 8..e + 12].copy_from_slice(&1u32.to_le_bytes());
+    }
+    fs::write(&thumbs, &b).unwrap();
+    assert_read_error(&thumbs, &opts(), &["no full-resolution page"]);
     let empty = Volume::new(Array3::<u8>::zeros((0, 4, 4)));
     let out = dir.path().join("empty.tif");
     let e = write_volume(&out, &empty).unwrap_err().to_string();
