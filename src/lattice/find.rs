@@ -135,8 +135,10 @@ pub struct LatticeFit {
     pub strong_peaks_explained: usize,
     /// RMS distance (voxels) of the explained strong maxima from their lattice points.
     pub rms_residual: f64,
+    /// The strongest maximum (among lags whose overlap is at least a quarter of the region):
+    /// heights are relative to it.
     pub strongest_peak: PeakReport,
-    /// The significance level at the strongest maximum, and how it was set.
+    /// The significance level there, and how it was set.
     pub level_at_strongest: f64,
     pub significance: Significance,
     pub significant_peaks: usize,
@@ -169,16 +171,9 @@ pub struct LatticeResult {
     pub autocorrelation: Correlation,
 }
 
-/// Finds the lattice of `vol` (any voxel type); see [`find_lattice`].
+/// Finds the lattice of `vol`; see [`find_lattice`].
 pub fn find_lattice_in<T: Voxel>(vol: &Volume<T>, opts: &LatticeOptions) -> Result<LatticeResult> {
-    if T::DTYPE == crate::volume::DType::F32 {
-        let v: &Volume<f32> = (vol as &dyn std::any::Any)
-            .downcast_ref()
-            .ok_or_else(|| Error::Numerical("f32 volume downcast failed".into()))?;
-        find_lattice(v.data.view(), opts)
-    } else {
-        find_lattice(vol.to_f32().data.view(), opts)
-    }
+    find_lattice(vol.data.view(), opts)
 }
 
 fn v3(a: [f64; 3]) -> Vector3<f64> {
@@ -304,7 +299,7 @@ fn fmt_vec(v: &[f64; 3]) -> String {
 }
 
 /// Finds the weave's lattice in the region `f` (`[z][y][x]`); see the module documentation.
-pub fn find_lattice(f: ArrayView3<f32>, opts: &LatticeOptions) -> Result<LatticeResult> {
+pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result<LatticeResult> {
     let (nz, ny, nx) = f.dim();
     let k = opts.downsample.max(1);
     let region = [nx, ny, nz];
@@ -320,13 +315,16 @@ pub fn find_lattice(f: ArrayView3<f32>, opts: &LatticeOptions) -> Result<Lattice
             }
         )));
     }
+    let clock = std::time::Instant::now();
     let c = if k > 1 {
         weave_autocorrelation(block_mean(f, k).view(), &opts.autocorrelation)?
     } else {
         weave_autocorrelation(f, &opts.autocorrelation)?
     };
+    log::debug!("autocorrelation: {:.2} s", clock.elapsed().as_secs_f64());
     let sig = Significance::of(&c, opts.min_height, opts.noise_sigmas);
     let all = local_maxima(&c, (0.25 * opts.min_height) as f32);
+    log::debug!("{} maxima: {:.2} s", all.len(), clock.elapsed().as_secs_f64());
     let significant: Vec<Peak> = all.iter().copied().filter(|p| p.height >= sig.level(&c, p.lag)).collect();
     let scale = k as f64;
     let Some(strongest) = significant.first().copied() else {
@@ -348,7 +346,11 @@ pub fn find_lattice(f: ArrayView3<f32>, opts: &LatticeOptions) -> Result<Lattice
             c.half.map(|h| h * k)
         )));
     };
-    let h_max = strongest.height;
+    // The reference height: the strongest maximum whose overlap is at least a quarter of the
+    // region (long lags average few voxels and can overshoot).
+    let full = c.overlap([0.0; 3]);
+    let reference = significant.iter().find(|p| c.overlap(p.lag) >= 0.25 * full).copied().unwrap_or(strongest);
+    let h_max = reference.height;
 
     // Candidate generators: the strongest and the shortest significant maxima.
     let mut gens: Vec<Vector3<f64>> = significant.iter().take(16).map(|p| v3(p.lag)).collect();
@@ -381,6 +383,7 @@ pub fn find_lattice(f: ArrayView3<f32>, opts: &LatticeOptions) -> Result<Lattice
             }
         }
     }
+    log::debug!("{} candidate lattices: {:.2} s", cands.len(), clock.elapsed().as_secs_f64());
     let dims = {
         let mut span = Vec::<Vector3<f64>>::new();
         for p in &significant {
@@ -406,7 +409,7 @@ pub fn find_lattice(f: ArrayView3<f32>, opts: &LatticeOptions) -> Result<Lattice
              periods along the missing direction (lags up to ±{:?} voxels were searched), or not periodic along it",
             opts.strong_fraction,
             h_max,
-            fmt_vec(&strongest.lag.map(|v| v * scale)),
+            fmt_vec(&reference.lag.map(|v| v * scale)),
             if cands.is_empty() { dims.len() } else { dims.len().min(2) },
             found.join(", "),
             c.half.map(|h| h * k)
@@ -509,8 +512,8 @@ pub fn find_lattice(f: ArrayView3<f32>, opts: &LatticeOptions) -> Result<Lattice
         strong_peaks: strong.len(),
         strong_peaks_explained: explained.len(),
         rms_residual: rms * scale,
-        strongest_peak: report(&strongest),
-        level_at_strongest: sig.level(&c, strongest.lag),
+        strongest_peak: report(&reference),
+        level_at_strongest: sig.level(&c, reference.lag),
         significance: sig,
         significant_peaks: significant.len(),
         near_symmetries: near,
