@@ -178,6 +178,16 @@ fn tiff_single_page_and_empty_volumes_are_refused() {
     let path = dir.path().join("one.tif");
     write_pages_u8(&path, &[(10, 6)], false);
     assert_read_error(&path, &opts(), &["single", "slice"]);
+    // A stack whose every page is marked reduced-resolution (NewSubfileType 1): no slice at all.
+    let thumbs = dir.path().join("thumbnails.tif");
+    write_volume(&thumbs, &ramp::<u8>(6, 4, 3)).unwrap();
+    let mut b = fs::read(&thumbs).unwrap();
+    for page in 0..3 {
+        let e = find_entry(&b, page, 254);
+        b[e + 8..e + 12].copy_from_slice(&1u32.to_le_bytes());
+    }
+    fs::write(&thumbs, &b).unwrap();
+    assert_read_error(&thumbs, &opts(), &["no full-resolution page"]);
     let empty = Volume::new(Array3::<u8>::zeros((0, 4, 4)));
     let out = dir.path().join("empty.tif");
     let e = write_volume(&out, &empty).unwrap_err().to_string();
@@ -850,4 +860,27 @@ fn detached_data_files_are_inputs_too() {
     let e = write_volume(&dir.path().join("scan.mhd"), &back).unwrap_err().to_string();
     assert!(e.contains("scan.raw"), "{e}");
     assert_eq!(fs::read(dir.path().join("scan.raw")).unwrap().len(), 5 * 4 * 3 * 2);
+}
+
+#[test]
+fn files_with_other_names_are_recognised_by_their_first_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = ramp::<u16>(6, 5, 4);
+    let tif = dir.path().join("stack.tif");
+    write_volume(&tif, &vol).unwrap();
+    let dat = dir.path().join("scan.dat");
+    fs::copy(&tif, &dat).unwrap();
+    assert_eq!(typed::<u16>(read_volume(&dat, &opts()).unwrap()).data, vol.data);
+    let nrrd = dir.path().join("v.nrrd");
+    write_volume(&nrrd, &vol).unwrap();
+    let plain = dir.path().join("volume_no_extension");
+    fs::copy(&nrrd, &plain).unwrap();
+    assert_eq!(typed::<u16>(read_volume(&plain, &opts()).unwrap()).data, vol.data);
+    assert_eq!(probe(&plain, &opts()).unwrap().format, Format::Nrrd);
+    // Raw voxels without a header: a layout is needed, and then used even without an extension.
+    let raw = dir.path().join("voxels");
+    fs::write(&raw, le_bytes(&vol)).unwrap();
+    assert_read_error(&raw, &opts(), &["--raw-shape"]);
+    let o = ReadOptions { raw: Some(raw_spec([6, 5, 4], DType::U16)), ..opts() };
+    assert_eq!(typed::<u16>(read_volume(&raw, &o).unwrap()).data, vol.data);
 }
