@@ -16,6 +16,7 @@
 //! transform-sized buffer: `(nx/2 + 1) · ny · nz` complex `f32`, i.e. `4 (nx + 2) ny nz` bytes.
 
 pub mod correlation;
+pub mod overlap_sums;
 pub mod subvoxel;
 
 use std::sync::Arc;

@@ -1,18 +1,20 @@
 //! Normalised auto- and cross-correlation of volumes by FFT, free of wrap-around, on a centred
 //! window of lags.
 //!
-//! For two volumes `f`, `g` of the same shape `n = (nx, ny, nz)`, with means `f̄`, `ḡ` and
-//! (population) standard deviations `σ_f`, `σ_g` over the whole region, the correlation at lag
-//! `d = (dx, dy, dz)` is
+//! For two volumes `f`, `g` of the same shape `n = (nx, ny, nz)`, the correlation at lag
+//! `d = (dx, dy, dz)` is Pearson's correlation of `f` and `g` shifted back by `d` over their
+//! overlap, the points `x ∈ A_d` with both `x` and `x + d` in the region:
 //!
 //! ```text
-//! C(d) = 1 / (N(d) σ_f σ_g) · Σ_{x, x+d ∈ region} (f(x) - f̄) (g(x + d) - ḡ),
-//! N(d) = (nx - |dx|) (ny - |dy|) (nz - |dz|)            (the overlap of the region and its shift)
+//! C(d) = Σ_{A_d} (f(x) - μ_A) (g(x + d) - μ_B) / √( Σ_{A_d} (f(x) - μ_A)² · Σ_{A_d} (g(x + d) - μ_B)² ),
+//! μ_A = mean of f over A_d,  μ_B = mean of g over A_d + d,  N(d) = |A_d| = Π_a (n_a - |d_a|),
 //! ```
 //!
-//! so `C(0) = 1` for `f = g`, and dividing by the overlap `N(d)` instead of the whole volume keeps
-//! long lags from being biased towards zero. `C(d)` is large where `g` shifted back by `d` matches
-//! `f`: if `g(x) = f(x - t)` (g is f moved by `+t`) the maximum is at `d = t`.
+//! so `C(0) = 1` for `f = g`, `|C| ≤ 1`, and long lags are neither biased towards zero (the sums
+//! are over the overlap only) nor inflated where the overlap is brighter or more contrasted than
+//! the whole region (means and variances are the overlap's own). `C(d)` is large where `g` shifted
+//! back by `d` matches `f`: if `g(x) = f(x - t)` (g is f moved by `+t`) the maximum is at `d = t`.
+//! The means and variances come from box sums over the overlaps ([`super::overlap_sums`]).
 //!
 //! The sum is `IFFT(conj F · G)` of the zero-mean volumes zero-padded to at least `n + h` per axis,
 //! which is free of wrap-around for `|d| ≤ h`; padded lengths are rounded up to FFT-friendly sizes.
@@ -20,6 +22,7 @@
 use ndarray::{Array3, ArrayView3, Zip};
 use rayon::prelude::*;
 
+use super::overlap_sums::overlap_sums;
 use super::subvoxel::{refine_max, SubVoxel};
 use super::{smooth_size, RealFft3};
 use crate::error::{Error, Result};
@@ -151,13 +154,36 @@ pub fn correlation_plan(n: [usize; 3], half: [usize; 3]) -> Result<RealFft3> {
     RealFft3::new([0, 1, 2].map(|a| smooth_size(n[a] + half[a])))
 }
 
-/// Divides the raw sums by `N(d) σ_f σ_g` (the FFT's `1/N` is already applied).
-fn normalise(raw: Array3<f32>, n: [usize; 3], half: [usize; 3], norm: f64) -> Correlation {
+/// Pearson's correlation over each overlap (module documentation) from the raw sums
+/// `S(d) = Σ_{A_d} f'(x) g'(x + d)` (the FFT's `1/N` already applied; `f' = f - c_f`,
+/// `g' = g - c_g`) and the overlap sums `W_f(d) = Σ_{A_d} f'`, `W_ff(d) = Σ_{A_d} f'²`, and the
+/// same for `g'`, whose box `B_d = A_{-d}` is read at the mirrored lag.
+fn normalise(
+    raw: Array3<f32>,
+    n: [usize; 3],
+    half: [usize; 3],
+    f: (ArrayView3<f32>, f32),
+    g: Option<(ArrayView3<f32>, f32)>,
+) -> Correlation {
+    let wf = overlap_sums(f.0, f.1, 1, half);
+    let wff = overlap_sums(f.0, f.1, 2, half);
+    let (wg, wgg) = match g {
+        Some(g) => (Some(overlap_sums(g.0, g.1, 1, half)), Some(overlap_sums(g.0, g.1, 2, half))),
+        None => (None, None),
+    };
+    let (wg, wgg) = (wg.as_ref().unwrap_or(&wf), wgg.as_ref().unwrap_or(&wff));
     let mut c = Correlation { data: raw, half, region: n };
-    let inv: [Vec<f64>; 3] = [0, 1, 2]
-        .map(|a| (0..2 * half[a] + 1).map(|i| 1.0 / (n[a] as f64 - (i as f64 - half[a] as f64).abs())).collect());
+    let (wz, wy, wx) = (2 * half[2], 2 * half[1], 2 * half[0]);
     Zip::indexed(&mut c.data).par_for_each(|(z, y, x), v| {
-        *v = (*v as f64 * inv[0][x] * inv[1][y] * inv[2][z] / norm) as f32;
+        let cnt: f64 = (0..3).map(|a| n[a] as f64 - ([x, y, z][a] as f64 - half[a] as f64).abs()).product();
+        let m = [wz - z, wy - y, wx - x];
+        let (sa, saa) = (wf[[z, y, x]] as f64, wff[[z, y, x]] as f64);
+        let (sb, sbb) = (wg[m] as f64, wgg[m] as f64);
+        let cov = *v as f64 - sa * sb / cnt;
+        let va = (saa - sa * sa / cnt).max(0.0);
+        let vb = (sbb - sb * sb / cnt).max(0.0);
+        let den = (va * vb).sqrt();
+        *v = if den > 0.0 { (cov / den) as f32 } else { 0.0 };
     });
     c
 }
@@ -166,34 +192,26 @@ fn normalise(raw: Array3<f32>, n: [usize; 3], half: [usize; 3], norm: f64) -> Co
 pub fn autocorrelation(f: ArrayView3<f32>, half: [usize; 3]) -> Result<Correlation> {
     let n = shape_xyz(&f);
     check_half(n, half)?;
-    let (mean, std) = check_input(&f, "the volume")?;
+    let (mean, _) = check_input(&f, "the volume")?;
     let plan = correlation_plan(n, half)?;
     let spec = plan.forward_minus(f, mean as f32)?;
-    autocorrelation_from_spectrum(&plan, spec, n, half, std)
+    let raw = autocorrelation_from_spectrum(&plan, spec, half)?;
+    Ok(normalise(raw, n, half, (f, mean as f32), None))
 }
 
-/// [`autocorrelation`] of an owned volume, which is freed as soon as its spectrum is computed
-/// (the peak memory is then the larger of volume + spectrum and spectrum + lag window).
+/// [`autocorrelation`] of an owned volume, freed once it is no longer needed.
 pub fn autocorrelation_owned(f: Array3<f32>, half: [usize; 3]) -> Result<Correlation> {
-    let n = shape_xyz(&f.view());
-    check_half(n, half)?;
-    let (mean, std) = check_input(&f.view(), "the volume")?;
-    let plan = correlation_plan(n, half)?;
-    let spec = plan.forward_minus(f.view(), mean as f32)?;
-    drop(f);
-    autocorrelation_from_spectrum(&plan, spec, n, half, std)
+    autocorrelation(f.view(), half)
 }
 
+/// The raw sums `S(d)` from the half spectrum: `IFFT(|F|²)` on the window.
 fn autocorrelation_from_spectrum(
     plan: &RealFft3,
     mut spec: Array3<realfft::num_complex::Complex32>,
-    n: [usize; 3],
     half: [usize; 3],
-    std: f64,
-) -> Result<Correlation> {
+) -> Result<Array3<f32>> {
     spec.par_mapv_inplace(|c| realfft::num_complex::Complex32::new(c.norm_sqr(), 0.0));
-    let raw = plan.inverse_centred(spec, half)?;
-    Ok(normalise(raw, n, half, std * std))
+    plan.inverse_centred(spec, half)
 }
 
 /// The normalised cross-correlation `C(d)` of `f` with `g` (same shape) on lags `-half ..= half`.
@@ -207,15 +225,15 @@ pub fn cross_correlation(f: ArrayView3<f32>, g: ArrayView3<f32>, half: [usize; 3
     }
     let n = shape_xyz(&f);
     check_half(n, half)?;
-    let (mf, sf) = check_input(&f, "the first volume")?;
-    let (mg, sg) = check_input(&g, "the second volume")?;
+    let (mf, _) = check_input(&f, "the first volume")?;
+    let (mg, _) = check_input(&g, "the second volume")?;
     let plan = correlation_plan(n, half)?;
     let mut spec = plan.forward_minus(f, mf as f32)?;
     let spec_g = plan.forward_minus(g, mg as f32)?;
     Zip::from(&mut spec).and(&spec_g).par_for_each(|a, &b| *a = a.conj() * b);
     drop(spec_g);
     let raw = plan.inverse_centred(spec, half)?;
-    Ok(normalise(raw, n, half, sf * sg))
+    Ok(normalise(raw, n, half, (f, mf as f32), Some((g, mg as f32))))
 }
 
 /// The translation `t` (x, y, z), `|t_a| ≤ max_shift_a`, that best maps `f` onto `g`
@@ -241,20 +259,19 @@ mod tests {
     /// Direct evaluation of the formula in the module documentation.
     fn direct(f: &Array3<f32>, g: &Array3<f32>, d: [i64; 3]) -> f64 {
         let (nz, ny, nx) = f.dim();
-        let mean = |a: &Array3<f32>| a.iter().map(|&v| v as f64).sum::<f64>() / a.len() as f64;
-        let (mf, mg) = (mean(f), mean(g));
-        let sd =
-            |a: &Array3<f32>, m: f64| (a.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>() / a.len() as f64).sqrt();
-        let (sf, sg) = (sd(f, mf), sd(g, mg));
-        let (mut s, mut cnt) = (0.0, 0.0);
+        let mut pairs = Vec::new();
         for ((z, y, x), &v) in f.indexed_iter() {
             let (x2, y2, z2) = (x as i64 + d[0], y as i64 + d[1], z as i64 + d[2]);
             if x2 >= 0 && y2 >= 0 && z2 >= 0 && (x2 as usize) < nx && (y2 as usize) < ny && (z2 as usize) < nz {
-                s += (v as f64 - mf) * (g[[z2 as usize, y2 as usize, x2 as usize]] as f64 - mg);
-                cnt += 1.0;
+                pairs.push((v as f64, g[[z2 as usize, y2 as usize, x2 as usize]] as f64));
             }
         }
-        s / cnt / (sf * sg)
+        let m = pairs.len() as f64;
+        let (ma, mb) = (pairs.iter().map(|p| p.0).sum::<f64>() / m, pairs.iter().map(|p| p.1).sum::<f64>() / m);
+        let cov: f64 = pairs.iter().map(|p| (p.0 - ma) * (p.1 - mb)).sum();
+        let va: f64 = pairs.iter().map(|p| (p.0 - ma).powi(2)).sum();
+        let vb: f64 = pairs.iter().map(|p| (p.1 - mb).powi(2)).sum();
+        cov / (va * vb).sqrt()
     }
 
     #[test]

@@ -352,14 +352,23 @@ pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result
     let reference = significant.iter().find(|p| c.overlap(p.lag) >= 0.25 * full).copied().unwrap_or(strongest);
     let h_max = reference.height;
 
-    // Candidate generators: the strongest and the shortest significant maxima.
-    let mut gens: Vec<Vector3<f64>> = significant.iter().take(16).map(|p| v3(p.lag)).collect();
-    let mut by_len: Vec<Vector3<f64>> = significant.iter().map(|p| v3(p.lag)).collect();
-    by_len.sort_by(|a, b| a.norm().total_cmp(&b.norm()));
-    for v in by_len.into_iter().take(10) {
+    // Candidate generators: the strongest maxima, the shortest strong ones, the shortest significant ones.
+    let mut gens: Vec<Vector3<f64>> = Vec::new();
+    let add = |v: Vector3<f64>, gens: &mut Vec<Vector3<f64>>| {
         if !gens.iter().any(|g| (g - v).norm() < 1e-9) {
             gens.push(v);
         }
+    };
+    for p in significant.iter().take(16) {
+        add(v3(p.lag), &mut gens);
+    }
+    let mut by_len: Vec<&Peak> = significant.iter().collect();
+    by_len.sort_by(|a, b| v3(a.lag).norm().total_cmp(&v3(b.lag).norm()));
+    for p in by_len.iter().filter(|p| p.height >= opts.strong_fraction * h_max).take(10) {
+        add(v3(p.lag), &mut gens);
+    }
+    for p in by_len.iter().take(6) {
+        add(v3(p.lag), &mut gens);
     }
     let mut cands: Vec<Candidate> = Vec::new();
     for i in 0..gens.len() {
@@ -414,6 +423,15 @@ pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result
             found.join(", "),
             c.half.map(|h| h * k)
         )));
+    }
+    for c in &cands {
+        log::debug!(
+            "candidate {:?}: cell {:.0}, score {:.3}, basis heights {:.3?}",
+            rows_of(&(c.t * scale)).map(|r| r.map(|v| (v * 10.0).round() / 10.0)),
+            c.volume * scale.powi(3),
+            c.score,
+            c.heights
+        );
     }
     let best = valid.iter().map(|c| c.score).fold(f64::NEG_INFINITY, f64::max);
     let chosen = valid
