@@ -182,3 +182,95 @@ fn command_prints_json_and_writes_lattice_json_and_pictures() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("flat.tif") && err.contains("constant"), "{err}");
 }
+
+// ---- The synthetic generator's presets (regions reduced to keep the tests fast). ----
+
+use weavemap::synth::{generate, Preset, SynthConfig};
+
+/// The largest change `|J(x) a_i|` of each true vector under the preset's displacement gradient
+/// over the region: no lattice read off the deformed volume can be expected closer to the
+/// reference lattice than the deformation moves it.
+fn local_distortion(
+    s: &weavemap::synth::Synthetic,
+    shape: [usize; 3],
+    truth: &Matrix3<f64>,
+) -> ([f64; 3], Matrix3<f64>) {
+    let mut worst = [0.0f64; 3];
+    let mut mean = Matrix3::zeros();
+    let mut count = 0.0;
+    for z in (0..shape[2]).step_by(6) {
+        for y in (0..shape[1]).step_by(6) {
+            for x in (0..shape[0]).step_by(6) {
+                let (_, j) = s.truth.displacement.u_and_jacobian(&Vector3::new(x as f64, y as f64, z as f64));
+                mean += j;
+                count += 1.0;
+                for (i, w) in worst.iter_mut().enumerate() {
+                    *w = w.max((j * truth.row(i).transpose()).norm());
+                }
+            }
+        }
+    }
+    (worst, mean / count)
+}
+
+/// Generates `preset` over `shape`, finds the lattice in the undeformed and the real volume, and
+/// checks both against the truth.
+fn check_preset(preset: Preset, shape: [usize; 3]) -> (LatticeFit, LatticeFit) {
+    let mut cfg = SynthConfig::preset(preset);
+    cfg.shape = shape;
+    let s = generate(&cfg).unwrap();
+    let truth = s.truth.lattice.t();
+    let opts = LatticeOptions::default();
+    let und = find_lattice(s.undeformed.data.view(), &opts).unwrap().fit;
+    assert_same_lattice(&und, &truth, 0.5);
+    let real = find_lattice(s.real.data.view(), &opts).unwrap().fit;
+    let found = basis(real.vectors);
+    assert!(unimodular_between(&truth, &found, 0.1).is_some(), "{preset}: real volume gives {found}");
+    let want = reduced_canonical(&truth);
+    let (distortion, mean_grad) = local_distortion(&s, shape, &want);
+    let averaged = want * (Matrix3::identity() + mean_grad).transpose();
+    eprintln!(
+        "  vs the mean-strained lattice: {:.3?}",
+        (0..3).map(|i| (found.row(i) - averaged.row(i)).norm()).collect::<Vec<_>>()
+    );
+    let und_t = basis(und.vectors);
+    eprintln!(
+        "{preset} {shape:?}: undeformed errors {:.3?}; real errors {:.3?} (local distortion up to {:.2?})",
+        (0..3).map(|i| (und_t.row(i) - want.row(i)).norm()).collect::<Vec<_>>(),
+        (0..3).map(|i| (found.row(i) - want.row(i)).norm()).collect::<Vec<_>>(),
+        distortion
+    );
+    for i in 0..3 {
+        let err = (found.row(i) - want.row(i)).norm();
+        assert!(
+            err <= 0.5 + distortion[i],
+            "{preset} real: a{} = {} vs {} (error {err:.2}, local distortion up to {:.2})",
+            i + 1,
+            found.row(i),
+            want.row(i),
+            distortion[i]
+        );
+    }
+    (und, real)
+}
+
+#[test]
+fn synth_paper_preset() {
+    check_preset(Preset::Paper, [160, 64, 140]);
+}
+
+#[test]
+fn synth_hard_preset() {
+    check_preset(Preset::Hard, [150, 60, 130]);
+}
+
+#[test]
+fn synth_near_symmetric_preset_gives_the_full_repeat() {
+    let (und, real) = check_preset(Preset::NearSymmetric, [150, 72, 128]);
+    for fit in [&und, &real] {
+        // The full 3 x 3 repeat, and the one-pick / one-column near-symmetries set aside.
+        assert!((fit.cell_volume - 66.0 * 33.0 * 54.0 - 24.0 * 33.0 * 30.0).abs() < 0.03 * fit.cell_volume, "{fit:#?}");
+        assert!(!fit.near_symmetries.is_empty());
+        assert!(fit.near_symmetries.iter().all(|n| n.relative_height < 0.95), "{:?}", fit.near_symmetries);
+    }
+}
