@@ -240,15 +240,14 @@ fn check_preset(preset: Preset, shape: [usize; 3]) -> (LatticeFit, LatticeFit) {
         (0..3).map(|i| (found.row(i) - want.row(i)).norm()).collect::<Vec<_>>(),
         distortion
     );
-    for i in 0..3 {
+    for (i, d) in distortion.iter().enumerate() {
         let err = (found.row(i) - want.row(i)).norm();
         assert!(
-            err <= 0.5 + distortion[i],
-            "{preset} real: a{} = {} vs {} (error {err:.2}, local distortion up to {:.2})",
+            err <= 0.5 + d,
+            "{preset} real: a{} = {} vs {} (error {err:.2}, local distortion up to {d:.2})",
             i + 1,
             found.row(i),
             want.row(i),
-            distortion[i]
         );
     }
     (und, real)
