@@ -111,6 +111,15 @@ fn bench(shape: [usize; 3], h: f64) {
     let t = Instant::now();
     let sys = System::new(&images, &mesh).unwrap();
     let t_system = t.elapsed().as_secs_f64();
+    // Size of the Cholesky factor (the same analysis the system holds).
+    let factor_bytes = faer::sparse::linalg::cholesky::factorize_symbolic_cholesky(
+        sys.pattern.symbolic.as_ref(),
+        faer::Side::Lower,
+        Default::default(),
+        Default::default(),
+    )
+    .map_or(0, |s| s.len_val() * 8);
+    let system_bytes = 5 * sys.pattern.nnz() * 8 + sys.pattern.nnz() * 8;
     let t = Instant::now();
     let w = sys.weights(50.0, 50.0);
     let reg = sys.regulariser(&w);
@@ -148,7 +157,7 @@ fn bench(shape: [usize; 3], h: f64) {
     println!(
         "{}x{}x{} ({:.2} Mvox), h = {h}: {} nodes, {} unknowns, {} entries | streaming pass {:.4} s ({:.5} s/Mvox) | \
          GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox (rhs CPU {:.4} s/Mvox; plain scalar rhs {:.4} s/Mvox, CPU {:.4}) | set-up: images {:.2} s, system {:.2} s, \
-         factorisation {:.2} s | images {:.1} B/voxel, peak RSS {:.0} MiB ({:.1} B/voxel; {:.0} MiB before set-up)",
+         factorisation {:.2} s | images {:.1} B/voxel, system {:.1} B/voxel, Cholesky factor {:.1} B/voxel, peak RSS {:.0} MiB ({:.1} B/voxel; {:.0} MiB before set-up)",
         shape[0],
         shape[1],
         shape[2],
@@ -168,6 +177,8 @@ fn bench(shape: [usize; 3], h: f64) {
         t_system,
         t_factor,
         images.bytes() as f64 / nvox,
+        system_bytes as f64 / nvox,
+        factor_bytes as f64 / nvox,
         rss,
         rss * 1048576.0 / nvox,
         rss0

@@ -1,7 +1,7 @@
 //! Registration accuracy on the synthetic woven pseudo-CT: the interior nodal displacement RMS
 //! error against the generator's analytic truth.
 //!
-//! `cargo run --release --example dvc_synthetic -- PRESET [clean|textured] [H] [LENGTHS] [bc|nobc] [TOL]`
+//! `cargo run --release --example dvc_synthetic -- PRESET [clean|textured] [H] [LENGTHS] [bc|nobc] [TOL] [BC_LENGTH]`
 //!
 //! - `clean`: the clean undeformed reference (uniform yarns, no noise, no cupping: what an
 //!   averaged, tiled cell gives) against the real volume (deformed, textured, noisy, cupped);
@@ -9,7 +9,8 @@
 //!
 //! H is the element size (default 16), LENGTHS the comma-separated regularisation lengths
 //! (default the paper's schedule), `nobc` turns the grey-level correction off, TOL is the stage
-//! tolerance (default 0.01 voxel). The start is the rigid translation from the FFT cross-correlation. Prints the
+//! tolerance (default 0.01 voxel), BC_LENGTH the smoothing length of b and c (default: each
+//! stage's length). The start is the rigid translation from the FFT cross-correlation. Prints the
 //! error, the residuals, the time and peak memory; `DVC_LOG=1` also prints the convergence log.
 
 use std::time::Instant;
@@ -53,7 +54,8 @@ fn main() -> anyhow::Result<()> {
     let mesh = StructuredTetMesh::over_volume(shape, [h; 3])?;
     let grey = args.get(4).is_none_or(|a| a != "nobc");
     let tolerance: f64 = args.get(5).map_or(Ok(0.01), |a| a.parse())?;
-    let opts = RegisterOptions { lengths, grey_level_correction: grey, tolerance, ..Default::default() };
+    let bc_length: Option<f64> = args.get(6).map(|a| a.parse()).transpose()?;
+    let opts = RegisterOptions { lengths, grey_level_correction: grey, tolerance, bc_length, ..Default::default() };
     let init = NodalFields::translation(mesh.n_nodes(), t0);
     let reg = register(&images, &mesh, &init, &opts)?;
     let t_reg = t.elapsed().as_secs_f64();
