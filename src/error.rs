@@ -9,13 +9,10 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 /// Everything that can go wrong in weavemap.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// The operating system refused a read or a write.
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The operating system refused a read or a write. The OS message is part of this error's own
+    /// text (not a separate source), so a report with the whole chain shows it once.
+    #[error("{}: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
     /// A file's contents are malformed: truncated data, a header that contradicts itself or the
     /// data size, slices of different sizes.
     #[error("{}: {reason}", path.display())]
@@ -37,7 +34,7 @@ pub enum Error {
 impl Error {
     /// An [`Error::Io`] for `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io { path: path.into(), cause: source }
     }
 
     /// An [`Error::Format`] for `path`.
