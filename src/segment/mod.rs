@@ -1,1 +1,391 @@
-//! Unit-cell segmentation: warp and weft yarn paths in the periodic cell (paper section 4). (Being written: issue 5.)
+//! Unit-cell segmentation: warp and weft yarn paths in the periodic cell (paper section 4).
+//!
+//! [`segment_cell`] works on the unit cell of [`crate::cell`] as an exactly periodic function of
+//! voxel position (the region's voxel coordinates):
+//!
+//! 1. warp yarns (along `warp_direction`, z by default): the elliptical mode
+//!    ([`elliptical_mode`], semi-axes given or chosen by the best correlation), candidate positions
+//!    on the slice through the cell's centre ([`template_match`]), slice-to-slice tracking until
+//!    the path closes on a lattice image of its start, which gives the period vector
+//!    ([`warp_tracking`]), the periodic Fourier fit ([`fourier_fit`]) and the measured section
+//!    ([`section_size`]);
+//! 2. weft yarns (along `weft_direction`, x by default): the same on the cell with the warps
+//!    erased by their wrapped ellipses ([`weft_heatmap`]);
+//! 3. the [`yarn_model::CellModel`], the JSON contract of the later stages.
+//!
+//! Candidates are taken best correlation first; one that lies on a lattice image of a yarn already
+//! found is the same yarn. A candidate that cannot be tracked is reported with where and why
+//! ([`Segmentation::rejected`]); when the number of yarns of a kind is given and fewer are found,
+//! that is an error listing the reasons. No partial track is ever fitted as a whole yarn.
+
+pub mod elliptical_mode;
+pub mod fourier_fit;
+pub mod section_size;
+pub mod template_match;
+pub mod warp_tracking;
+pub mod weft_heatmap;
+pub mod yarn_model;
+
+use nalgebra::{Point3, Vector3};
+use ndarray::{Array3, ArrayView3};
+
+use crate::cell::{CellGrid, CellIndex, PeriodicCell};
+use crate::error::{Error, Result};
+use crate::yarns::YarnKind;
+use elliptical_mode::{slice_frame, EllipticalMode};
+use fourier_fit::fit_periodic;
+use template_match::Field;
+use warp_tracking::{near_lattice_image, SliceTracker, Track, TrackOptions};
+use yarn_model::{CellModel, YarnModel, YarnSource, FRAME, MODEL_VERSION};
+
+/// What to look for, per yarn family.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FamilyOptions {
+    /// Direction the family runs along, (x, y, z) (normalised on use).
+    pub direction: [f64; 3],
+    /// Semi-axes `[width, thickness]` of the mode; `None`: the best-correlating mode.
+    pub semi_axes: Option<[f64; 2]>,
+    /// Number of yarns of this family in the cell; `None`: every candidate that tracks.
+    pub count: Option<usize>,
+}
+
+/// Segmentation parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentOptions {
+    pub warp: FamilyOptions,
+    pub weft: FamilyOptions,
+    /// Harmonics of the periodic fit.
+    pub harmonics: usize,
+    /// Least correlation for a candidate position.
+    pub seed_ncc: f64,
+    /// Dark surround of the mode, voxels.
+    pub mode_margin: f64,
+    /// Enlargement of each warp semi-axis when erasing the warps, voxels.
+    pub mask_margin: f64,
+    pub track: TrackOptions,
+}
+
+impl Default for SegmentOptions {
+    fn default() -> Self {
+        SegmentOptions {
+            warp: FamilyOptions { direction: [0.0, 0.0, 1.0], semi_axes: None, count: None },
+            weft: FamilyOptions { direction: [1.0, 0.0, 0.0], semi_axes: None, count: None },
+            harmonics: 4,
+            seed_ncc: 0.5,
+            mode_margin: 2.0,
+            mask_margin: 0.75,
+            track: TrackOptions::default(),
+        }
+    }
+}
+
+/// One family's result.
+#[derive(Debug, Clone)]
+pub struct FamilyResult {
+    pub kind: YarnKind,
+    /// The mode's semi-axes used for tracking (given or chosen).
+    pub mode_semi_axes: [f64; 2],
+    /// The tracks of the yarns found, in the order of the model's yarns of this kind.
+    pub tracks: Vec<Track>,
+    /// Where the candidates were looked for: the slice through the cell's centre.
+    pub seed_plane: template_match::SlicePlane,
+}
+
+/// Everything [`segment_cell`] finds.
+#[derive(Debug, Clone)]
+pub struct Segmentation {
+    pub model: CellModel,
+    pub warp: FamilyResult,
+    pub weft: FamilyResult,
+    /// The cell with the warps erased (`[c₃][c₂][c₁]`).
+    pub masked: Array3<f32>,
+    /// Background level (median of the dark class of the cell).
+    pub background: f32,
+    /// Candidates that were not yarns, with why.
+    pub rejected: Vec<String>,
+}
+
+/// Segments the unit cell `cell` (`[c₃][c₂][c₁]` on `grid`, counted from cell `anchor`).
+pub fn segment_cell(
+    grid: &CellGrid,
+    anchor: CellIndex,
+    cell: ArrayView3<f32>,
+    options: &SegmentOptions,
+) -> Result<Segmentation> {
+    let data = cell.to_owned();
+    let periodic = PeriodicCell::new(grid, anchor, cell)?;
+    let (background, plateau) = two_levels(&data);
+    let mut rejected = Vec::new();
+
+    let (warp_models, warp) = segment_family(
+        &periodic,
+        grid,
+        anchor,
+        YarnKind::Warp,
+        &options.warp,
+        options,
+        background,
+        plateau,
+        0,
+        &mut rejected,
+    )?;
+    let (masked, erased) =
+        weft_heatmap::mask_yarns(grid, anchor, &data, &warp_models, options.mask_margin, background as f32);
+    log::info!("warp mask: {erased} of {} cell samples erased", data.len());
+    let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
+    let (weft_models, weft) = segment_family(
+        &masked_cell,
+        grid,
+        anchor,
+        YarnKind::Weft,
+        &options.weft,
+        options,
+        background,
+        plateau,
+        warp_models.len() as u32,
+        &mut rejected,
+    )?;
+    let model = CellModel {
+        version: MODEL_VERSION,
+        frame: FRAME.into(),
+        lattice: grid.lattice.clone(),
+        warp_direction: unit(options.warp.direction)?.into(),
+        weft_direction: unit(options.weft.direction)?.into(),
+        yarns: warp_models.into_iter().chain(weft_models).collect(),
+    };
+    model.validate()?;
+    Ok(Segmentation { model, warp, weft, masked, background: background as f32, rejected })
+}
+
+fn unit(d: [f64; 3]) -> Result<Vector3<f64>> {
+    let v = Vector3::from(d);
+    if !(v.norm().is_finite() && v.norm() > 1e-9) {
+        return Err(Error::InvalidInput(format!("yarn direction {d:?} is zero or not finite")));
+    }
+    Ok(v.normalize())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn segment_family<F: Field>(
+    field: &F,
+    grid: &CellGrid,
+    anchor: CellIndex,
+    kind: YarnKind,
+    fam: &FamilyOptions,
+    options: &SegmentOptions,
+    background: f64,
+    plateau: f64,
+    first_id: u32,
+    rejected: &mut Vec<String>,
+) -> Result<(Vec<YarnModel>, FamilyResult)> {
+    let lattice = &grid.lattice;
+    let (eu, ev, d) = slice_frame(&unit(fam.direction)?);
+    let centre = grid.cell_centre(anchor);
+    let half: [usize; 2] = [eu, ev].map(|e| {
+        let h: f64 = (0..3).map(|i| lattice.a(i).dot(&e).abs()).sum::<f64>() / 2.0;
+        h.ceil() as usize + 2
+    });
+    let plane = template_match::SlicePlane { centre, eu, ev };
+    let semi = match fam.semi_axes {
+        Some(s) => {
+            if !(s.iter().all(|v| v.is_finite() && *v > 0.0)) {
+                return Err(Error::InvalidInput(format!("{kind} mode semi-axes {s:?} must be positive")));
+            }
+            s
+        }
+        None => choose_mode(field, lattice, &plane, half, d, options),
+    };
+    log::info!("{kind} mode semi-axes {:.2} x {:.2}", semi[0], semi[1]);
+    let mode = EllipticalMode::new(semi, options.mode_margin);
+    let tracker = SliceTracker { field, lattice, mode: &mode, eu, ev, d, options: options.track.clone() };
+    let candidates = tracker.seeds(centre, half, options.seed_ncc);
+    let tol = semi[1].max(1.5);
+    let mut tracks: Vec<Track> = Vec::new();
+    let mut failures = Vec::new();
+    for (seed, ncc) in candidates {
+        if fam.count.is_some_and(|n| tracks.len() >= n) {
+            break;
+        }
+        let sp = Point3::from(seed);
+        if tracks.iter().any(|t| near_lattice_image(lattice, &t.points, &sp, tol)) {
+            continue;
+        }
+        let at = format!("{kind} candidate at ({:.1}, {:.1}, {:.1}) (correlation {ncc:.2})", seed.x, seed.y, seed.z);
+        match tracker.track(seed) {
+            Ok(track) => {
+                if !is_primitive(track.period) {
+                    failures.push(format!("{at}: closed on {:?}, not a primitive lattice vector", track.period));
+                    continue;
+                }
+                let dup = tracks.iter().any(|t| {
+                    let near = track.points.iter().filter(|p| near_lattice_image(lattice, &t.points, p, tol)).count();
+                    near * 10 > track.points.len() * 3
+                });
+                if dup {
+                    failures.push(format!("{at}: its track joins a yarn already found"));
+                    continue;
+                }
+                tracks.push(track);
+            }
+            Err(e) => failures.push(format!("{at}: {e}")),
+        }
+    }
+    if let Some(n) = fam.count {
+        if tracks.len() < n {
+            return Err(Error::Data(format!(
+                "found {} of the {n} {kind} yarns asked for; {}",
+                tracks.len(),
+                if failures.is_empty() { "no further candidate position".to_string() } else { failures.join("; ") }
+            )));
+        }
+    }
+    if tracks.is_empty() {
+        return Err(Error::Data(format!(
+            "no {kind} yarn could be tracked along ({:.2}, {:.2}, {:.2}) from the slice through the cell's centre; {}",
+            d.x,
+            d.y,
+            d.z,
+            if failures.is_empty() {
+                format!("no correlation peak above {} with the {:.1} x {:.1} mode", options.seed_ncc, semi[0], semi[1])
+            } else {
+                failures.join("; ")
+            }
+        )));
+    }
+    rejected.extend(failures);
+    let mut models = Vec::new();
+    for (k, track) in tracks.iter().enumerate() {
+        let id = first_id + k as u32;
+        let pv = lattice.voxel_from_cell()
+            * Vector3::new(track.period[0] as f64, track.period[1] as f64, track.period[2] as f64);
+        let fit = fit_periodic(&track.points, &pv, options.harmonics)
+            .map_err(|e| Error::Data(format!("{kind} yarn {id}: periodic fit failed: {e}")))?;
+        let mut y = YarnModel {
+            id,
+            kind,
+            period: track.period,
+            period_vector: pv.into(),
+            start: fit.start,
+            harmonics: fit.harmonics,
+            semi_axes: semi,
+            fit_rms: fit.rms,
+            points: track.points.len(),
+            source: YarnSource::Tracked,
+        };
+        let reach = 4.0 * semi[0].max(semi[1]);
+        match section_size::measure_semi_axes(field, &y, plateau, background, reach, 64) {
+            Some(s) => y.semi_axes = s,
+            None => log::warn!("{kind} yarn {id}: section not measurable, keeping the mode's semi-axes"),
+        }
+        models.push(y);
+    }
+    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane }))
+}
+
+/// The mode whose best candidates correlate most: semi-axes scanned over a grid.
+fn choose_mode<F: Field>(
+    field: &F,
+    lattice: &crate::lattice::Lattice,
+    plane: &template_match::SlicePlane,
+    half: [usize; 2],
+    d: Vector3<f64>,
+    options: &SegmentOptions,
+) -> [f64; 2] {
+    let mut best = ([4.0, 2.0], f64::NEG_INFINITY);
+    let mut a: f64 = 2.0;
+    while a <= 12.0 {
+        let mut b = 1.0;
+        while b <= a.min(5.0) {
+            let mode = EllipticalMode::new([a, b], options.mode_margin);
+            let tracker = SliceTracker {
+                field,
+                lattice,
+                mode: &mode,
+                eu: plane.eu,
+                ev: plane.ev,
+                d,
+                options: options.track.clone(),
+            };
+            let seeds = tracker.seeds(plane.centre, half, -1.0);
+            let top: Vec<f64> = seeds.iter().take(3).map(|s| s.1).collect();
+            let score = top.iter().sum::<f64>() / top.len().max(1) as f64;
+            if score > best.1 {
+                best = ([a, b], score);
+            }
+            b += 0.5;
+        }
+        a += 1.0;
+    }
+    best.0
+}
+
+fn is_primitive(p: [i32; 3]) -> bool {
+    fn gcd(a: u32, b: u32) -> u32 {
+        if b == 0 {
+            a
+        } else {
+            gcd(b, a % b)
+        }
+    }
+    let q = p.map(|v| v.unsigned_abs());
+    gcd(gcd(q[0], q[1]), q[2]) == 1
+}
+
+/// The background and yarn grey levels of the cell: the medians of the two classes of Otsu's
+/// threshold (the threshold maximising the between-class variance of a 256-bin histogram).
+pub fn two_levels(data: &Array3<f32>) -> (f64, f64) {
+    let v: Vec<f32> = data.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return (0.0, 1.0);
+    }
+    let (lo, hi) = v.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    if hi <= lo {
+        return (lo as f64, lo as f64 + 1.0);
+    }
+    let bins = 256usize;
+    let width = (hi - lo) as f64 / bins as f64;
+    let mut hist = vec![0f64; bins];
+    for &x in &v {
+        hist[(((x - lo) as f64 / width) as usize).min(bins - 1)] += 1.0;
+    }
+    let total: f64 = hist.iter().sum();
+    let sum_all: f64 = hist.iter().enumerate().map(|(i, h)| i as f64 * h).sum();
+    let (mut w0, mut s0, mut best, mut cut) = (0.0, 0.0, -1.0, bins / 2);
+    for (i, h) in hist.iter().enumerate() {
+        w0 += h;
+        s0 += i as f64 * h;
+        let w1 = total - w0;
+        if w0 == 0.0 || w1 == 0.0 {
+            continue;
+        }
+        let (m0, m1) = (s0 / w0, (sum_all - s0) / w1);
+        let between = w0 * w1 * (m0 - m1).powi(2);
+        if between > best {
+            best = between;
+            cut = i + 1;
+        }
+    }
+    let threshold = lo + (cut as f64 * width) as f32;
+    let med = |mut c: Vec<f32>| -> f64 {
+        if c.is_empty() {
+            return threshold as f64;
+        }
+        let k = c.len() / 2;
+        let (_, x, _) = c.select_nth_unstable_by(k, f32::total_cmp);
+        *x as f64
+    };
+    let below: Vec<f32> = v.iter().copied().filter(|&x| x < threshold).collect();
+    let above: Vec<f32> = v.iter().copied().filter(|&x| x >= threshold).collect();
+    (med(below), med(above))
+}
+
+/// The `q`-quantile of the cell's values (nearest rank).
+pub fn percentile(data: &Array3<f32>, q: f64) -> f64 {
+    let mut v: Vec<f32> = data.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    let k = ((v.len() - 1) as f64 * q).round() as usize;
+    let (_, x, _) = v.select_nth_unstable_by(k, f32::total_cmp);
+    *x as f64
+}

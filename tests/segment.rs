@@ -1,0 +1,94 @@
+//! Unit-cell segmentation against the synthetic generator's cell yarns.
+
+use nalgebra::{Point3, Vector3};
+use weavemap::cell::{build, CellOptions};
+use weavemap::lattice::Lattice;
+use weavemap::segment::yarn_model::{CellModel, YarnModel};
+use weavemap::segment::{segment_cell, SegmentOptions, Segmentation};
+use weavemap::synth::{CellYarn, Model, Preset, RenderOptions, SynthConfig};
+
+struct Case {
+    truth: Vec<CellYarn>,
+    lattice: Lattice,
+    seg: Segmentation,
+}
+
+/// Segments the cell of the undeformed volume of `preset` built on the true lattice.
+fn run(preset: Preset) -> Case {
+    let cfg = SynthConfig::preset(preset);
+    let model = Model::new(&cfg).unwrap();
+    let vol = model.render(&RenderOptions::undeformed()).unwrap().image;
+    let cell = build(vol.data.view(), &model.lattice, &CellOptions::default()).unwrap();
+    let t0 = std::time::Instant::now();
+    let seg =
+        segment_cell(&cell.cell.grid, cell.cell.anchor, cell.cell.data.view(), &SegmentOptions::default()).unwrap();
+    eprintln!("{preset}: segmented in {:.2} s; rejected {:?}", t0.elapsed().as_secs_f64(), seg.rejected);
+    Case { truth: model.yarns.yarns.clone(), lattice: model.lattice.clone(), seg }
+}
+
+/// RMS over one period of the truth of the distance to the nearest lattice image of `y`.
+fn rms_to_truth(lattice: &Lattice, truth: &CellYarn, y: &YarnModel) -> f64 {
+    let n = 4 * y.samples_per_voxel();
+    let dense: Vec<Point3<f64>> = (0..3 * n).map(|k| y.point(k as f64 / n as f64 - 1.0)).collect();
+    let t = lattice.voxel_from_cell();
+    let inv = lattice.cell_from_voxel();
+    let m = 200;
+    let mut s2 = 0.0;
+    for k in 0..m {
+        let q = Point3::from(truth.point(lattice, k as f64 / m as f64));
+        let d = dense
+            .iter()
+            .map(|c| {
+                let ds = inv * (q - c);
+                (t * (ds - ds.map(|x| x.round()))).norm()
+            })
+            .fold(f64::INFINITY, f64::min);
+        s2 += d * d;
+    }
+    (s2 / m as f64).sqrt()
+}
+
+/// Matches every truth yarn to a found yarn of its kind; checks count, period, RMS and semi-axes.
+fn check(case: &Case, rms_limit: f64) {
+    let found = &case.seg.model.yarns;
+    assert_eq!(found.len(), case.truth.len(), "found {} yarns, truth has {}", found.len(), case.truth.len());
+    let mut used = vec![false; found.len()];
+    for tr in &case.truth {
+        let (j, rms) = found
+            .iter()
+            .enumerate()
+            .filter(|(j, y)| y.kind == tr.kind && !used[*j])
+            .map(|(j, y)| (j, rms_to_truth(&case.lattice, tr, y)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("a yarn of the truth's kind");
+        used[j] = true;
+        let y = &found[j];
+        let neg = tr.period.map(|v| -v);
+        let sa: Vec<f64> = (0..2).map(|i| y.semi_axes[i] / tr.semi_axes[i] - 1.0).collect();
+        eprintln!(
+            "truth {} {} period {:?}: found {} period {:?} rms {rms:.3} fit_rms {:.3} semi {:?} vs {:?} ({:+.1}%, {:+.1}%)",
+            tr.id, tr.kind, tr.period, y.id, y.period, y.fit_rms, y.semi_axes, tr.semi_axes, sa[0] * 100.0, sa[1] * 100.0
+        );
+        assert!(y.period == tr.period || y.period == neg, "period {:?} vs {:?}", y.period, tr.period);
+        assert!(rms < rms_limit, "{} {}: centreline rms {rms:.3} > {rms_limit}", tr.kind, tr.id);
+        // Semi-axes within 15 % (the target).
+        assert!(sa[0].abs() < 0.15, "width {:?} vs {:?}", y.semi_axes, tr.semi_axes);
+        assert!(sa[1].abs() < 0.15, "thickness {:?} vs {:?}", y.semi_axes, tr.semi_axes);
+    }
+}
+
+fn exactly_periodic(model: &CellModel) {
+    for y in &model.yarns {
+        let p = Vector3::from(y.period_vector);
+        for t in [0.0, 0.37, 0.9] {
+            assert!(((y.point(t + 1.0) - y.point(t)) - p).norm() < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn demo_cell_yarns_match_the_truth() {
+    let case = run(Preset::Demo);
+    exactly_periodic(&case.seg.model);
+    check(&case, 0.3);
+}
