@@ -92,3 +92,47 @@ fn demo_cell_yarns_match_the_truth() {
     exactly_periodic(&case.seg.model);
     check(&case, 0.3);
 }
+
+#[test]
+fn model_json_round_trips_and_cli_writes_the_outputs() {
+    use std::process::Command;
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = SynthConfig::preset(Preset::Demo);
+    let model = Model::new(&cfg).unwrap();
+    let vol = model.render(&RenderOptions::undeformed()).unwrap().image;
+    let vol_path = dir.path().join("f.tif");
+    weavemap::volume::io::write_volume(&vol_path, &vol).unwrap();
+    let lat_path = dir.path().join("lattice.json");
+    std::fs::write(&lat_path, serde_json::to_string(&model.lattice).unwrap()).unwrap();
+    let exe = env!("CARGO_BIN_EXE_weavemap");
+    let cell_dir = dir.path().join("cell");
+    let st = Command::new(exe)
+        .args(["cell", vol_path.to_str().unwrap(), "--lattice", lat_path.to_str().unwrap(), "--out"])
+        .arg(&cell_dir)
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let out = dir.path().join("seg");
+    let st = Command::new(exe).arg("segment").arg(&cell_dir).arg("--out").arg(&out).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    for f in ["cell_yarns.json", "cell_yarns.csv", "warp_paths.png", "weft_paths.png"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // The JSON reads back to the same model, and the CSV holds one period of each yarn.
+    let m = CellModel::read_json(&out.join("cell_yarns.json")).unwrap();
+    let again = dir.path().join("again.json");
+    m.write_json(&again).unwrap();
+    assert_eq!(CellModel::read_json(&again).unwrap(), m);
+    assert_eq!(m.yarns.len(), model.yarns.yarns.len());
+    let csv = weavemap::yarns::read_csv(&out.join("cell_yarns.csv")).unwrap();
+    assert_eq!(csv.len(), m.yarns.len());
+    for (p, y) in csv.iter().zip(&m.yarns) {
+        let span = p.points.last().unwrap() - p.points[0];
+        assert!((span - Vector3::from(y.period_vector)).norm() < 1e-9);
+    }
+    exactly_periodic(&m);
+    // A folder that is not a cell folder: an error naming the file.
+    let st = Command::new(exe).arg("segment").arg(dir.path()).arg("--out").arg(&out).output().unwrap();
+    assert!(!st.status.success());
+    assert!(String::from_utf8_lossy(&st.stderr).contains("cell.json"));
+}

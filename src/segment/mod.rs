@@ -19,6 +19,7 @@
 //! that is an error listing the reasons. No partial track is ever fitted as a whole yarn.
 
 pub mod elliptical_mode;
+pub mod figures;
 pub mod fourier_fit;
 pub mod section_size;
 pub mod template_match;
