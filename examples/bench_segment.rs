@@ -1,0 +1,82 @@
+//! Segmentation of synthetic cells: time and accuracy against the generator's cell yarns.
+//!
+//! `cargo run --release --example bench_segment [PRESET ...]` (default: demo paper hard). For each
+//! preset the undeformed volume is rendered, its cell built on the true lattice, and the cell
+//! segmented; printed: segmentation time, and per truth yarn the found period, the centreline RMS
+//! distance to the truth (nearest lattice image) and the semi-axes error.
+
+use nalgebra::Point3;
+use weavemap::cell::{build, CellOptions};
+use weavemap::segment::{segment_cell, SegmentOptions};
+use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig};
+
+fn main() -> anyhow::Result<()> {
+    let names: Vec<String> = std::env::args().skip(1).collect();
+    let names = if names.is_empty() { vec!["demo".into(), "paper".into(), "hard".into()] } else { names };
+    for name in names {
+        let preset: Preset = name.parse()?;
+        let model = Model::new(&SynthConfig::preset(preset))?;
+        let vol = model.render(&RenderOptions::undeformed())?.image;
+        // BENCH_AVERAGE=K builds the cell from the K whole cells nearest the centre.
+        let average = std::env::var("BENCH_AVERAGE").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+        let cell = build(vol.data.view(), &model.lattice, &CellOptions { average, ..CellOptions::default() })?;
+        let t0 = std::time::Instant::now();
+        let seg = segment_cell(&cell.cell.grid, cell.cell.anchor, cell.cell.data.view(), &SegmentOptions::default());
+        let dt = t0.elapsed().as_secs_f64();
+        let seg = match seg {
+            Ok(s) => s,
+            Err(e) => {
+                println!("{name}: segmentation failed after {dt:.2} s: {e}");
+                continue;
+            }
+        };
+        let lat = &model.lattice;
+        println!(
+            "{name}: cell {:?}, segmented in {dt:.2} s, {} yarns found ({} in the truth), {} candidates rejected",
+            cell.cell.grid.shape,
+            seg.model.yarns.len(),
+            model.yarns.yarns.len(),
+            seg.rejected.len()
+        );
+        let (t, inv) = (lat.voxel_from_cell(), lat.cell_from_voxel());
+        for tr in &model.yarns.yarns {
+            let best = seg
+                .model
+                .yarns
+                .iter()
+                .filter(|y| y.kind == tr.kind)
+                .map(|y| {
+                    let n = 4 * y.samples_per_voxel();
+                    let dense: Vec<Point3<f64>> = (0..3 * n).map(|k| y.point(k as f64 / n as f64 - 1.0)).collect();
+                    let mut s2 = 0.0;
+                    for k in 0..200 {
+                        let q = Point3::from(tr.point(lat, k as f64 / 200.0));
+                        let d = dense
+                            .iter()
+                            .map(|c| {
+                                let ds = inv * (q - c);
+                                (t * (ds - ds.map(|x| x.round()))).norm()
+                            })
+                            .fold(f64::INFINITY, f64::min);
+                        s2 += d * d;
+                    }
+                    (y, (s2 / 200.0).sqrt())
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match best {
+                Some((y, rms)) => println!(
+                    "  truth {} {} period {:?}: yarn {} period {:?}, rms {rms:.3}, width {:+.1} %, thickness {:+.1} %",
+                    tr.id,
+                    tr.kind,
+                    tr.period,
+                    y.id,
+                    y.period,
+                    100.0 * (y.semi_axes[0] / tr.semi_axes[0] - 1.0),
+                    100.0 * (y.semi_axes[1] / tr.semi_axes[1] - 1.0)
+                ),
+                None => println!("  truth {} {}: not found", tr.id, tr.kind),
+            }
+        }
+    }
+    Ok(())
+}
