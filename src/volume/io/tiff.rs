@@ -65,6 +65,8 @@ struct Layout {
     contiguous_from: Option<u64>,
     /// ImageJ's `images=` count.
     images_hint: usize,
+    /// Where the first directory is.
+    first_ifd: u64,
 }
 
 impl Layout {
@@ -245,6 +247,7 @@ fn read_layout(path: &Path) -> Result<Layout> {
         _ => String::new(),
     };
     let meta = read_meta(&mut dec, &desc);
+    let first_ifd = dec.ifd_pointer().map_or(0, |p| p.0);
     let mut pages = Vec::new();
     let mut ifd = 0usize;
     loop {
@@ -269,7 +272,7 @@ fn read_layout(path: &Path) -> Result<Layout> {
         ifd += 1;
         dec.next_image().map_err(|e| tiff_error(path, &format!("page {ifd}"), e))?;
     }
-    let mut layout = Layout { pages, endian, meta, contiguous_from: None, images_hint: 0 };
+    let mut layout = Layout { pages, endian, meta, contiguous_from: None, images_hint: 0, first_ifd };
     if layout.pages.is_empty() {
         return Err(Error::format(path, "the TIFF holds no full-resolution page"));
     }
@@ -294,6 +297,16 @@ fn check_strips(path: &Path, layout: &Layout, zs: std::ops::Range<usize>, file_l
             return Err(Error::format(
                 path,
                 format!("truncated: the ImageJ stack of {nz} pages needs {need} bytes but the file has {file_len}"),
+            ));
+        }
+        if layout.first_ifd >= start && layout.first_ifd < need {
+            return Err(Error::format(
+                path,
+                format!(
+                    "truncated or wrong `images=` count: the ImageJ stack of {nz} pages would span bytes {start}..{need} \
+                     but the first directory sits at byte {}",
+                    layout.first_ifd
+                ),
             ));
         }
         return Ok(());
@@ -384,34 +397,77 @@ fn read_typed<T: Voxel>(path: &Path, layout: &Layout, roi: &Roi) -> Result<Array
 
 static EMPTY_STRIPS: Strips = Strips { offsets: Vec::new(), byte_counts: Vec::new(), rows_per_strip: 1 };
 
-/// Decodes the ROI's pages one at a time with the `tiff` crate and crops them.
+/// Decodes the ROI's pages with the `tiff` crate and crops them: the pages are split into one
+/// run per worker thread, each with its own decoder and one page buffer.
 fn decode_pages<T: Voxel>(path: &Path, layout: &Layout, roi: &Roi) -> Result<Array3<T>> {
+    use rayon::prelude::*;
+    let [rx, ry, rz] = roi.shape_xyz();
+    let mut out = Array3::<T>::from_elem((rz, ry, rx), T::default());
+    let per_run = rz.div_ceil(rayon::current_num_threads().max(1)).max(1);
+    out.axis_chunks_iter_mut(ndarray::Axis(0), per_run).into_par_iter().enumerate().try_for_each(
+        |(run, mut part)| {
+            let z0 = roi.z.start + run * per_run;
+            decode_run(path, layout, roi, z0, &mut part)
+        },
+    )?;
+    Ok(out)
+}
+
+/// Decodes pages `z0..z0 + part.len()` into `part` (cropped to the ROI's rows and columns).
+fn decode_run<T: Voxel>(
+    path: &Path,
+    layout: &Layout,
+    roi: &Roi,
+    z0: usize,
+    part: &mut ndarray::ArrayViewMut3<T>,
+) -> Result<()> {
     let mut dec = open_decoder(path)?;
     let p0 = &layout.pages[0];
     let (w, h) = (p0.width, p0.height);
-    let [rx, ry, rz] = roi.shape_xyz();
-    let mut out = Array3::<T>::from_elem((rz, ry, rx), T::default());
-    let whole = rx == w && ry == h;
-    let mut page_buf: Vec<T> = if whole { Vec::new() } else { vec![T::default(); w * h] };
-    for (kz, z) in roi.z.clone().enumerate() {
-        let page = &layout.pages[z];
+    let whole = roi.x.len() == w && roi.y.len() == h;
+    let mut chunk_buf: Vec<T> = Vec::new();
+    for (kz, mut slice) in part.outer_iter_mut().enumerate() {
+        let page = &layout.pages[z0 + kz];
         let what = format!("page {}", page.ifd);
-        dec.seek_to_image(page.ifd).map_err(|e| tiff_error(path, &what, e))?;
-        let mut slice = out.index_axis_mut(ndarray::Axis(0), kz);
+        let err = |e| tiff_error(path, &what, e);
+        dec.seek_to_image(page.ifd).map_err(err)?;
         if whole {
             let dst = slice.as_slice_mut().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
-            dec.read_image_bytes(bytemuck::cast_slice_mut(dst)).map_err(|e| tiff_error(path, &what, e))?;
-        } else {
-            dec.read_image_bytes(bytemuck::cast_slice_mut(&mut page_buf)).map_err(|e| tiff_error(path, &what, e))?;
-            for (ky, y) in roi.y.clone().enumerate() {
-                let src = &page_buf[y * w + roi.x.start..y * w + roi.x.end];
-                for (d, &v) in slice.row_mut(ky).iter_mut().zip(src) {
-                    *d = v;
+            dec.read_image_bytes(bytemuck::cast_slice_mut(dst)).map_err(err)?;
+            continue;
+        }
+        // Only the strips or tiles the ROI overlaps: chunk (cx, cy) covers columns
+        // cx * cw .. and rows cy * ch .., numbered row by row.
+        let (cw, ch) = dec.chunk_dimensions();
+        let (cw, ch) = (cw.max(1) as usize, ch.max(1) as usize);
+        let across = w.div_ceil(cw);
+        let n_chunks = match dec.get_chunk_type() {
+            tiff::decoder::ChunkType::Strip => dec.strip_count().map_err(err)? as usize,
+            tiff::decoder::ChunkType::Tile => dec.tile_count().map_err(err)? as usize,
+        };
+        for cy in roi.y.start / ch..=(roi.y.end - 1) / ch {
+            for cx in roi.x.start / cw..=(roi.x.end - 1) / cw {
+                let c = cy * across + cx;
+                if c >= n_chunks {
+                    return Err(Error::format(path, format!("{what} has {n_chunks} chunks; chunk {c} is missing")));
+                }
+                let (dw, dh) = dec.chunk_data_dimensions(c as u32);
+                let (dw, dh) = (dw as usize, dh as usize);
+                chunk_buf.resize(dw * dh, T::default());
+                dec.read_chunk_bytes(c as u32, bytemuck::cast_slice_mut(&mut chunk_buf)).map_err(err)?;
+                let (x0, y0) = (cx * cw, cy * ch);
+                let xs = roi.x.start.max(x0)..roi.x.end.min(x0 + dw);
+                for y in roi.y.start.max(y0)..roi.y.end.min(y0 + dh) {
+                    let src = &chunk_buf[(y - y0) * dw + xs.start - x0..(y - y0) * dw + xs.end - x0];
+                    let mut row = slice.row_mut(y - roi.y.start);
+                    for (d, &v) in row.iter_mut().skip(xs.start - roi.x.start).zip(src) {
+                        *d = v;
+                    }
                 }
             }
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Reads the whole of a single-page TIFF slice (or the ROI rows `roi.y`, `roi.x` of it) as one
@@ -528,8 +584,8 @@ pub(super) fn write_single_page<T: Voxel>(
     })
 }
 
-/// Writes the pages of `vol`: uncompressed through [`write_contiguous`], compressed through the
-/// `tiff` crate's strip encoder.
+/// Writes the pages of `vol`: uncompressed through [`write_contiguous`], Deflate through
+/// [`write_deflate`], LZW and PackBits through the `tiff` crate's strip encoder.
 fn write_pages<W: Write + Seek, K: TiffKind, T: Voxel>(
     enc: TiffEncoder<W, K>,
     path: &Path,
@@ -538,7 +594,7 @@ fn write_pages<W: Write + Seek, K: TiffKind, T: Voxel>(
 ) -> Result<()> {
     let c = match compression {
         Compression::None => return write_contiguous(enc, path, vol),
-        Compression::Deflate => tiff::encoder::Compression::Deflate(tiff::encoder::DeflateLevel::Balanced),
+        Compression::Deflate => return write_deflate(enc, path, vol),
         Compression::Lzw => tiff::encoder::Compression::Lzw,
         Compression::PackBits => tiff::encoder::Compression::Packbits,
     };
@@ -586,6 +642,66 @@ fn page_size<T: Voxel>(path: &Path, vol: &Volume<T>) -> Result<(u32, u32)> {
     Ok((fit(nx, "x")?, fit(ny, "y")?))
 }
 
+/// The directory entries of one single-strip page.
+struct PageTags<'a> {
+    width: u32,
+    height: u32,
+    dtype: DType,
+    /// TIFF compression code: 1 none, 8 Adobe Deflate.
+    compression: u16,
+    /// TIFF predictor: 1 none, 2 horizontal differencing.
+    predictor: u16,
+    rows_per_strip: u32,
+    resolution: Option<&'a (Rational, Rational)>,
+    /// The ImageJ description (first page only).
+    description: Option<&'a str>,
+}
+
+/// Writes the directory of one page; `strips` writes the strips' data (or none, when they are
+/// written already) and returns their offsets and byte counts.
+fn write_page_directory<W: Write + Seek, K: TiffKind>(
+    enc: &mut TiffEncoder<W, K>,
+    path: &Path,
+    tags: &PageTags,
+    strips: impl FnOnce(&mut tiff::encoder::DirectoryEncoder<'_, W, K>) -> Result<(Vec<u64>, Vec<u64>)>,
+) -> Result<()> {
+    let e = |err| tiff_error(path, "writing", err);
+    let (bits, format): (u16, u16) = match tags.dtype {
+        DType::U8 => (8, 1),
+        DType::U16 => (16, 1),
+        DType::F32 => (32, 3),
+    };
+    let mut dir = enc.image_directory().map_err(e)?;
+    let (offsets, counts) = strips(&mut dir)?;
+    let convert = |v: Vec<u64>| v.into_iter().map(K::convert_offset).collect::<Result<Vec<_>, _>>().map_err(e);
+    let (offsets, counts) = (convert(offsets)?, convert(counts)?);
+    if let Some(d) = tags.description {
+        dir.write_tag(Tag::ImageDescription, d).map_err(e)?;
+    }
+    dir.write_tag(Tag::NewSubfileType, 0u32).map_err(e)?;
+    dir.write_tag(Tag::ImageWidth, tags.width).map_err(e)?;
+    dir.write_tag(Tag::ImageLength, tags.height).map_err(e)?;
+    dir.write_tag(Tag::BitsPerSample, bits).map_err(e)?;
+    dir.write_tag(Tag::Compression, tags.compression).map_err(e)?;
+    dir.write_tag(Tag::PhotometricInterpretation, 1u16).map_err(e)?;
+    dir.write_tag(Tag::StripOffsets, K::convert_slice(&offsets)).map_err(e)?;
+    dir.write_tag(Tag::SamplesPerPixel, 1u16).map_err(e)?;
+    dir.write_tag(Tag::RowsPerStrip, tags.rows_per_strip).map_err(e)?;
+    dir.write_tag(Tag::StripByteCounts, K::convert_slice(&counts)).map_err(e)?;
+    let (rx, ry) = match tags.resolution {
+        Some((rx, ry)) => (rx.clone(), ry.clone()),
+        None => (Rational { n: 1, d: 1 }, Rational { n: 1, d: 1 }),
+    };
+    dir.write_tag(Tag::XResolution, rx).map_err(e)?;
+    dir.write_tag(Tag::YResolution, ry).map_err(e)?;
+    dir.write_tag(Tag::ResolutionUnit, 1u16).map_err(e)?;
+    if tags.predictor != 1 {
+        dir.write_tag(Tag::Predictor, tags.predictor).map_err(e)?;
+    }
+    dir.write_tag(Tag::SampleFormat, format).map_err(e)?;
+    dir.finish().map_err(e)
+}
+
 /// Writes an uncompressed stack the way ImageJ does: all page data first, contiguous (page z at
 /// `start + z * page_bytes`, one strip per page), then one directory per page. Readers that
 /// expect ImageJ's layout (tifffile treats an ImageJ description as a promise of contiguous
@@ -595,7 +711,7 @@ fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
     path: &Path,
     vol: &Volume<T>,
 ) -> Result<()> {
-    let (w, h) = page_size(path, vol)?;
+    let (width, height) = page_size(path, vol)?;
     let [nx, ny, nz] = vol.shape_xyz();
     let data = vol.data.as_standard_layout();
     let all = data.as_slice().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
@@ -603,50 +719,127 @@ fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
     let res = vol.meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1])));
     let e = |err| tiff_error(path, "writing", err);
     let page_bytes = (nx * ny * T::DTYPE.size()) as u64;
-    let (bits, format): (u16, u16) = match T::DTYPE {
-        DType::U8 => (8, 1),
-        DType::U16 => (16, 1),
-        DType::F32 => (32, 3),
+    let mut tags = PageTags {
+        width,
+        height,
+        dtype: T::DTYPE,
+        compression: 1,
+        predictor: 1,
+        rows_per_strip: height,
+        resolution: res.as_ref(),
+        description: Some(&desc),
     };
     let mut offsets = Vec::with_capacity(nz);
     for z in 0..nz {
-        let mut dir = enc.image_directory().map_err(e)?;
-        if z == 0 {
-            for zz in 0..nz {
-                let page = &all[zz * nx * ny..(zz + 1) * nx * ny];
-                let off = match T::DTYPE {
-                    DType::U8 => dir.write_data(bytemuck::cast_slice::<T, u8>(page)),
-                    DType::U16 => dir.write_data(bytemuck::cast_slice::<T, u16>(page)),
-                    DType::F32 => dir.write_data(bytemuck::cast_slice::<T, f32>(page)),
+        write_page_directory(&mut enc, path, &tags, |dir| {
+            if z == 0 {
+                // All pages' data go before the first directory.
+                for zz in 0..nz {
+                    let page = &all[zz * nx * ny..(zz + 1) * nx * ny];
+                    let off = match T::DTYPE {
+                        DType::U8 => dir.write_data(bytemuck::cast_slice::<T, u8>(page)),
+                        DType::U16 => dir.write_data(bytemuck::cast_slice::<T, u16>(page)),
+                        DType::F32 => dir.write_data(bytemuck::cast_slice::<T, f32>(page)),
+                    }
+                    .map_err(e)?;
+                    offsets.push(off);
                 }
-                .map_err(e)?;
-                offsets.push(off);
             }
-            dir.write_tag(Tag::ImageDescription, desc.as_str()).map_err(e)?;
-        }
-        dir.write_tag(Tag::NewSubfileType, 0u32).map_err(e)?;
-        dir.write_tag(Tag::ImageWidth, w).map_err(e)?;
-        dir.write_tag(Tag::ImageLength, h).map_err(e)?;
-        dir.write_tag(Tag::BitsPerSample, bits).map_err(e)?;
-        dir.write_tag(Tag::Compression, 1u16).map_err(e)?;
-        dir.write_tag(Tag::PhotometricInterpretation, 1u16).map_err(e)?;
-        dir.write_tag(Tag::StripOffsets, K::convert_offset(offsets[z]).map_err(e)?).map_err(e)?;
-        dir.write_tag(Tag::SamplesPerPixel, 1u16).map_err(e)?;
-        dir.write_tag(Tag::RowsPerStrip, h).map_err(e)?;
-        dir.write_tag(Tag::StripByteCounts, K::convert_offset(page_bytes).map_err(e)?).map_err(e)?;
-        match &res {
-            Some((rx, ry)) => {
-                dir.write_tag(Tag::XResolution, rx.clone()).map_err(e)?;
-                dir.write_tag(Tag::YResolution, ry.clone()).map_err(e)?;
-            }
-            None => {
-                dir.write_tag(Tag::XResolution, Rational { n: 1, d: 1 }).map_err(e)?;
-                dir.write_tag(Tag::YResolution, Rational { n: 1, d: 1 }).map_err(e)?;
+            Ok((vec![offsets[z]], vec![page_bytes]))
+        })?;
+        tags.description = None;
+    }
+    Ok(())
+}
+
+/// Horizontal differencing (TIFF predictor 2) of one row, in place: `v[x] -= v[x - 1]`,
+/// wrapping, from the right so that each difference uses the original left neighbour.
+fn difference_row<T: Voxel>(row: &mut [T]) {
+    match T::DTYPE {
+        DType::U8 => {
+            let r: &mut [u8] = bytemuck::cast_slice_mut(row);
+            for x in (1..r.len()).rev() {
+                r[x] = r[x].wrapping_sub(r[x - 1]);
             }
         }
-        dir.write_tag(Tag::ResolutionUnit, 1u16).map_err(e)?;
-        dir.write_tag(Tag::SampleFormat, format).map_err(e)?;
-        dir.finish().map_err(e)?;
+        DType::U16 => {
+            let r: &mut [u16] = bytemuck::cast_slice_mut(row);
+            for x in (1..r.len()).rev() {
+                r[x] = r[x].wrapping_sub(r[x - 1]);
+            }
+        }
+        DType::F32 => {}
+    }
+}
+
+/// The zlib streams of one page's strips of `rows` rows (predictor applied to integer samples).
+fn deflate_page<T: Voxel>(page: &[T], nx: usize, rows: usize) -> std::io::Result<Vec<Vec<u8>>> {
+    let mut row = vec![T::default(); nx];
+    page.chunks(nx * rows)
+        .map(|strip| {
+            let level = flate2::Compression::new(super::DEFLATE_LEVEL);
+            let mut z = flate2::write::ZlibEncoder::new(Vec::with_capacity(strip.len()), level);
+            for src in strip.chunks_exact(nx) {
+                row.copy_from_slice(src);
+                difference_row(&mut row);
+                z.write_all(bytemuck::cast_slice(&row))?;
+            }
+            z.finish()
+        })
+        .collect()
+}
+
+/// Rows per compressed strip: about 256 KiB of voxels, so that a ROI decodes only the strips
+/// it overlaps.
+fn deflate_rows_per_strip(nx: usize, ny: usize, size: usize) -> usize {
+    ((256 << 10) / (nx * size).max(1)).clamp(1, ny.max(1))
+}
+
+/// Writes a Deflate-compressed stack (Adobe Deflate, horizontal predictor for integer samples,
+/// strips of about 256 KiB), compressing batches of pages in parallel: each page's strips, then
+/// its directory.
+fn write_deflate<W: Write + Seek, K: TiffKind, T: Voxel>(
+    mut enc: TiffEncoder<W, K>,
+    path: &Path,
+    vol: &Volume<T>,
+) -> Result<()> {
+    use rayon::prelude::*;
+    let (width, height) = page_size(path, vol)?;
+    let [nx, ny, nz] = vol.shape_xyz();
+    let data = vol.data.as_standard_layout();
+    let all = data.as_slice().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
+    let desc = imagej_description(nz, &vol.meta, T::DTYPE);
+    let res = vol.meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1])));
+    let e = |err| tiff_error(path, "writing", err);
+    let mut tags = PageTags {
+        width,
+        height,
+        dtype: T::DTYPE,
+        compression: 8,
+        predictor: if T::DTYPE == DType::F32 { 1 } else { 2 },
+        rows_per_strip: deflate_rows_per_strip(nx, ny, T::DTYPE.size()) as u32,
+        resolution: res.as_ref(),
+        description: Some(&desc),
+    };
+    let batch = 2 * rayon::current_num_threads().max(1);
+    for z0 in (0..nz).step_by(batch) {
+        let zs = z0..(z0 + batch).min(nz);
+        let rows = tags.rows_per_strip as usize;
+        let pages: Vec<Vec<Vec<u8>>> = zs
+            .into_par_iter()
+            .map(|z| deflate_page(&all[z * nx * ny..(z + 1) * nx * ny], nx, rows))
+            .collect::<std::io::Result<_>>()
+            .map_err(|err| Error::io(path, err))?;
+        for strips in &pages {
+            write_page_directory(&mut enc, path, &tags, |dir| {
+                let mut offsets = Vec::with_capacity(strips.len());
+                for strip in strips {
+                    offsets.push(dir.write_data(strip.as_slice()).map_err(e)?);
+                }
+                Ok((offsets, strips.iter().map(|s| s.len() as u64).collect()))
+            })?;
+            tags.description = None;
+        }
     }
     Ok(())
 }
