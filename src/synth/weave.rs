@@ -188,6 +188,8 @@ struct Prepared {
     /// Largest extent of a section along P̂: how far along P a point of the tube can be from its
     /// closest centreline point.
     extent_par: f64,
+    /// Half the largest distance along the curve between two consecutive table nodes.
+    half_arc: f64,
     /// An orthonormal basis of the plane normal to P (`e[0]` nearest y), the bounding box of the
     /// offsets' components on it, and the largest extent of a section along each: a point whose
     /// components are farther than the extent (plus margin) from the box is outside the copy.
@@ -299,6 +301,11 @@ impl YarnSet {
                 let support = ((y.semi_axes[0] * eu.dot(&ph)).powi(2) + (y.semi_axes[1] * ev.dot(&ph)).powi(2)).sqrt();
                 extent_par = extent_par.max(support);
             }
+            let half_arc = (0..m)
+                .map(|k| (p / m as f64 + table[(k + 1) % m] - table[k]).norm())
+                .fold(0.0, f64::max)
+                // Half the chord, widened by 10 % for the arc being longer than the chord.
+                * 0.55;
             let off_max = table.iter().map(|o| o.norm()).fold(0.0, f64::max);
             prepared.push(Prepared {
                 c0: Vector3::from(y.start),
@@ -312,6 +319,7 @@ impl YarnSet {
                 jets,
                 off_par,
                 extent_par,
+                half_arc,
                 e,
                 off_box,
                 extent,
@@ -474,8 +482,8 @@ impl YarnSet {
             }
         }
         let reach = semi_max + self.margin;
-        // The coarse samples are about COARSE_STEP apart along the curve.
-        if best_d2.sqrt() > reach + COARSE_STEP {
+        // The true closest point is within half a sample spacing (along the curve) of a sample.
+        if best_d2.sqrt() > reach + pr.half_arc {
             return None;
         }
         // Newton on φ(t) = |c(t) − p|²/2, steps clamped to one table spacing.
@@ -483,18 +491,19 @@ impl YarnSet {
         let mut t = best_k as f64 / n as f64;
         let mut cp = pr.eval(t);
         let tol = 1e-4 / plen;
-        for _ in 0..4 {
+        for _ in 0..5 {
             let r = pr.p * t + cp.c - p;
             let d1 = pr.p + cp.d1;
             let g = r.dot(&d1);
             let h = d1.norm_squared() + r.dot(&cp.d2);
             let step = if h > 0.0 { -g / h } else { -g / d1.norm_squared() };
             let step = step.clamp(-dt_max, dt_max);
-            t += step;
-            cp = pr.eval(t);
+            // A last step under 1e-4 voxel is not worth a new evaluation.
             if step.abs() < tol {
                 break;
             }
+            t += step;
+            cp = pr.eval(t);
         }
         let c = pr.p * t + cp.c;
         let (eu, ev) = section_axes(&(pr.p + cp.d1));
