@@ -238,9 +238,44 @@ pub fn cross_correlation(f: ArrayView3<f32>, g: ArrayView3<f32>, half: [usize; 3
 
 /// The translation `t` (x, y, z), `|t_a| ≤ max_shift_a`, that best maps `f` onto `g`
 /// (`g(x) ≈ f(x - t)`): the sub-voxel maximum of the normalised cross-correlation, with its height.
+///
+/// A periodic texture correlates almost equally well at `t` and at `t` plus any lattice vector;
+/// among the local maxima within 5 % of the highest, the one with the smallest shift is taken.
 pub fn best_shift(f: ArrayView3<f32>, g: ArrayView3<f32>, max_shift: [usize; 3]) -> Result<CorrelationPeak> {
     let c = cross_correlation(f, g, max_shift)?;
-    c.peak().ok_or_else(|| Error::Numerical("the cross-correlation has no finite value".into()))
+    let top = c.peak().ok_or_else(|| Error::Numerical("the cross-correlation has no finite value".into()))?;
+    let (nz, ny, nx) = c.data.dim();
+    let level = (top.height - 0.05 * top.height.abs()) as f32;
+    let mut best: Option<([i64; 3], f64)> = None;
+    for ((z, y, x), &v) in c.data.indexed_iter() {
+        if v < level {
+            continue;
+        }
+        let mut is_max = true;
+        'nb: for dz in -1i64..=1 {
+            for dy in -1i64..=1 {
+                for dx in -1i64..=1 {
+                    let (zz, yy, xx) = (z as i64 + dz, y as i64 + dy, x as i64 + dx);
+                    if (dz, dy, dx) == (0, 0, 0) || zz < 0 || yy < 0 || xx < 0 {
+                        continue;
+                    }
+                    let (zz, yy, xx) = (zz as usize, yy as usize, xx as usize);
+                    if zz < nz && yy < ny && xx < nx && c.data[[zz, yy, xx]] > v {
+                        is_max = false;
+                        break 'nb;
+                    }
+                }
+            }
+        }
+        if is_max {
+            let d = c.lag_of([z, y, x]);
+            let r2 = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64;
+            if best.is_none_or(|(_, b)| r2 < b) {
+                best = Some((d, r2));
+            }
+        }
+    }
+    Ok(best.and_then(|(d, _)| c.refine(d)).unwrap_or(top))
 }
 
 #[cfg(test)]
