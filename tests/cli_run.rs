@@ -37,6 +37,9 @@ fn run_on_the_synthetic_default_finds_the_lattice_and_registers() {
         "register/corrected.tif",
         "register/convergence.csv",
         "register/convergence.png",
+        "segment/cell_yarns.json",
+        "segment/cell_yarns.csv",
+        "overview_normal_y.png",
     ] {
         assert!(out.join(f).is_file(), "missing output {f}");
     }
@@ -51,6 +54,20 @@ fn run_on_the_synthetic_default_finds_the_lattice_and_registers() {
     let rounded = m.map(f64::round);
     assert!((m - rounded).abs().max() < 0.1, "found lattice is not the true one: M = {m}");
     assert!((rounded.determinant().abs() - 1.0).abs() < 1e-9, "found cell is not the true repeat: M = {rounded}");
+
+    // Every yarn the segmentation reports is one of the generator's: its kind and period vector
+    // are among the truth's, and both families are found.
+    let yarns = json(&out.join("segment/cell_yarns.json"));
+    let key = |y: &serde_json::Value| (y["kind"].as_str().unwrap_or("").to_string(), y["period"].to_string());
+    let truth_keys: Vec<_> = truth["cell_yarns"].as_array().unwrap().iter().map(key).collect();
+    let found: Vec<_> = yarns["yarns"].as_array().unwrap().iter().map(key).collect();
+    assert!(!found.is_empty() && found.len() <= truth_keys.len(), "found {found:?}, truth {truth_keys:?}");
+    for k in &found {
+        assert!(truth_keys.contains(k), "spurious yarn {k:?}; truth {truth_keys:?}");
+    }
+    for kind in ["warp", "weft"] {
+        assert!(found.iter().any(|(k, _)| k == kind), "no {kind} yarn found: {found:?}");
+    }
 
     // The registration lowers the residual below its starting value.
     let csv = std::fs::read_to_string(out.join("register/convergence.csv")).unwrap();

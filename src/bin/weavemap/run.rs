@@ -6,13 +6,14 @@
 //! DIR/lattice/   weavemap lattice VOLUME --out DIR/lattice
 //! DIR/cell/      weavemap cell VOLUME --lattice DIR/lattice/lattice.json --out DIR/cell
 //! DIR/register/  weavemap register DIR/cell/ideal.tif VOLUME --out DIR/register
+//! DIR/segment/   weavemap segment DIR/cell --out DIR/segment
 //! ```
 //!
 //! and then `DIR/overview_normal_y.png` and `DIR/overview_normal_x.png`: f, g and the corrected g̃ on
 //! the mid planes, over the initial difference f − g and the residual R on one signed scale.
 //!
-//! Options of a stage are passed through with `--lattice-args`, `--cell-args` and
-//! `--register-args` (one quoted string each, parsed exactly as that subcommand's options).
+//! Options of a stage are passed through with `--lattice-args`, `--cell-args`, `--register-args`
+//! and `--segment-args` (one quoted string each, parsed exactly as that subcommand's options).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -24,7 +25,7 @@ use weavemap::report::overview::{registration_overview, Plane, RegistrationVolum
 use weavemap::volume::io::{read_volume, ReadOptions};
 use weavemap::volume::Volume;
 
-use crate::{cell, lattice, register, synth};
+use crate::{cell, lattice, register, segment, synth};
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
@@ -45,6 +46,9 @@ pub struct Args {
     /// Extra options of the cell stage, e.g. "--average 4".
     #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
     pub cell_args: String,
+    /// Extra options of the segment stage, e.g. "--warps 2 --wefts 2".
+    #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
+    pub segment_args: String,
     /// Extra options of the register stage, e.g. "--element-size 16 --lengths 200,100,50".
     #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
     pub register_args: String,
@@ -106,7 +110,8 @@ pub fn run(args: Args) -> Result<()> {
     let out = &args.out;
     let synth_dir = out.join("synth");
     let volume = args.volume.clone().unwrap_or_else(|| synth_dir.join("real.tif"));
-    let (lattice_dir, cell_dir, register_dir) = (out.join("lattice"), out.join("cell"), out.join("register"));
+    let (lattice_dir, cell_dir) = (out.join("lattice"), out.join("cell"));
+    let (register_dir, segment_dir) = (out.join("register"), out.join("segment"));
     let lattice_json = lattice_dir.join("lattice.json");
     let roi: Vec<String> = args.roi.iter().flat_map(|r| ["--roi".to_string(), r.clone()]).collect();
     // Every stage's options are checked before any work starts.
@@ -131,22 +136,26 @@ pub fn run(args: Args) -> Result<()> {
         vec![s(&cell_dir.join("ideal.tif")), s(&volume), "--out".into(), s(&register_dir)],
         &args.register_args,
     )?;
+    let segment_args: segment::Args =
+        stage_args("segment", vec![s(&cell_dir), "--out".into(), s(&segment_dir)], &args.segment_args)?;
 
     if let Some(a) = synth_args {
-        eprintln!("[1/4] synth: preset {} → {}", args.preset, synth_dir.display());
+        eprintln!("[1/5] synth: preset {} → {}", args.preset, synth_dir.display());
         synth::run(a)?;
     }
-    eprintln!("[2/4] lattice: {} → {}", volume.display(), lattice_dir.display());
+    eprintln!("[2/5] lattice: {} → {}", volume.display(), lattice_dir.display());
     lattice::run(lattice_args)?;
-    eprintln!("[3/4] cell → {}", cell_dir.display());
+    eprintln!("[3/5] cell → {}", cell_dir.display());
     cell::run(cell_args)?;
-    eprintln!("[4/4] register → {}", register_dir.display());
+    eprintln!("[4/5] register → {}", register_dir.display());
     let real_opts = register_args.input.options()?;
     register::run(register_args)?;
     let pictures = write_overview(&register_dir, &cell_dir.join("ideal.tif"), &volume, &real_opts, out)?;
     for p in &pictures {
         eprintln!("overview    {}", p.display());
     }
+    eprintln!("[5/5] segment → {}", segment_dir.display());
+    segment::run(segment_args)?;
     eprintln!("done in {:.1} s: results in {}", t0.elapsed().as_secs_f64(), out.display());
     Ok(())
 }
