@@ -101,6 +101,17 @@ fn write_overview(
     Ok(written)
 }
 
+/// "residual RMS A → B in N iterations", from the registration's convergence log.
+fn convergence_summary(csv: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(csv).ok()?;
+    // Columns: stage, length, iteration, update_norm (empty on a stage's closing row), residual_rms.
+    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let rms: Vec<f64> = rows.iter().filter_map(|r| r.get(4)?.parse().ok()).collect();
+    let iterations = rows.iter().filter(|r| r.get(3).is_some_and(|u| !u.is_empty())).count();
+    let (first, best) = (rms.first()?, rms.iter().copied().fold(f64::INFINITY, f64::min));
+    Some(format!("residual    RMS {first:.4} → {best:.4} in {iterations} Gauss–Newton iterations ({})", csv.display()))
+}
+
 fn s(p: &Path) -> String {
     p.display().to_string()
 }
@@ -150,6 +161,9 @@ pub fn run(args: Args) -> Result<()> {
     eprintln!("[4/5] register → {}", register_dir.display());
     let real_opts = register_args.input.options()?;
     register::run(register_args)?;
+    if let Some(line) = convergence_summary(&register_dir.join("convergence.csv")) {
+        eprintln!("{line}");
+    }
     let pictures = write_overview(&register_dir, &cell_dir.join("ideal.tif"), &volume, &real_opts, out)?;
     for p in &pictures {
         eprintln!("overview    {}", p.display());
