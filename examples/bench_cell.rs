@@ -7,6 +7,7 @@
 //! of the same lattice instead (the phases' cost does not depend on the grey levels).
 
 use std::time::Instant;
+use weavemap::cell::normalised_correlation;
 
 use nalgebra::Vector3;
 use ndarray::Array3;
@@ -41,20 +42,6 @@ fn phase<T>(what: &str, f: impl FnOnce() -> weavemap::Result<T>) -> weavemap::Re
     let wall = t.elapsed().as_secs_f64();
     println!("{what:<36} {wall:>7.2} s wall {:>7.2} s cpu", cpu_seconds() - c);
     Ok((out, wall))
-}
-
-fn ncc(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    let n = a.len() as f64;
-    let ma = a.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let mb = b.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (&x, &y) in a.iter().zip(b) {
-        let (x, y) = (x as f64 - ma, y as f64 - mb);
-        sab += x * y;
-        saa += x * x;
-        sbb += y * y;
-    }
-    sab / (saa * sbb).sqrt()
 }
 
 fn main() -> weavemap::Result<()> {
@@ -104,7 +91,7 @@ fn main() -> weavemap::Result<()> {
             scored[scored.len() - 1]
         );
     }
-    println!("    normalised correlation of f with the region {:.4}", ncc(&ideal, &region));
+    println!("    normalised correlation of f with the region {:.4}", normalised_correlation(&ideal, &region));
     let (avg, _) = phase("mean of 8 cells", || unit_cell(&spline, &grid, 8, Combine::Mean))?;
     println!("    {} cells", avg.cells.len());
     phase("median of 8 cells", || unit_cell(&spline, &grid, 8, Combine::Median))?;

@@ -6,6 +6,7 @@
 use nalgebra::Vector3;
 use ndarray::Array3;
 use weavemap::cell::cell_average::{combine_cells, unit_cell};
+use weavemap::cell::normalised_correlation;
 use weavemap::cell::periodicity_map::periodicity_map;
 use weavemap::cell::tile::{propagate_nearest, tile_in_grid};
 use weavemap::cell::{build, CellGrid, CellOptions, Combine, PeriodicCell};
@@ -55,19 +56,6 @@ fn volume(shape_xyz: [usize; 3], f: impl Fn(Vector3<f64>) -> f64) -> Array3<f32>
     Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| f(Vector3::new(i as f64, j as f64, k as f64)) as f32)
 }
 
-fn ncc(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    let n = a.len() as f64;
-    let (ma, mb) = (a.iter().map(|&v| v as f64).sum::<f64>() / n, b.iter().map(|&v| v as f64).sum::<f64>() / n);
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (&x, &y) in a.iter().zip(b) {
-        let (x, y) = (x as f64 - ma, y as f64 - mb);
-        sab += x * y;
-        saa += x * x;
-        sbb += y * y;
-    }
-    sab / (saa * sbb).sqrt()
-}
-
 fn rms_diff(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
     (a.iter().zip(b).map(|(&x, &y)| (x as f64 - y as f64).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
 }
@@ -96,7 +84,7 @@ fn cell_matches_the_pattern_and_ideal_volume_reproduces_it() {
     // The pattern's peak-to-peak range is about 10.
     assert!(worst < 0.01, "worst cell error {worst}");
     // f against the volume over the whole region (the pattern is exactly periodic).
-    let r = ncc(&res.ideal, &vol);
+    let r = normalised_correlation(&res.ideal, &vol);
     let e = rms_diff(&res.ideal, &vol);
     assert!(r > 0.99999 && e < 0.005, "ideal vs volume: ncc {r}, rms {e}");
 }
@@ -346,7 +334,7 @@ fn cell_command_writes_its_outputs_and_reports_errors() {
     let read = |name: &str| read_volume(&out.join(name), &ReadOptions::default()).unwrap();
     let AnyVolume::F32(ideal) = read("ideal.tif") else { panic!("ideal.tif is not f32") };
     assert_eq!(ideal.shape_xyz(), SHAPE);
-    assert!(ncc(&ideal.data, &vol) > 0.99999);
+    assert!(normalised_correlation(&ideal.data, &vol) > 0.99999);
     let AnyVolume::F32(cell) = read("cell.tif") else { panic!("cell.tif is not f32") };
     assert_eq!(cell.shape_xyz(), grid.shape);
     let AnyVolume::F32(map) = read("periodicity.tif") else { panic!("periodicity.tif is not f32") };
@@ -430,7 +418,7 @@ mod on_synth {
         // The generator's blur replicates the border voxels, which is not periodic: compare on the
         // interior, beyond the PSF's radius ⌈3σ⌉ = 3 voxels.
         let inner = |a: &Array3<f32>| a.slice(ndarray::s![4..92, 4..44, 4..92]).to_owned();
-        let limit = ncc(&inner(&clean), &inner(&noisy));
+        let limit = normalised_correlation(&inner(&clean), &inner(&noisy));
         let grid = CellGrid::new(&lattice, 1.0).unwrap();
         let n_inside = grid.cells_inside(cfg.shape).len();
         assert!(n_inside >= 8, "only {n_inside} whole cells");
@@ -440,10 +428,10 @@ mod on_synth {
         for k in [1usize, 2, 4, 8] {
             let opts = CellOptions { average: k, ..CellOptions::default() };
             let res = build(noisy.view(), &lattice, &opts).unwrap();
-            let r_noisy = ncc(&inner(&res.ideal), &inner(&noisy));
-            let r_clean = ncc(&inner(&res.ideal), &inner(&clean));
+            let r_noisy = normalised_correlation(&inner(&res.ideal), &inner(&noisy));
+            let r_clean = normalised_correlation(&inner(&res.ideal), &inner(&clean));
             let truth_cell = unit_cell(&clean_s, &grid, k, Combine::Mean).unwrap();
-            let cell_r = ncc(&res.cell.data, &truth_cell.data);
+            let cell_r = normalised_correlation(&res.cell.data, &truth_cell.data);
             let n = rms_diff(&unit_cell(&noisy_s, &grid, k, Combine::Mean).unwrap().data, &truth_cell.data);
             println!(
                 "K = {k}: ncc(f, g) {r_noisy:.4} (noise limit {limit:.4}), ncc(f, clean) {r_clean:.4}, \

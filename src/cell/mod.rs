@@ -18,7 +18,7 @@ pub mod lattice_resample;
 pub mod periodicity_map;
 pub mod tile;
 
-use ndarray::{Array3, ArrayView3};
+use ndarray::{Array3, ArrayBase, ArrayView3, Data, Ix3};
 
 pub use cell_average::{Combine, UnitCell};
 pub use lattice_resample::{CellGrid, CellIndex};
@@ -98,4 +98,40 @@ pub fn build(region: ArrayView3<f32>, lattice: &Lattice, options: &CellOptions) 
     let ideal = periodic.ideal_volume(shape);
     let periodicity = periodicity_map::periodicity_map(&spline, &periodic, options.stride, options.min_coverage)?;
     Ok(CellResult { cell, periodic, ideal, periodicity })
+}
+
+/// Zero-normalised cross-correlation of two volumes of the same shape,
+/// `Σ (a − ā)(b − b̄) / sqrt(Σ (a − ā)² Σ (b − b̄)²)`: how well the ideal volume f reproduces the
+/// region (1 for an exact copy up to brightness and contrast). NaN when either volume is constant.
+pub fn normalised_correlation<Sa, Sb>(a: &ArrayBase<Sa, Ix3>, b: &ArrayBase<Sb, Ix3>) -> f64
+where
+    Sa: Data<Elem = f32>,
+    Sb: Data<Elem = f32>,
+{
+    assert_eq!(a.dim(), b.dim(), "normalised_correlation of volumes of different shapes");
+    let n = a.len() as f64;
+    let ma = a.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let mb = b.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (&x, &y) in a.iter().zip(b) {
+        let (x, y) = (x as f64 - ma, y as f64 - mb);
+        sab += x * y;
+        saa += x * x;
+        sbb += y * y;
+    }
+    sab / (saa * sbb).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normalised_correlation_ignores_brightness_and_contrast_and_sees_sign() {
+        let a = Array3::from_shape_fn((3, 4, 5), |(z, y, x)| ((x * 7 + y * 3 + z * 5) % 11) as f32);
+        let b = a.mapv(|v| 2.0 * v + 3.0);
+        assert!((normalised_correlation(&a, &b) - 1.0).abs() < 1e-12);
+        assert!((normalised_correlation(&a, &a.mapv(|v| -v)) + 1.0).abs() < 1e-12);
+        assert!(normalised_correlation(&a, &Array3::from_elem(a.dim(), 1.0)).is_nan());
+    }
 }

@@ -162,7 +162,7 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
 
-    let ncc = normalised_correlation(&res.ideal, &region.data);
+    let ncc = weavemap::cell::normalised_correlation(&res.ideal, &region.data);
     let scored: Vec<f64> = res.periodicity.scored().map(|w| w.correlation).collect();
     let (pmin, pmed, pmax) = summary(&scored);
     let summary_json = serde_json::json!({
@@ -214,21 +214,6 @@ fn summary(v: &[f64]) -> (f64, f64, f64) {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
     (s[0], s[s.len() / 2], s[s.len() - 1])
-}
-
-/// Zero-normalised cross-correlation of two volumes of the same shape.
-fn normalised_correlation(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    let n = a.len() as f64;
-    let ma = a.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let mb = b.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (&x, &y) in a.iter().zip(b) {
-        let (x, y) = (x as f64 - ma, y as f64 - mb);
-        sab += x * y;
-        saa += x * x;
-        sbb += y * y;
-    }
-    sab / (saa * sbb).sqrt()
 }
 
 fn periodicity_csv(res: &CellResult) -> String {
