@@ -187,34 +187,40 @@ fn command_prints_json_and_writes_lattice_json_and_pictures() {
 
 use weavemap::synth::{generate, Preset, SynthConfig};
 
-/// The largest change `|J(x) a_i|` of each true vector under the preset's displacement gradient
-/// over the region: no lattice read off the deformed volume can be expected closer to the
-/// reference lattice than the deformation moves it.
-fn local_distortion(
-    s: &weavemap::synth::Synthetic,
-    shape: [usize; 3],
-    truth: &Matrix3<f64>,
-) -> ([f64; 3], Matrix3<f64>) {
-    let mut worst = [0.0f64; 3];
-    let mut mean = Matrix3::zeros();
-    let mut count = 0.0;
-    for z in (0..shape[2]).step_by(6) {
-        for y in (0..shape[1]).step_by(6) {
-            for x in (0..shape[0]).step_by(6) {
-                let (_, j) = s.truth.displacement.u_and_jacobian(&Vector3::new(x as f64, y as f64, z as f64));
-                mean += j;
-                count += 1.0;
-                for (i, w) in worst.iter_mut().enumerate() {
-                    *w = w.max((j * truth.row(i).transpose()).norm());
+/// The mean change of each true vector `a_i` under the displacement over the voxel pairs that the
+/// autocorrelation at lag `a_i` compares: `⟨u(x + a_i) − u(x)⟩` over `x` and `x + a_i` both in the
+/// region. Even with no mean strain over the whole region this is not zero, since the pairs for a
+/// long vector leave out a band of the region's far side: no lattice read off the real volume's
+/// autocorrelation can be expected closer to the reference lattice than this: the lattice the real
+/// volume shows is `a_i + ⟨u(x + a_i) − u(x)⟩`, the reference lattice carried by the displacement.
+fn overlap_bias(s: &weavemap::synth::Synthetic, shape: [usize; 3], a: &Matrix3<f64>) -> Matrix3<f64> {
+    let u = |p: Vector3<f64>| s.truth.displacement.u(&p);
+    let rows = [0, 1, 2].map(|i| {
+        let ai = a.row(i).transpose();
+        let (mut sum, mut n) = (Vector3::zeros(), 0.0);
+        for z in (0..shape[2]).step_by(3) {
+            for y in (0..shape[1]).step_by(3) {
+                for x in (0..shape[0]).step_by(3) {
+                    let p = Vector3::new(x as f64, y as f64, z as f64);
+                    let q = p + ai;
+                    if (0..3).all(|c| q[c] >= 0.0 && q[c] <= (shape[c] - 1) as f64) {
+                        sum += u(q) - u(p);
+                        n += 1.0;
+                    }
                 }
             }
         }
-    }
-    (worst, mean / count)
+        (sum / n).transpose()
+    });
+    Matrix3::from_rows(&rows)
 }
 
 /// Generates `preset` over `shape`, finds the lattice in the undeformed and the real volume, and
-/// checks both against the truth.
+/// checks both against the truth: the same lattice, and the reduced bases within 0.5 voxel per
+/// vector (the real volume: against the reference lattice carried by the displacement, see
+/// [`overlap_bias`]; the plain error is printed too). The generator's
+/// displacement has no mean strain over the region, so the real volume's repeat is the reference
+/// lattice on average although every cell is distorted.
 fn check_preset(preset: Preset, shape: [usize; 3]) -> (LatticeFit, LatticeFit) {
     let mut cfg = SynthConfig::preset(preset);
     cfg.shape = shape;
@@ -225,32 +231,37 @@ fn check_preset(preset: Preset, shape: [usize; 3]) -> (LatticeFit, LatticeFit) {
     assert_same_lattice(&und, &truth, 0.5);
     let real = find_lattice(s.real.data.view(), &opts).unwrap().fit;
     let found = basis(real.vectors);
-    assert!(unimodular_between(&truth, &found, 0.1).is_some(), "{preset}: real volume gives {found}");
+    assert!(unimodular_between(&truth, &found, 0.05).is_some(), "{preset}: real volume gives {found}");
+    assert!(found.determinant() > 0.0, "right-handed");
     let want = reduced_canonical(&truth);
-    let (distortion, mean_grad) = local_distortion(&s, shape, &want);
-    let averaged = want * (Matrix3::identity() + mean_grad).transpose();
+    let bias = overlap_bias(&s, shape, &want);
+    let errors = |fit: &LatticeFit| {
+        let b = basis(fit.vectors);
+        (0..3).map(|i| (b.row(i) - want.row(i)).norm()).collect::<Vec<_>>()
+    };
+    let carried = want + bias;
+    let real_errors: Vec<f64> = (0..3).map(|i| (found.row(i) - carried.row(i)).norm()).collect();
     eprintln!(
-        "  vs the mean-strained lattice: {:.3?}",
-        (0..3).map(|i| (found.row(i) - averaged.row(i)).norm()).collect::<Vec<_>>()
+        "{preset} {shape:?}: undeformed errors {:.3?}; real errors {:.3?} vs the reference lattice, {real_errors:.3?} vs the carried lattice",
+        errors(&und),
+        errors(&real)
     );
-    let und_t = basis(und.vectors);
-    eprintln!(
-        "{preset} {shape:?}: undeformed errors {:.3?}; real errors {:.3?} (local distortion up to {:.2?})",
-        (0..3).map(|i| (und_t.row(i) - want.row(i)).norm()).collect::<Vec<_>>(),
-        (0..3).map(|i| (found.row(i) - want.row(i)).norm()).collect::<Vec<_>>(),
-        distortion
-    );
-    for (i, d) in distortion.iter().enumerate() {
-        let err = (found.row(i) - want.row(i)).norm();
+    for (i, err) in real_errors.iter().enumerate() {
         assert!(
-            err <= 0.5 + d,
-            "{preset} real: a{} = {} vs {} (error {err:.2}, local distortion up to {d:.2})",
+            *err <= 0.5,
+            "{preset} real: a{} = {} vs carried {} (error {err:.3}; reference {})",
             i + 1,
             found.row(i),
-            want.row(i),
+            carried.row(i),
+            want.row(i)
         );
     }
     (und, real)
+}
+
+#[test]
+fn synth_demo_preset() {
+    check_preset(Preset::Demo, [160, 80, 160]);
 }
 
 #[test]

@@ -173,6 +173,7 @@ impl SynthConfig {
                     translation: [0.6, -0.3, 0.4],
                     modes: vec![mode([0.8, 0.2, 0.5], [0.5, 0.0, 0.5], 0.4)],
                     bend: Some(BendConfig { amplitude: [0.2, 0.0, 1.0], decay_length: 16.0 }),
+                    keep_mean_gradient: false,
                 },
             },
             Preset::Demo => SynthConfig {
@@ -206,6 +207,7 @@ impl SynthConfig {
                         mode([0.3, 0.5, -0.6], [0.0, 0.5, 1.0], 1.3),
                     ],
                     bend: Some(BendConfig { amplitude: [0.4, 0.0, 2.0], decay_length: 30.0 }),
+                    keep_mean_gradient: false,
                 },
             },
             Preset::Paper => SynthConfig {
@@ -239,6 +241,7 @@ impl SynthConfig {
                         mode([0.4, 0.6, -0.8], [0.0, 0.5, 1.0], 1.3),
                     ],
                     bend: Some(BendConfig { amplitude: [0.6, 0.0, 3.0], decay_length: 60.0 }),
+                    keep_mean_gradient: false,
                 },
             },
             Preset::Hard => SynthConfig {
@@ -282,6 +285,7 @@ impl SynthConfig {
                         mode([-1.0, 0.4, 1.0], [1.0, 0.0, 0.0], 2.1),
                     ],
                     bend: Some(BendConfig { amplitude: [1.0, 0.0, 5.0], decay_length: 50.0 }),
+                    keep_mean_gradient: false,
                 },
             },
             Preset::NearSymmetric => SynthConfig {
@@ -312,6 +316,7 @@ impl SynthConfig {
                     translation: [0.8, -0.3, 0.5],
                     modes: vec![mode([1.0, 0.2, 0.8], [0.5, 0.0, 0.5], 0.4)],
                     bend: Some(BendConfig { amplitude: [0.3, 0.0, 2.0], decay_length: 40.0 }),
+                    keep_mean_gradient: false,
                 },
             },
         }

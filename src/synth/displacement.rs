@@ -3,7 +3,8 @@
 //! real image `g` and the undeformed image `f` satisfy `g(x + u(x)) = f(x)`.
 //!
 //! ```text
-//! u(x) = t + Σ_m A_m sin(k_m · x + φ_m) + B · exp(−z/ℓ) · q(y),   q(y) = ((y − y_c)/h_y)² − 1/3,
+//! u(x) = t + Σ_m A_m sin(k_m · x + φ_m) + B · exp(−z/ℓ) · q(y) + L (x − x_c),
+//! q(y) = ((y − y_c)/h_y)² − 1/3,
 //! ```
 //!
 //! a rigid translation `t`, a few low-frequency modes (`k_m = 2π c_m / n`, `c_m` the cycles over
@@ -12,6 +13,14 @@
 //! half-size of the region along y). `∇u` is analytic; the map `x ↦ x + u(x)` is one-to-one when
 //! `‖∇u‖ < 1` everywhere, which [`Displacement::check_invertible`] verifies on a grid, and then
 //! `x = y − u(x)` is solved per voxel by Newton's method on `x + u(x) − y = 0`.
+//!
+//! The affine term `L (x − x_c)` (`x_c` the centre of the region) removes the mean strain: `L` is
+//! minus the voxel average of the modes' and the bend's gradient over the region, so that
+//! `⟨∇u⟩ = 0`. A mean strain `H` would change the repeat of the real volume itself, from `a_i` to
+//! `(I + H) a_i`; without it the real volume keeps the reference lattice on average while every
+//! cell is still distorted locally, and the lattice found in the real volume can be compared with
+//! the generator's. `keep_mean_gradient = true` in the configuration leaves the mean strain in
+//! (`L = 0`).
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -52,6 +61,10 @@ pub struct DisplacementConfig {
     pub modes: Vec<ModeConfig>,
     #[serde(default)]
     pub bend: Option<BendConfig>,
+    /// Keep the modes' and the bend's mean gradient over the region (default: removed by the
+    /// affine term, see the module documentation).
+    #[serde(default)]
+    pub keep_mean_gradient: bool,
 }
 
 /// One mode in analytic form.
@@ -83,6 +96,12 @@ pub struct Displacement {
     pub translation: [f64; 3],
     pub modes: Vec<Mode>,
     pub bend: Option<Bend>,
+    /// `L`, row-major (`L[i][j] = ∂u_i/∂x_j` of the affine term).
+    #[serde(default)]
+    pub linear: [[f64; 3]; 3],
+    /// `x_c`, voxels.
+    #[serde(default)]
+    pub centre: [f64; 3],
 }
 
 impl Displacement {
@@ -114,7 +133,53 @@ impl Displacement {
             }
             None => None,
         };
-        Ok(Displacement { translation: cfg.translation, modes, bend })
+        let mut d = Displacement { translation: cfg.translation, modes, bend, linear: [[0.0; 3]; 3], centre: [0.0; 3] };
+        if !cfg.keep_mean_gradient {
+            let mean = d.mean_gradient(shape);
+            d.linear = [0, 1, 2].map(|i| [0, 1, 2].map(|j| -mean[(i, j)]));
+            d.centre = [0, 1, 2].map(|i| (shape[i] as f64 - 1.0) / 2.0);
+        }
+        Ok(d)
+    }
+
+    /// The voxel average of the modes' and the bend's gradient over the region of `shape`
+    /// (x, y, z), exact: each mode's `cos(k · x + φ)` averages to `Re(e^{iφ} Π_j S_j)` with
+    /// `S_j = (1/n_j) Σ_{m<n_j} e^{i k_j m}`, and the bend's gradient is separable in y and z.
+    pub fn mean_gradient(&self, shape: [usize; 3]) -> Matrix3<f64> {
+        // (re, im) of the mean of e^{i k m} over m = 0..n.
+        let axis_mean = |k: f64, n: usize| -> (f64, f64) {
+            let (mut re, mut im) = (0.0, 0.0);
+            for m in 0..n {
+                let (s, c) = (k * m as f64).sin_cos();
+                re += c;
+                im += s;
+            }
+            (re / n as f64, im / n as f64)
+        };
+        let mut mean = Matrix3::zeros();
+        for m in &self.modes {
+            let (sin_phase, cos_phase) = m.phase.sin_cos();
+            let (mut re, mut im) = (cos_phase, sin_phase);
+            for (j, &k) in m.wavevector.iter().enumerate() {
+                let (a, b) = axis_mean(k, shape[j].max(1));
+                (re, im) = (re * a - im * b, re * b + im * a);
+            }
+            mean += Vector3::from(m.amplitude) * Vector3::from(m.wavevector).transpose() * re;
+        }
+        if let Some(b) = &self.bend {
+            let avg = |n: usize, f: &dyn Fn(f64) -> f64| (0..n).map(|i| f(i as f64)).sum::<f64>() / n.max(1) as f64;
+            let e = avg(shape[2], &|z| (-z / b.decay_length).exp());
+            let s = avg(shape[1], &|y| (y - b.y_centre) / b.y_half);
+            let q = avg(shape[1], &|y| ((y - b.y_centre) / b.y_half).powi(2) - 1.0 / 3.0);
+            let grad = Vector3::new(0.0, e * 2.0 * s / b.y_half, -e * q / b.decay_length);
+            mean += Vector3::from(b.amplitude) * grad.transpose();
+        }
+        mean
+    }
+
+    fn linear_term(&self, x: &Vector3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
+        let l = Matrix3::from_fn(|i, j| self.linear[i][j]);
+        (l * (x - Vector3::from(self.centre)), l)
     }
 
     /// No displacement.
@@ -124,7 +189,10 @@ impl Displacement {
 
     /// True when `u` is identically zero.
     pub fn is_zero(&self) -> bool {
-        self.translation == [0.0; 3] && self.modes.iter().all(|m| m.amplitude == [0.0; 3]) && self.bend.is_none()
+        self.translation == [0.0; 3]
+            && self.modes.iter().all(|m| m.amplitude == [0.0; 3])
+            && self.bend.is_none()
+            && self.linear == [[0.0; 3]; 3]
     }
 
     /// `u(x)`, voxels.
@@ -139,7 +207,7 @@ impl Displacement {
             let s = (x.y - b.y_centre) / b.y_half;
             u += Vector3::from(b.amplitude) * (e * (s * s - 1.0 / 3.0));
         }
-        u
+        u + self.linear_term(x).0
     }
 
     /// `u(x)` and its Jacobian `∂u_i/∂x_j`.
@@ -162,7 +230,8 @@ impl Displacement {
             let grad = Vector3::new(0.0, e * 2.0 * s / b.y_half, -e * q / b.decay_length);
             j += a * grad.transpose();
         }
-        (u, j)
+        let (lu, lj) = self.linear_term(x);
+        (u + lu, j + lj)
     }
 
     /// The reference point `x` with `x + u(x) = y`, by Newton's method from `guess`.
@@ -223,8 +292,34 @@ mod tests {
                 ModeConfig { amplitude: [0.0, 0.8, 0.4], cycles: [1.0, 0.5, 0.0], phase: -1.1 },
             ],
             bend: Some(BendConfig { amplitude: [0.5, 0.0, 2.0], decay_length: 30.0 }),
+            keep_mean_gradient: false,
         };
         Displacement::new(&cfg, [100, 40, 120]).unwrap()
+    }
+
+    #[test]
+    fn mean_gradient_over_the_region_is_removed() {
+        let d = field();
+        let shape = [100usize, 40, 120];
+        let mut mean = Matrix3::zeros();
+        let mut before = Matrix3::zeros();
+        for z in 0..shape[2] {
+            for y in 0..shape[1] {
+                for x in 0..shape[0] {
+                    let j = d.u_and_jacobian(&Vector3::new(x as f64, y as f64, z as f64)).1;
+                    mean += j;
+                    before += j - Matrix3::from_fn(|r, c| d.linear[r][c]);
+                }
+            }
+        }
+        let n = (shape[0] * shape[1] * shape[2]) as f64;
+        assert!((mean / n).norm() < 1e-12, "mean gradient {}", mean / n);
+        // The modes alone do strain the region, so the correction is not trivial.
+        assert!((before / n).norm() > 1e-3, "{}", before / n);
+        // The centre keeps the translation.
+        let c = Vector3::from(d.centre);
+        let plain = Displacement { linear: [[0.0; 3]; 3], ..d.clone() };
+        assert!((d.u(&c) - plain.u(&c)).norm() < 1e-12);
     }
 
     #[test]
