@@ -129,6 +129,61 @@ fn patterns(p: &[&str]) -> Vec<String> {
     p.iter().map(|s| s.to_string()).collect()
 }
 
+/// The two-yarn-per-kind layer-to-layer interlock the presets share (weft period `[2, 0, -1]`, warp
+/// period `[1, 0, 2]`, binder patterns `UUDDD` and `UUUDD`), with the sizes that differ per preset.
+fn interlock(
+    origin: [f64; 3],
+    weft_semi_axes: [f64; 2],
+    warp_semi_axes: [f64; 2],
+    binder_amplitude: f64,
+    weft_undulation: f64,
+) -> InterlockDesign {
+    InterlockDesign {
+        weft_period: [2, 0, -1],
+        warp_period: [1, 0, 2],
+        yarns_per_kind: 2,
+        origin,
+        weft_semi_axes,
+        warp_semi_axes,
+        weft_scale: vec![1.0, 0.85],
+        warp_scale: vec![1.0, 0.9],
+        warp_patterns: patterns(&["UUDDD", "UUUDD"]),
+        binder_amplitude,
+        transition: 0.8,
+        harmonics: 4,
+        weft_undulation,
+    }
+}
+
+/// A preset: seed 1, the lattice through the origin, the interlock design.
+fn woven(
+    shape: [usize; 3],
+    lattice: [[f64; 3]; 3],
+    design: InterlockDesign,
+    imaging: ImagingConfig,
+    displacement: DisplacementConfig,
+) -> SynthConfig {
+    SynthConfig {
+        seed: 1,
+        shape,
+        lattice,
+        lattice_origin: [0.0; 3],
+        weave: WeaveConfig { interlock: Some(design), yarns: vec![] },
+        imaging,
+        displacement,
+    }
+}
+
+/// Translation, modes and bend `(amplitude, decay length)`; the mean strain removed.
+fn deformation(translation: [f64; 3], modes: Vec<ModeConfig>, bend: ([f64; 3], f64)) -> DisplacementConfig {
+    DisplacementConfig {
+        translation,
+        modes,
+        bend: Some(BendConfig { amplitude: bend.0, decay_length: bend.1 }),
+        keep_mean_gradient: false,
+    }
+}
+
 impl SynthConfig {
     /// The configuration of `preset`, with seed 1.
     pub fn preset(preset: Preset) -> Self {
@@ -144,181 +199,79 @@ impl SynthConfig {
             cupping: 0.1,
             brightness_gradient: [0.03, 0.0, 0.04],
         };
+        // The two modes of the larger presets: a half wave over x and z, and one over y and z.
+        let two_modes = |a: [f64; 3], b: [f64; 3]| vec![mode(a, [0.5, 0.0, 0.5], 0.4), mode(b, [0.0, 0.5, 1.0], 1.3)];
         match preset {
-            Preset::Tiny => SynthConfig {
-                seed: 1,
-                shape: [64, 48, 64],
-                lattice: [[30.0, 0.0, 12.0], [-1.0, 16.0, 1.0], [-14.0, 1.0, 26.0]],
-                lattice_origin: [0.0; 3],
-                weave: WeaveConfig {
-                    interlock: Some(InterlockDesign {
-                        weft_period: [2, 0, -1],
-                        warp_period: [1, 0, 2],
-                        yarns_per_kind: 2,
-                        origin: [2.0, 6.0, 4.0],
-                        weft_semi_axes: [4.0, 1.8],
-                        warp_semi_axes: [3.3, 1.3],
-                        weft_scale: vec![1.0, 0.85],
-                        warp_scale: vec![1.0, 0.9],
-                        warp_patterns: patterns(&["UUDDD", "UUUDD"]),
-                        binder_amplitude: 4.0,
-                        transition: 0.8,
-                        harmonics: 4,
-                        weft_undulation: 0.3,
-                    }),
-                    yarns: vec![],
-                },
-                imaging: ImagingConfig { noise_sigma: 0.03, ..imaging },
-                displacement: DisplacementConfig {
-                    translation: [0.6, -0.3, 0.4],
-                    modes: vec![mode([0.8, 0.2, 0.5], [0.5, 0.0, 0.5], 0.4)],
-                    bend: Some(BendConfig { amplitude: [0.2, 0.0, 1.0], decay_length: 16.0 }),
-                    keep_mean_gradient: false,
-                },
-            },
-            Preset::Demo => SynthConfig {
-                seed: 1,
-                shape: [160, 80, 160],
-                lattice: [[45.0, 0.0, 18.0], [-1.0, 20.0, 1.0], [-21.0, 1.0, 38.0]],
-                lattice_origin: [0.0; 3],
-                weave: WeaveConfig {
-                    interlock: Some(InterlockDesign {
-                        weft_period: [2, 0, -1],
-                        warp_period: [1, 0, 2],
-                        yarns_per_kind: 2,
-                        origin: [3.0, 8.0, 6.0],
-                        weft_semi_axes: [6.2, 2.2],
-                        warp_semi_axes: [5.0, 1.6],
-                        weft_scale: vec![1.0, 0.85],
-                        warp_scale: vec![1.0, 0.9],
-                        warp_patterns: patterns(&["UUDDD", "UUUDD"]),
-                        binder_amplitude: 5.0,
-                        transition: 0.8,
-                        harmonics: 4,
-                        weft_undulation: 0.4,
-                    }),
-                    yarns: vec![],
-                },
+            Preset::Tiny => woven(
+                [64, 48, 64],
+                [[30.0, 0.0, 12.0], [-1.0, 16.0, 1.0], [-14.0, 1.0, 26.0]],
+                interlock([2.0, 6.0, 4.0], [4.0, 1.8], [3.3, 1.3], 4.0, 0.3),
+                ImagingConfig { noise_sigma: 0.03, ..imaging },
+                deformation(
+                    [0.6, -0.3, 0.4],
+                    vec![mode([0.8, 0.2, 0.5], [0.5, 0.0, 0.5], 0.4)],
+                    ([0.2, 0.0, 1.0], 16.0),
+                ),
+            ),
+            Preset::Demo => woven(
+                [160, 80, 160],
+                [[45.0, 0.0, 18.0], [-1.0, 20.0, 1.0], [-21.0, 1.0, 38.0]],
+                interlock([3.0, 8.0, 6.0], [6.2, 2.2], [5.0, 1.6], 5.0, 0.4),
                 imaging,
-                displacement: DisplacementConfig {
-                    translation: [1.0, -0.4, 0.7],
-                    modes: vec![
-                        mode([1.2, 0.3, 0.8], [0.5, 0.0, 0.5], 0.4),
-                        mode([0.3, 0.5, -0.6], [0.0, 0.5, 1.0], 1.3),
-                    ],
-                    bend: Some(BendConfig { amplitude: [0.4, 0.0, 2.0], decay_length: 30.0 }),
-                    keep_mean_gradient: false,
-                },
-            },
-            Preset::Paper => SynthConfig {
-                seed: 1,
-                shape: [400, 120, 400],
-                lattice: [[61.0, 0.0, 26.0], [-1.0, 23.0, 1.0], [-29.0, 2.0, 51.0]],
-                lattice_origin: [0.0; 3],
-                weave: WeaveConfig {
-                    interlock: Some(InterlockDesign {
-                        weft_period: [2, 0, -1],
-                        warp_period: [1, 0, 2],
-                        yarns_per_kind: 2,
-                        origin: [4.0, 10.0, 8.0],
-                        weft_semi_axes: [8.5, 2.6],
-                        warp_semi_axes: [7.0, 1.8],
-                        weft_scale: vec![1.0, 0.85],
-                        warp_scale: vec![1.0, 0.9],
-                        warp_patterns: patterns(&["UUDDD", "UUUDD"]),
-                        binder_amplitude: 5.75,
-                        transition: 0.8,
-                        harmonics: 4,
-                        weft_undulation: 0.5,
-                    }),
-                    yarns: vec![],
-                },
+                deformation([1.0, -0.4, 0.7], two_modes([1.2, 0.3, 0.8], [0.3, 0.5, -0.6]), ([0.4, 0.0, 2.0], 30.0)),
+            ),
+            Preset::Paper => woven(
+                [400, 120, 400],
+                [[61.0, 0.0, 26.0], [-1.0, 23.0, 1.0], [-29.0, 2.0, 51.0]],
+                interlock([4.0, 10.0, 8.0], [8.5, 2.6], [7.0, 1.8], 5.75, 0.5),
                 imaging,
-                displacement: DisplacementConfig {
-                    translation: [1.2, -0.4, 0.8],
-                    modes: vec![
-                        mode([1.5, 0.3, 1.0], [0.5, 0.0, 0.5], 0.4),
-                        mode([0.4, 0.6, -0.8], [0.0, 0.5, 1.0], 1.3),
-                    ],
-                    bend: Some(BendConfig { amplitude: [0.6, 0.0, 3.0], decay_length: 60.0 }),
-                    keep_mean_gradient: false,
-                },
-            },
-            Preset::Hard => SynthConfig {
-                seed: 1,
-                shape: [320, 96, 320],
-                lattice: [[55.0, 1.0, -22.0], [1.0, 21.0, -1.0], [24.0, -1.0, 48.0]],
-                lattice_origin: [0.0; 3],
-                weave: WeaveConfig {
-                    interlock: Some(InterlockDesign {
+                deformation([1.2, -0.4, 0.8], two_modes([1.5, 0.3, 1.0], [0.4, 0.6, -0.8]), ([0.6, 0.0, 3.0], 60.0)),
+            ),
+            Preset::Hard => {
+                let mut modes = two_modes([3.0, 0.6, 2.0], [0.8, 1.0, -1.5]);
+                modes.push(mode([-1.0, 0.4, 1.0], [1.0, 0.0, 0.0], 2.1));
+                woven(
+                    [320, 96, 320],
+                    [[55.0, 1.0, -22.0], [1.0, 21.0, -1.0], [24.0, -1.0, 48.0]],
+                    InterlockDesign {
                         weft_period: [2, 0, 1],
                         warp_period: [-1, 0, 2],
-                        yarns_per_kind: 2,
-                        origin: [5.0, 9.0, 7.0],
-                        weft_semi_axes: [7.4, 2.7],
-                        warp_semi_axes: [6.2, 1.9],
                         weft_scale: vec![1.0, 0.9],
                         warp_scale: vec![1.0, 0.92],
-                        warp_patterns: patterns(&["UUDDD", "UUUDD"]),
-                        binder_amplitude: 5.4,
                         transition: 0.55,
                         harmonics: 6,
-                        weft_undulation: 0.5,
-                    }),
-                    yarns: vec![],
-                },
-                imaging: ImagingConfig {
-                    background: 0.7,
-                    yarn: 1.0,
-                    texture_amplitude: 0.15,
-                    psf_sigma: 1.2,
-                    noise_sigma: 0.08,
-                    cupping: 0.3,
-                    brightness_gradient: [0.08, 0.04, 0.1],
-                    ..imaging
-                },
-                displacement: DisplacementConfig {
-                    translation: [2.5, -0.8, 1.5],
-                    modes: vec![
-                        mode([3.0, 0.6, 2.0], [0.5, 0.0, 0.5], 0.4),
-                        mode([0.8, 1.0, -1.5], [0.0, 0.5, 1.0], 1.3),
-                        mode([-1.0, 0.4, 1.0], [1.0, 0.0, 0.0], 2.1),
-                    ],
-                    bend: Some(BendConfig { amplitude: [1.0, 0.0, 5.0], decay_length: 50.0 }),
-                    keep_mean_gradient: false,
-                },
-            },
-            Preset::NearSymmetric => SynthConfig {
-                seed: 1,
-                shape: [256, 96, 256],
-                lattice: [[66.0, 0.0, 24.0], [0.0, 33.0, 0.0], [-30.0, 0.0, 54.0]],
-                lattice_origin: [0.0; 3],
-                weave: WeaveConfig {
-                    interlock: Some(InterlockDesign {
-                        weft_period: [2, 0, -1],
-                        warp_period: [1, 0, 2],
-                        yarns_per_kind: 3,
-                        origin: [4.0, 6.0, 6.0],
-                        weft_semi_axes: [7.5, 2.4],
-                        warp_semi_axes: [5.0, 1.6],
-                        weft_scale: vec![1.0, 0.8, 1.0],
-                        warp_scale: vec![1.0, 1.0, 0.9],
-                        warp_patterns: patterns(&["UUDDD", "UUDDD", "UUUDD"]),
-                        binder_amplitude: 5.5,
-                        transition: 0.8,
-                        harmonics: 4,
-                        weft_undulation: 0.4,
-                    }),
-                    yarns: vec![],
+                        ..interlock([5.0, 9.0, 7.0], [7.4, 2.7], [6.2, 1.9], 5.4, 0.5)
+                    },
+                    ImagingConfig {
+                        background: 0.7,
+                        yarn: 1.0,
+                        texture_amplitude: 0.15,
+                        psf_sigma: 1.2,
+                        noise_sigma: 0.08,
+                        cupping: 0.3,
+                        brightness_gradient: [0.08, 0.04, 0.1],
+                        ..imaging
+                    },
+                    deformation([2.5, -0.8, 1.5], modes, ([1.0, 0.0, 5.0], 50.0)),
+                )
+            }
+            Preset::NearSymmetric => woven(
+                [256, 96, 256],
+                [[66.0, 0.0, 24.0], [0.0, 33.0, 0.0], [-30.0, 0.0, 54.0]],
+                InterlockDesign {
+                    yarns_per_kind: 3,
+                    weft_scale: vec![1.0, 0.8, 1.0],
+                    warp_scale: vec![1.0, 1.0, 0.9],
+                    warp_patterns: patterns(&["UUDDD", "UUDDD", "UUUDD"]),
+                    ..interlock([4.0, 6.0, 6.0], [7.5, 2.4], [5.0, 1.6], 5.5, 0.4)
                 },
                 imaging,
-                displacement: DisplacementConfig {
-                    translation: [0.8, -0.3, 0.5],
-                    modes: vec![mode([1.0, 0.2, 0.8], [0.5, 0.0, 0.5], 0.4)],
-                    bend: Some(BendConfig { amplitude: [0.3, 0.0, 2.0], decay_length: 40.0 }),
-                    keep_mean_gradient: false,
-                },
-            },
+                deformation(
+                    [0.8, -0.3, 0.5],
+                    vec![mode([1.0, 0.2, 0.8], [0.5, 0.0, 0.5], 0.4)],
+                    ([0.3, 0.0, 2.0], 40.0),
+                ),
+            ),
         }
     }
 

@@ -11,7 +11,7 @@
 //! `LOCAL` for `.mha`.
 
 use std::fs::File;
-use std::io::{BufRead, BufReader, Seek, SeekFrom, Write};
+use std::io::{BufRead, BufReader, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use flate2::read::ZlibDecoder;
@@ -236,34 +236,15 @@ fn header_text<T: Voxel>(vol: &Volume<T>, compression: Compression, data_file: &
     )
 }
 
-fn write_data<T: Voxel>(w: &mut impl Write, path: &Path, vol: &Volume<T>, compression: Compression) -> Result<()> {
-    if compression == Compression::Deflate {
-        let mut z = flate2::write::ZlibEncoder::new(w, flate2::Compression::new(super::DEFLATE_LEVEL));
-        raw::write_voxels(&mut z, path, vol)?;
-        z.finish().map_err(|e| Error::io(path, e))?;
-        Ok(())
-    } else {
-        raw::write_voxels(w, path, vol)
-    }
-}
-
 /// Writes `vol` as `.mhd` + data file or `.mha`, atomically each. MetaImage carries no unit;
 /// the voxel size is written when known.
 pub(super) fn write<T: Voxel>(path: &Path, format: Format, vol: &Volume<T>, compression: Compression) -> Result<()> {
+    let stream = if compression == Compression::Deflate { raw::Stream::Zlib } else { raw::Stream::Raw };
     if format == Format::MetaImage {
         let data = data_file(path, compression);
         let name = data.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        crate::atomic::write_atomic(&data, |w| write_data(w, &data, vol, compression))?;
-        let r = crate::atomic::write_bytes_atomic(path, header_text(vol, compression, &name).as_bytes());
-        if r.is_err() {
-            let _ = std::fs::remove_file(&data);
-        }
-        r
+        raw::write_with_header(path, Some(&data), header_text(vol, compression, &name).as_bytes(), vol, stream)
     } else {
-        let header = header_text(vol, compression, "LOCAL");
-        crate::atomic::write_atomic(path, |w| {
-            w.write_all(header.as_bytes()).map_err(|e| Error::io(path, e))?;
-            write_data(w, path, vol, compression)
-        })
+        raw::write_with_header(path, None, header_text(vol, compression, "LOCAL").as_bytes(), vol, stream)
     }
 }

@@ -12,7 +12,7 @@
 //! (`NAME.raw.gz` for gzip) beside the header.
 
 use std::fs::File;
-use std::io::{BufReader, Read, Seek, SeekFrom, Write};
+use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use flate2::read::MultiGzDecoder;
@@ -359,35 +359,16 @@ fn header_text<T: Voxel>(vol: &Volume<T>, compression: Compression, data_file: O
     h
 }
 
-/// Writes the voxels of `vol`, gzip-compressed or not.
-fn write_data<T: Voxel>(w: &mut impl Write, path: &Path, vol: &Volume<T>, compression: Compression) -> Result<()> {
-    if compression == Compression::Deflate {
-        let mut gz = flate2::write::GzEncoder::new(w, flate2::Compression::new(super::DEFLATE_LEVEL));
-        raw::write_voxels(&mut gz, path, vol)?;
-        gz.finish().map_err(|e| Error::io(path, e))?;
-        Ok(())
-    } else {
-        raw::write_voxels(w, path, vol)
-    }
-}
-
 /// Writes `vol` as `.nrrd` (attached) or `.nhdr` + data file, atomically each.
 pub(super) fn write<T: Voxel>(path: &Path, format: Format, vol: &Volume<T>, compression: Compression) -> Result<()> {
+    let stream = if compression == Compression::Deflate { raw::Stream::Gzip } else { raw::Stream::Raw };
     if format == Format::NrrdDetached {
         let data = data_file(path, compression);
         let name = data.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        crate::atomic::write_atomic(&data, |w| write_data(w, &data, vol, compression))?;
-        let header = header_text(vol, compression, Some(&name));
-        let r = crate::atomic::write_bytes_atomic(path, header.as_bytes());
-        if r.is_err() {
-            let _ = std::fs::remove_file(&data);
-        }
-        r
+        raw::write_with_header(path, Some(&data), header_text(vol, compression, Some(&name)).as_bytes(), vol, stream)
     } else {
-        let header = header_text(vol, compression, None);
-        crate::atomic::write_atomic(path, |w| {
-            w.write_all(header.as_bytes()).and_then(|_| w.write_all(b"\n")).map_err(|e| Error::io(path, e))?;
-            write_data(w, path, vol, compression)
-        })
+        // An attached header ends with a blank line.
+        let header = header_text(vol, compression, None) + "\n";
+        raw::write_with_header(path, None, header.as_bytes(), vol, stream)
     }
 }

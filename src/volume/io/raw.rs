@@ -302,6 +302,59 @@ pub(super) fn read_file(path: &Path, spec: &RawSpec, roi: Option<&Roi>) -> Resul
 }
 
 /// Writes the voxels of `vol` little-endian, x fastest, to `w`.
+/// The byte stream of a header-described format: raw voxels, or deflate in a zlib (MetaImage) or
+/// gzip (NRRD) wrapper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Stream {
+    Raw,
+    Zlib,
+    Gzip,
+}
+
+/// Writes the voxels of `vol` to `w` as `stream`.
+pub(super) fn write_stream<T: Voxel>(w: &mut impl Write, path: &Path, vol: &Volume<T>, stream: Stream) -> Result<()> {
+    let level = flate2::Compression::new(super::DEFLATE_LEVEL);
+    match stream {
+        Stream::Raw => write_voxels(w, path, vol),
+        Stream::Zlib => {
+            let mut z = flate2::write::ZlibEncoder::new(w, level);
+            write_voxels(&mut z, path, vol)?;
+            z.finish().map(|_| ()).map_err(|e| Error::io(path, e))
+        }
+        Stream::Gzip => {
+            let mut z = flate2::write::GzEncoder::new(w, level);
+            write_voxels(&mut z, path, vol)?;
+            z.finish().map(|_| ()).map_err(|e| Error::io(path, e))
+        }
+    }
+}
+
+/// Writes a header-described volume: with `data_path`, the voxels there and `header` at `path`
+/// (each atomically; the data file is removed again when the header cannot be written), otherwise
+/// `header` followed by the voxels in one file at `path`.
+pub(super) fn write_with_header<T: Voxel>(
+    path: &Path,
+    data_path: Option<&Path>,
+    header: &[u8],
+    vol: &Volume<T>,
+    stream: Stream,
+) -> Result<()> {
+    match data_path {
+        Some(data) => {
+            crate::atomic::write_atomic(data, |w| write_stream(w, data, vol, stream))?;
+            let r = crate::atomic::write_bytes_atomic(path, header);
+            if r.is_err() {
+                let _ = std::fs::remove_file(data);
+            }
+            r
+        }
+        None => crate::atomic::write_atomic(path, |w| {
+            w.write_all(header).map_err(|e| Error::io(path, e))?;
+            write_stream(w, path, vol, stream)
+        }),
+    }
+}
+
 pub(super) fn write_voxels<T: Voxel>(w: &mut impl Write, path: &Path, vol: &Volume<T>) -> Result<()> {
     let data = vol.data.as_standard_layout();
     let slice = data.as_slice().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
