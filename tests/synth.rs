@@ -13,19 +13,7 @@ fn tiny() -> SynthConfig {
 /// A box holding a whole unit cell of `model`, centred in the region.
 fn cell_box(model: &Model) -> (Vector3<f64>, Vector3<f64>) {
     let s = model.config.shape;
-    let centre = Vector3::new(s[0] as f64, s[1] as f64, s[2] as f64) / 2.0;
-    let (mut lo, mut hi) = (centre, centre);
-    for c in 0..8 {
-        let mut p = centre;
-        for a in 0..3 {
-            if c & (1 << a) != 0 {
-                p += model.lattice.a(a);
-            }
-        }
-        lo = lo.inf(&p);
-        hi = hi.sup(&p);
-    }
-    (lo, hi)
+    model.lattice.cell_bounds(Vector3::new(s[0] as f64, s[1] as f64, s[2] as f64) / 2.0)
 }
 
 #[test]

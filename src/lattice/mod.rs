@@ -85,11 +85,28 @@ impl Lattice {
     pub fn s_of_voxel(&self, p: &Point3<f64>) -> Vector3<f64> {
         self.cell_from_voxel() * (p.coords - Vector3::from(self.origin))
     }
+
+    /// The axis-aligned box `(lo, hi)` holding the cell `corner + Σ s_i a_i`, `s ∈ [0, 1]³`: the
+    /// bounds of its eight corners.
+    pub fn cell_bounds(&self, corner: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+        (0..8).fold((corner, corner), |(lo, hi), c| {
+            let p = (0..3).filter(|a| c & (1 << a) != 0).fold(corner, |p, a| p + self.a(a));
+            (lo.inf(&p), hi.sup(&p))
+        })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cell_bounds_hold_the_corners_of_an_oblique_cell() {
+        let l = Lattice::new([[10.0, 0.0, 4.0], [-1.0, 5.0, 1.0], [-3.0, 1.0, 8.0]], [0.0; 3]).unwrap();
+        let (lo, hi) = l.cell_bounds(Vector3::new(1.0, 2.0, 3.0));
+        assert_eq!(lo, Vector3::new(-3.0, 2.0, 3.0));
+        assert_eq!(hi, Vector3::new(11.0, 8.0, 16.0));
+    }
 
     #[test]
     fn cell_and_voxel_maps_are_inverse() {
