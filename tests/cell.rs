@@ -352,39 +352,19 @@ fn cell_command_writes_its_outputs_and_reports_errors() {
     assert_eq!(meta["cell_shape"], serde_json::json!(grid.shape));
 
     // A nearly dependent lattice and a cell larger than the region fail with the file named.
-    std::fs::write(&lat_path, r#"{"vectors": [[10,0,0],[0,10,0],[10,10,0.0000001]]}"#).unwrap();
-    let o = run(&[
-        "cell".as_ref(),
-        vol_path.as_os_str(),
-        "--lattice".as_ref(),
-        lat_path.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("lattice.json") && err.contains("dependent"), "{err}");
-    std::fs::write(&lat_path, r#"{"vectors": [[70,0,0],[0,10,0],[0,0,10]], "origin": [0,0,0]}"#).unwrap();
-    let o = run(&[
-        "cell".as_ref(),
-        vol_path.as_os_str(),
-        "--lattice".as_ref(),
-        lat_path.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("does not fit"), "{err}");
-    std::fs::write(&lat_path, r#"{"basis": [[70,0,0]]}"#).unwrap();
-    let o = run(&[
-        "cell".as_ref(),
-        vol_path.as_os_str(),
-        "--lattice".as_ref(),
-        lat_path.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("no `vectors` key"), "{err}");
+    let fails_with = |lattice: &str| {
+        std::fs::write(&lat_path, lattice).unwrap();
+        let args = ["cell".as_ref(), vol_path.as_os_str(), "--lattice".as_ref(), lat_path.as_os_str()];
+        let o = run(&[&args[..], &["--out".as_ref(), out.as_os_str()]].concat());
+        assert!(!o.status.success(), "{lattice} was accepted");
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let err = fails_with(r#"{"vectors": [[10,0,0],[0,10,0],[10,10,0.0000001]]}"#);
+    assert!(err.contains("lattice.json") && err.contains("dependent"), "{err}");
+    let err = fails_with(r#"{"vectors": [[70,0,0],[0,10,0],[0,0,10]], "origin": [0,0,0]}"#);
+    assert!(err.contains("does not fit"), "{err}");
+    let err = fails_with(r#"{"basis": [[70,0,0]]}"#);
+    assert!(err.contains("no `vectors` key"), "{err}");
 }
 
 // ---------------------------------------------------------------------------------------------
