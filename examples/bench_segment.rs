@@ -9,19 +9,42 @@ use nalgebra::Point3;
 use weavemap::cell::{build, CellOptions};
 use weavemap::segment::{segment_cell, SegmentOptions};
 use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig};
+use weavemap::yarns::YarnKind;
 
 fn main() -> anyhow::Result<()> {
+    env_logger::init();
     let names: Vec<String> = std::env::args().skip(1).collect();
     let names = if names.is_empty() { vec!["demo".into(), "paper".into(), "hard".into()] } else { names };
     for name in names {
         let preset: Preset = name.parse()?;
-        let model = Model::new(&SynthConfig::preset(preset))?;
+        let mut cfg = SynthConfig::preset(preset);
+        // BENCH_SHAPE=X,Y,Z: a smaller (or larger) region than the preset's.
+        if let Ok(v) = std::env::var("BENCH_SHAPE") {
+            let s: Vec<usize> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+            anyhow::ensure!(s.len() == 3, "BENCH_SHAPE must be X,Y,Z");
+            cfg.shape = [s[0], s[1], s[2]];
+        }
+        let model = Model::new(&cfg)?;
         let vol = model.render(&RenderOptions::undeformed())?.image;
         // BENCH_AVERAGE=K builds the cell from the K whole cells nearest the centre.
         let average = std::env::var("BENCH_AVERAGE").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
         let cell = build(vol.data.view(), &model.lattice, &CellOptions { average, ..CellOptions::default() })?;
         let t0 = std::time::Instant::now();
-        let seg = segment_cell(&cell.cell.grid, cell.cell.anchor, cell.cell.data.view(), &SegmentOptions::default());
+        // BENCH_MODES=given: the modes' semi-axes are given (the mean of the generator's per kind)
+        // instead of chosen by correlation.
+        let mut options = SegmentOptions::default();
+        if std::env::var("BENCH_MODES").is_ok_and(|v| v == "given") {
+            for (kind, fam) in [(YarnKind::Warp, &mut options.warp), (YarnKind::Weft, &mut options.weft)] {
+                let of_kind: Vec<_> = model.yarns.yarns.iter().filter(|y| y.kind == kind).collect();
+                let n = of_kind.len().max(1) as f64;
+                fam.semi_axes = Some([0, 1].map(|i| of_kind.iter().map(|y| y.semi_axes[i]).sum::<f64>() / n));
+            }
+        }
+        // BENCH_FIRST=warp|weft: the family segmented first (default: warp).
+        if let Ok(v) = std::env::var("BENCH_FIRST") {
+            options.first = if v == "weft" { YarnKind::Weft } else { YarnKind::Warp };
+        }
+        let seg = segment_cell(&cell.cell.grid, cell.cell.anchor, cell.cell.data.view(), &options);
         let dt = t0.elapsed().as_secs_f64();
         let seg = match seg {
             Ok(s) => s,

@@ -94,6 +94,14 @@ fn demo_cell_yarns_match_the_truth() {
 }
 
 #[test]
+fn tiny_cell_yarns_match_the_truth() {
+    // The smallest preset: wefts 4 x 1.8 voxels packed in a 16-voxel-thick cell.
+    let case = run(Preset::Tiny);
+    exactly_periodic(&case.seg.model);
+    check(&case, 0.3);
+}
+
+#[test]
 fn model_json_round_trips_and_cli_writes_the_outputs() {
     use std::process::Command;
     let dir = tempfile::tempdir().unwrap();
@@ -115,7 +123,7 @@ fn model_json_round_trips_and_cli_writes_the_outputs() {
     let out = dir.path().join("seg");
     let st = Command::new(exe).arg("segment").arg(&cell_dir).arg("--out").arg(&out).output().unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    for f in ["cell_yarns.json", "cell_yarns.csv", "warp_paths.png", "weft_paths.png"] {
+    for f in ["cell_yarns.json", "cell_yarns.csv", "warp_paths.png", "weft_paths.png", "weft_heatmap.png"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     // The JSON reads back to the same model, and the CSV holds one period of each yarn.

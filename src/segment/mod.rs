@@ -9,8 +9,13 @@
 //!    the path closes on a lattice image of its start, which gives the period vector
 //!    ([`warp_tracking`]), the periodic Fourier fit ([`fourier_fit`]) and the measured section
 //!    ([`section_size`]);
-//! 2. weft yarns (along `weft_direction`, x by default): the same on the cell with the warps
-//!    erased by their wrapped ellipses ([`weft_heatmap`]);
+//!    A warp candidate whose slice-to-slice track loses the peak is followed instead by the
+//!    least-cost closed path of [`periodic_dijkstra`] (see [`segment_family`] for why);
+//! 2. weft yarns (along `weft_direction`, x by default): the warps erased by their wrapped
+//!    ellipses ([`weft_heatmap`]), then the 3D correlation heatmap of the weft mode on the planes
+//!    normal to the weft direction and the closed path of least cost through them, by Dijkstra
+//!    with periodic boundaries, whose closure gives the period vector ([`periodic_dijkstra`]);
+//!    the periodic fit and the measured section as for the warps;
 //! 3. the [`yarn_model::CellModel`], the JSON contract of the later stages.
 //!
 //! Candidates are taken best correlation first; one that lies on a lattice image of a yarn already
@@ -21,6 +26,8 @@
 pub mod elliptical_mode;
 pub mod figures;
 pub mod fourier_fit;
+pub mod heatmap_figure;
+pub mod periodic_dijkstra;
 pub mod section_size;
 pub mod template_match;
 pub mod warp_tracking;
@@ -35,8 +42,9 @@ use crate::error::{Error, Result};
 use crate::yarns::YarnKind;
 use elliptical_mode::{slice_frame, EllipticalMode};
 use fourier_fit::fit_periodic;
+use periodic_dijkstra::{CorridorHeatmap, PathOptions, PathTracker};
 use template_match::Field;
-use warp_tracking::{near_lattice_image, SliceTracker, Track, TrackOptions};
+use warp_tracking::{inside_lattice_image_section, near_lattice_image, SliceTracker, Track, TrackOptions};
 use yarn_model::{CellModel, YarnModel, YarnSource, FRAME, MODEL_VERSION};
 
 /// What to look for, per yarn family.
@@ -64,6 +72,13 @@ pub struct SegmentOptions {
     /// Enlargement of each warp semi-axis when erasing the warps, voxels.
     pub mask_margin: f64,
     pub track: TrackOptions,
+    /// The closed-path search of the wefts (and of warps the slice tracking loses).
+    pub path: PathOptions,
+    /// The family segmented first, on the cell as it is; its yarns are erased before the other
+    /// family is searched. Warps by default, as in the paper (the wefts are the denser family);
+    /// wefts when they are the clearer one (their sections correlate better with their mode and
+    /// the warps are thin and in contact with them, as in the `hard` preset).
+    pub first: YarnKind,
 }
 
 impl Default for SegmentOptions {
@@ -76,6 +91,8 @@ impl Default for SegmentOptions {
             mode_margin: 2.0,
             mask_margin: 0.75,
             track: TrackOptions::default(),
+            path: PathOptions::default(),
+            first: YarnKind::Warp,
         }
     }
 }
@@ -90,6 +107,8 @@ pub struct FamilyResult {
     pub tracks: Vec<Track>,
     /// Where the candidates were looked for: the slice through the cell's centre.
     pub seed_plane: template_match::SlicePlane,
+    /// Per track, the correlation heatmap its closed path was found on (`None`: slice-tracked).
+    pub heatmaps: Vec<Option<CorridorHeatmap>>,
 }
 
 /// Everything [`segment_cell`] finds.
@@ -98,7 +117,10 @@ pub struct Segmentation {
     pub model: CellModel,
     pub warp: FamilyResult,
     pub weft: FamilyResult,
-    /// The cell with the warps erased (`[c₃][c₂][c₁]`).
+    /// The family segmented first (on the cell as it is).
+    pub first: YarnKind,
+    /// The cell with the first family's yarns erased (`[c₃][c₂][c₁]`), where the other family
+    /// was searched.
     pub masked: Array3<f32>,
     /// Background level (median of the dark class of the cell).
     pub background: f32,
@@ -118,34 +140,36 @@ pub fn segment_cell(
     let (background, plateau) = two_levels(&data);
     let mut rejected = Vec::new();
 
-    let (warp_models, warp) = segment_family(
-        &periodic,
+    let first = options.first;
+    let second = if first == YarnKind::Warp { YarnKind::Weft } else { YarnKind::Warp };
+    let fam_of = |k: YarnKind| if k == YarnKind::Warp { &options.warp } else { &options.weft };
+    let (first_models, first_result) =
+        segment_family(&periodic, grid, anchor, first, fam_of(first), options, background, plateau, 0, &mut rejected)?;
+    let (masked, erased) =
+        weft_heatmap::mask_yarns(grid, anchor, &data, &first_models, options.mask_margin, background as f32);
+    log::info!("{first} mask: {erased} of {} cell samples erased", data.len());
+    let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
+    let (second_models, second_result) = segment_family(
+        &masked_cell,
         grid,
         anchor,
-        YarnKind::Warp,
-        &options.warp,
+        second,
+        fam_of(second),
         options,
         background,
         plateau,
         0,
         &mut rejected,
     )?;
-    let (masked, erased) =
-        weft_heatmap::mask_yarns(grid, anchor, &data, &warp_models, options.mask_margin, background as f32);
-    log::info!("warp mask: {erased} of {} cell samples erased", data.len());
-    let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
-    let (weft_models, weft) = segment_family(
-        &masked_cell,
-        grid,
-        anchor,
-        YarnKind::Weft,
-        &options.weft,
-        options,
-        background,
-        plateau,
-        warp_models.len() as u32,
-        &mut rejected,
-    )?;
+    let (mut warp_models, mut weft_models, warp, weft) = if first == YarnKind::Warp {
+        (first_models, second_models, first_result, second_result)
+    } else {
+        (second_models, first_models, second_result, first_result)
+    };
+    // Warps first, then wefts.
+    for (k, y) in warp_models.iter_mut().chain(weft_models.iter_mut()).enumerate() {
+        y.id = k as u32;
+    }
     let model = CellModel {
         version: MODEL_VERSION,
         frame: FRAME.into(),
@@ -155,7 +179,16 @@ pub fn segment_cell(
         yarns: warp_models.into_iter().chain(weft_models).collect(),
     };
     model.validate()?;
-    Ok(Segmentation { model, warp, weft, masked, background: background as f32, rejected })
+    Ok(Segmentation { model, warp, weft, first, masked, background: background as f32, rejected })
+}
+
+/// Half-sizes of the slice window that holds the cell's section: half the cell's extent along
+/// each of `e_u`, `e_v`, plus two voxels.
+fn slice_half(lattice: &crate::lattice::Lattice, eu: Vector3<f64>, ev: Vector3<f64>) -> [usize; 2] {
+    [eu, ev].map(|e| {
+        let h: f64 = (0..3).map(|i| lattice.a(i).dot(&e).abs()).sum::<f64>() / 2.0;
+        h.ceil() as usize + 2
+    })
 }
 
 fn unit(d: [f64; 3]) -> Result<Vector3<f64>> {
@@ -166,6 +199,18 @@ fn unit(d: [f64; 3]) -> Result<Vector3<f64>> {
     Ok(v.normalize())
 }
 
+/// One yarn family: candidates on the slice through the cell's centre, each followed into a
+/// closed track, fitted and measured.
+///
+/// Wefts are followed by the closed path of least cost ([`periodic_dijkstra`], paper 4.2). Warps
+/// are followed slice to slice (paper 4.1, [`warp_tracking`]): cheap and, on cells where the
+/// binder's crossings are gentle, as accurate. Where the crossings are steep (the binder climbs
+/// more than a voxel per slice next to wefts in contact) the local maximum within the restricted
+/// neighbourhood is ambiguous: a single wrong step takes the track onto a weft's section and no
+/// choice of neighbourhood both follows the climb and excludes the neighbour. A candidate whose
+/// track is lost is then followed by the closed path, which weighs every slice of the period at
+/// once, so that a few ambiguous slices cannot pull it off the yarn, and closes exactly on the
+/// start's lattice image.
 #[allow(clippy::too_many_arguments)]
 fn segment_family<F: Field>(
     field: &F,
@@ -182,10 +227,7 @@ fn segment_family<F: Field>(
     let lattice = &grid.lattice;
     let (eu, ev, d) = slice_frame(&unit(fam.direction)?);
     let centre = grid.cell_centre(anchor);
-    let half: [usize; 2] = [eu, ev].map(|e| {
-        let h: f64 = (0..3).map(|i| lattice.a(i).dot(&e).abs()).sum::<f64>() / 2.0;
-        h.ceil() as usize + 2
-    });
+    let half = slice_half(lattice, eu, ev);
     let plane = template_match::SlicePlane { centre, eu, ev };
     let semi = match fam.semi_axes {
         Some(s) => {
@@ -199,21 +241,34 @@ fn segment_family<F: Field>(
     log::info!("{kind} mode semi-axes {:.2} x {:.2}", semi[0], semi[1]);
     let mode = EllipticalMode::new(semi, options.mode_margin);
     let tracker = SliceTracker { field, lattice, mode: &mode, eu, ev, d, options: options.track.clone() };
+    let paths =
+        PathTracker { field, lattice, mode: &mode, eu, ev, d, corridor: [half[1]; 2], options: options.path.clone() };
     let candidates = tracker.seeds(centre, half, options.seed_ncc);
     let tol = semi[1].max(1.5);
     let mut tracks: Vec<Track> = Vec::new();
+    let mut heatmaps: Vec<Option<CorridorHeatmap>> = Vec::new();
     let mut failures = Vec::new();
     for (seed, ncc) in candidates {
         if fam.count.is_some_and(|n| tracks.len() >= n) {
             break;
         }
         let sp = Point3::from(seed);
-        if tracks.iter().any(|t| near_lattice_image(lattice, &t.points, &sp, tol)) {
+        if tracks.iter().any(|t| {
+            near_lattice_image(lattice, &t.points, &sp, tol)
+                || inside_lattice_image_section(lattice, &t.points, &sp, (eu, ev, d), semi)
+        }) {
             continue;
         }
         let at = format!("{kind} candidate at ({:.1}, {:.1}, {:.1}) (correlation {ncc:.2})", seed.x, seed.y, seed.z);
-        match tracker.track(seed) {
-            Ok(track) => {
+        let followed = match kind {
+            YarnKind::Warp => tracker.track(seed).map(|t| (t, None)).or_else(|lost| {
+                log::info!("{at}: slice tracking {lost}; following the closed path of least cost");
+                paths.track(seed).map(|(t, h)| (t, Some(h))).map_err(|e| format!("{lost}; closed path: {e}"))
+            }),
+            YarnKind::Weft => paths.track(seed).map(|(t, h)| (t, Some(h))).map_err(|e| e.to_string()),
+        };
+        match followed {
+            Ok((track, heatmap)) => {
                 if !is_primitive(track.period) {
                     failures.push(format!("{at}: closed on {:?}, not a primitive lattice vector", track.period));
                     continue;
@@ -227,6 +282,7 @@ fn segment_family<F: Field>(
                     continue;
                 }
                 tracks.push(track);
+                heatmaps.push(heatmap);
             }
             Err(e) => failures.push(format!("{at}: {e}")),
         }
@@ -280,7 +336,7 @@ fn segment_family<F: Field>(
         }
         models.push(y);
     }
-    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane }))
+    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane, heatmaps }))
 }
 
 /// The mode whose best candidates correlate most: semi-axes scanned over a grid.

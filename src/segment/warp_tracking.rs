@@ -225,3 +225,22 @@ pub fn near_lattice_image(lattice: &Lattice, points: &[Point3<f64>], p: &Point3<
         (t * r).norm() < tol
     })
 }
+
+/// True when `p` lies inside the section of a lattice image of one of `points`: for the image
+/// `q'` nearest `p`, `|(p − q')·d| ≤ 1` and `((p − q')·e_u / a)² + ((p − q')·e_v / b)² ≤ 1` with
+/// `semi = [a, b]`: a candidate there is the yarn through `points`.
+pub fn inside_lattice_image_section(
+    lattice: &Lattice,
+    points: &[Point3<f64>],
+    p: &Point3<f64>,
+    (eu, ev, d): (Vector3<f64>, Vector3<f64>, Vector3<f64>),
+    semi: [f64; 2],
+) -> bool {
+    let t = lattice.voxel_from_cell();
+    let inv = lattice.cell_from_voxel();
+    points.iter().any(|q| {
+        let ds = inv * (p - q);
+        let r = t * (ds - ds.map(|x| x.round()));
+        r.dot(&d).abs() <= 1.0 && (r.dot(&eu) / semi[0]).powi(2) + (r.dot(&ev) / semi[1]).powi(2) <= 1.0
+    })
+}

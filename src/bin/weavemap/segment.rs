@@ -4,7 +4,10 @@
 //! - `cell_yarns.json`: the yarn model (docs/yarn_model.md), in the region's voxel coordinates;
 //! - `cell_yarns.csv`: one period of each cell yarn, `yarn_id,kind,x,y,z`, region coordinates;
 //! - `warp_paths.png`, `weft_paths.png`: each yarn developed along its direction (grey levels
-//!   through the fitted path, fitted path red, tracked points blue; wefts on the masked cell).
+//!   through the fitted path, fitted path red, tracked points blue; the family searched second on the cell with the first one erased);
+//! - `weft_heatmap.png` (and `warp_heatmap.png` when a warp needed it): the correlation heatmap
+//!   each closed path was found on, developed along the path, with the detected points (blue)
+//!   and the fitted path (red).
 
 use std::path::PathBuf;
 
@@ -12,7 +15,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args as ClapArgs;
 use weavemap::atomic::create_dir;
 use weavemap::cell::{CellGrid, CellIndex, PeriodicCell};
-use weavemap::segment::{figures, segment_cell, FamilyOptions, SegmentOptions};
+use weavemap::segment::{figures, heatmap_figure, segment_cell, FamilyOptions, SegmentOptions};
 use weavemap::volume::io::{read_volume, ReadOptions};
 
 #[derive(Debug, ClapArgs)]
@@ -40,9 +43,21 @@ pub struct Args {
     /// Number of weft yarns in the cell (default: every candidate that tracks).
     #[arg(long)]
     pub wefts: Option<usize>,
+    /// The family segmented first (warp or weft), whose yarns are erased before the other is
+    /// searched: warp as in the paper; weft when the wefts are the clearer family.
+    #[arg(long, default_value = "warp", value_parser = parse_kind)]
+    pub first: weavemap::yarns::YarnKind,
     /// Harmonics of the periodic fit.
     #[arg(long, default_value_t = 4)]
     pub harmonics: usize,
+}
+
+fn parse_kind(s: &str) -> std::result::Result<weavemap::yarns::YarnKind, String> {
+    match s {
+        "warp" => Ok(weavemap::yarns::YarnKind::Warp),
+        "weft" => Ok(weavemap::yarns::YarnKind::Weft),
+        _ => Err(format!("`{s}` is not a yarn family (warp or weft)")),
+    }
 }
 
 fn arr3(v: &[f64]) -> [f64; 3] {
@@ -87,6 +102,7 @@ pub fn run(args: Args) -> Result<()> {
             count: args.wefts,
         },
         harmonics: args.harmonics,
+        first: args.first,
         ..SegmentOptions::default()
     };
     let t0 = std::time::Instant::now();
@@ -103,18 +119,24 @@ pub fn run(args: Args) -> Result<()> {
         let fam = if kind == weavemap::yarns::YarnKind::Warp { &seg.warp } else { &seg.weft };
         seg.model.yarns.iter().filter(|y| y.kind == kind).zip(fam.tracks.iter()).collect()
     };
-    figures::save_developed_paths(
-        &periodic,
-        &pairs(weavemap::yarns::YarnKind::Warp),
-        10,
-        &args.out.join("warp_paths.png"),
-    )?;
-    figures::save_developed_paths(
-        &masked,
-        &pairs(weavemap::yarns::YarnKind::Weft),
-        10,
-        &args.out.join("weft_paths.png"),
-    )?;
+    for kind in [weavemap::yarns::YarnKind::Warp, weavemap::yarns::YarnKind::Weft] {
+        // Each family on the cell it was searched in.
+        let field = if kind == seg.first { &periodic } else { &masked };
+        figures::save_developed_paths(field, &pairs(kind), 10, &args.out.join(format!("{kind}_paths.png")))?;
+    }
+    for (fam, name) in [(&seg.warp, "warp_heatmap.png"), (&seg.weft, "weft_heatmap.png")] {
+        let with_heatmap: Vec<_> = seg
+            .model
+            .yarns
+            .iter()
+            .filter(|y| y.kind == fam.kind)
+            .zip(fam.tracks.iter().zip(&fam.heatmaps))
+            .filter_map(|(y, (t, h))| h.as_ref().map(|h| (y, t, h)))
+            .collect();
+        if !with_heatmap.is_empty() {
+            heatmap_figure::save_heatmap_paths(&with_heatmap, &args.out.join(name))?;
+        }
+    }
 
     println!("cell        {} x {} x {} samples, segmented in {elapsed:.2} s", shape[0], shape[1], shape[2]);
     println!(
