@@ -40,6 +40,10 @@ fn main() -> anyhow::Result<()> {
                 fam.semi_axes = Some([0, 1].map(|i| of_kind.iter().map(|y| y.semi_axes[i]).sum::<f64>() / n));
             }
         }
+        // BENCH_HARMONICS=H: harmonics of the periodic fit (default 4).
+        if let Some(h) = std::env::var("BENCH_HARMONICS").ok().and_then(|v| v.parse().ok()) {
+            options.harmonics = h;
+        }
         // BENCH_FIRST=warp|weft: the family segmented first (default: warp).
         if let Ok(v) = std::env::var("BENCH_FIRST") {
             options.first = if v == "weft" { YarnKind::Weft } else { YarnKind::Warp };

@@ -11,7 +11,8 @@
 //! plane `k` lies at `o_k + (i − h_u) e_u + (j − h_v) e_v` (a corridor `h_u`, `h_v` voxels each
 //! side of the chord from `s` to `s + P`). The heatmap is the normalised cross-correlation of the
 //! mode with the field around every pixel ([`super::template_match`]),
-//! `H_k(i, j) = ncc(o_k + (i − h_u) e_u + (j − h_v) e_v)`. The field is the periodic cell, sampled
+//! `H_k(i, j) = ncc(o_k + (i − h_u) e_u + (j − h_v) e_v)`, the field averaged over the `2m + 1`
+//! planes `δ d`, `|δ| ≤ m` (`depth`; the mode extruded along the yarn, against noise). The field is the periodic cell, sampled
 //! wherever the corridor goes: the same as replicating the cell along each cell axis as often as
 //! needed, so that yarns near the cell's faces are seen whole. Plane `K` is the lattice image of
 //! plane 0 (`o_K = s + P`), so `H_K = H_0` exactly: the planes form a cylinder (periodic boundary
@@ -72,18 +73,22 @@ pub struct PathOptions {
     pub lost_ncc: f64,
     /// Largest fraction of weak planes in an accepted path.
     pub max_weak_fraction: f64,
+    /// `m`: the slice patches are averaged over the `2m + 1` planes `δ d`, `|δ| ≤ m`, before
+    /// correlating (the mode extruded along the yarn), against the noise of a single cell.
+    pub depth: usize,
 }
 
 impl Default for PathOptions {
     fn default() -> Self {
         PathOptions {
             max_step: 2,
-            bend_cost: 0.02,
+            bend_cost: 0.1,
             max_slope: 0.25,
             max_multiple: 3,
             max_length: 4.0,
             lost_ncc: 0.2,
             max_weak_fraction: 0.1,
+            depth: 1,
         }
     }
 }
@@ -104,6 +109,8 @@ pub struct CorridorHeatmap {
     pub d: Vector3<f64>,
     /// `H_k(i, j)` at `[k][j][i]`, `k = 0..K`; NaN on planes not computed yet.
     pub values: Array3<f32>,
+    /// `m`: planes averaged each side along `d` before correlating.
+    pub depth: usize,
     /// Which planes are computed.
     filled: Vec<bool>,
 }
@@ -117,11 +124,12 @@ impl CorridorHeatmap {
         period: [i32; 3],
         period_vector: Vector3<f64>,
         half: [usize; 2],
+        depth: usize,
     ) -> Self {
         let k_planes = (period_vector.dot(&d).round() as usize).max(1);
         let (nu, nv) = (2 * half[0] + 1, 2 * half[1] + 1);
         let values = Array3::<f32>::from_elem((k_planes, nv, nu), f32::NAN);
-        CorridorHeatmap { start, period, period_vector, half, eu, ev, d, values, filled: vec![false; k_planes] }
+        CorridorHeatmap { start, period, period_vector, half, eu, ev, d, values, depth, filled: vec![false; k_planes] }
     }
 
     /// Correlates `mode` with `field` on plane `k mod K` unless already done.
@@ -132,7 +140,7 @@ impl CorridorHeatmap {
         }
         let ph = [self.half[0] + mode.half[0], self.half[1] + mode.half[1]];
         let centre = self.position(k as f64, self.half[0] as f64, self.half[1] as f64);
-        let patch = SlicePlane { centre, eu: self.eu, ev: self.ev }.sample(field, ph);
+        let patch = slab_patch(field, centre, (self.eu, self.ev, self.d), ph, self.depth);
         let map = ncc_map(&patch, mode);
         for ((j, i), v) in map.indexed_iter() {
             self.values[[k, j, i]] = *v as f32;
@@ -348,7 +356,7 @@ impl<F: Field + ?Sized> PathTracker<'_, F> {
         let candidates = candidate_periods(self.lattice, &self.d, o);
         let mut first_failure = None;
         for (n, p) in candidates {
-            let mut h = CorridorHeatmap::new((self.eu, self.ev, self.d), seed, n, p, self.corridor);
+            let mut h = CorridorHeatmap::new((self.eu, self.ev, self.d), seed, n, p, self.corridor, o.depth);
             let Some(path) =
                 shortest_closed_path(&mut h, self.field, self.mode, o.max_step, o.bend_cost, f64::INFINITY)
             else {
@@ -401,7 +409,7 @@ impl<F: Field + ?Sized> PathTracker<'_, F> {
         let mut c = q;
         let mut v = value;
         for _ in 0..8 {
-            let patch = SlicePlane { centre: c, eu: self.eu, ev: self.ev }.sample(self.field, half);
+            let patch = slab_patch(self.field, c, (self.eu, self.ev, self.d), half, self.options.depth);
             let map = ncc_map(&patch, self.mode);
             let Some((i, j, best)) = argmax(&map) else { break };
             v = best;
@@ -421,6 +429,23 @@ impl<F: Field + ?Sized> PathTracker<'_, F> {
         }
         (c, v)
     }
+}
+
+/// The patch of [`SlicePlane::sample`] through `centre`, averaged over the planes `centre + δ d`,
+/// `δ = −depth..=depth`.
+pub fn slab_patch<F: Field + ?Sized>(
+    field: &F,
+    centre: Vector3<f64>,
+    (eu, ev, d): (Vector3<f64>, Vector3<f64>, Vector3<f64>),
+    half: [usize; 2],
+    depth: usize,
+) -> ndarray::Array2<f64> {
+    let m = depth as i64;
+    let mut sum = SlicePlane { centre, eu, ev }.sample(field, half);
+    for delta in (-m..=m).filter(|&x| x != 0) {
+        sum += &SlicePlane { centre: centre + d * delta as f64, eu, ev }.sample(field, half);
+    }
+    sum / (2 * m + 1) as f64
 }
 
 /// Face crossings of a path in the cell: `(point index, cell axis, ±1)` where `floor(s_i)`
