@@ -8,8 +8,7 @@
 //!    on the slice through the cell's centre ([`template_match`]), slice-to-slice tracking until
 //!    the path closes on a lattice image of its start, which gives the period vector
 //!    ([`warp_tracking`]), the periodic Fourier fit ([`fourier_fit`]) and the measured section
-//!    ([`section_size`]);
-//!    A warp candidate whose slice-to-slice track loses the peak is followed instead by the
+//!    ([`section_size`]). A warp candidate whose slice-to-slice track loses the peak is followed instead by the
 //!    least-cost closed path of [`periodic_dijkstra`] (see [`segment_family`] for why);
 //! 2. weft yarns (along `weft_direction`, x by default): the warps erased by their wrapped
 //!    ellipses ([`weft_heatmap`]), then the 3D correlation heatmap of the weft mode on the planes
@@ -18,6 +17,10 @@
 //!    the periodic fit and the measured section as for the warps;
 //! 3. the [`yarn_model::CellModel`], the JSON contract of the later stages.
 //!
+//! With [`SegmentOptions::first`] set to the wefts, the order of 1 and 2 is swapped: the wefts
+//! are followed on the cell as it is, erased, and the warps searched on the masked cell.
+//!
+//! Candidates inside the section of a lattice image of a yarn already found are skipped.
 //! Candidates are taken best correlation first; one that lies on a lattice image of a yarn already
 //! found is the same yarn. A candidate that cannot be tracked is reported with where and why
 //! ([`Segmentation::rejected`]); when the number of yarns of a kind is given and fewer are found,
