@@ -6,7 +6,7 @@
 //! thickness line `H_k(i_k, ·)` through the path's pixel `i_k` on plane `k` (rows from `+h_v` at
 //! the top to `−h_v`, offsets along `e_v` from the chord), the lower panel the width line
 //! `H_k(·, j_k)` (offsets along `e_u`). On both, the detected points (the refined path nodes) are
-//! blue crosses at their offsets `(p_k − o_k)·e`, and the fitted periodic centreline is the red
+//! blue dots at their offsets `(p_k − o_k)·e`, and the fitted periodic centreline is the red
 //! line through its offsets `(c(t_k) − o_k)·e` at the points' parameters. Heatmap values map
 //! from −0.2 (black) to 1 (white). Yarns are stacked top to bottom.
 
@@ -60,12 +60,16 @@ pub fn heatmap_paths(yarns: &[(&YarnModel, &Track, &CorridorHeatmap)]) -> Pictur
             let mut pic = Picture::from_gray(img.view(), Some((-0.2, 1.0))).upscaled(SCALE);
             let s = SCALE as f64;
             let row_of = |off: f64| (half as f64 - off + 0.5) * s;
+            // Points first, the fit over them: points off the fit stay visible.
+            for (k, p) in pts.iter().enumerate() {
+                let (c, r) = ((k as f64 + 0.5) * s, row_of(p[axis]));
+                for (dc, dr) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
+                    pic.dot(c - 0.5 + dc, r - 0.5 + dr, BLUE);
+                }
+            }
             for k in 1..k_planes {
                 let (c0, c1) = ((k as f64 - 0.5) * s, (k as f64 + 0.5) * s);
                 pic.line(c0, row_of(fit[k - 1][axis]), c1, row_of(fit[k][axis]), RED);
-            }
-            for (k, p) in pts.iter().enumerate() {
-                pic.cross((k as f64 + 0.5) * s, row_of(p[axis]), 1, BLUE);
             }
             pics.push(pic);
         }
