@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 
 static FONT: Once = Once::new();
 
-fn register_font() {
+pub(crate) fn register_font() {
     FONT.call_once(|| {
         let bytes: &'static [u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
         // A failure here only loses the text of plots; the caller still gets its picture.
@@ -36,7 +36,7 @@ pub struct PlotSpec<'a> {
     pub log_y: bool,
 }
 
-const PALETTE: [RGBColor; 8] = [
+pub(crate) const PALETTE: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),

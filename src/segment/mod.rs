@@ -11,17 +11,26 @@
 //!    ([`section_size`]);
 //! 2. weft yarns (along `weft_direction`, x by default): the same on the cell with the warps
 //!    erased by their wrapped ellipses ([`weft_heatmap`]);
-//! 3. the [`yarn_model::CellModel`], the JSON contract of the later stages.
+//! 3. the [`yarn_model::CellModel`], the JSON contract of the later stages, with the parameters
+//!    used and whether each was given or estimated ([`yarn_model::SegmentationParameters`]).
+//!
+//! Yarns given by [`SegmentOptions::annotations`] are joined through the cell's faces and fitted
+//! the same way ([`annotations`]) and take the place of tracking for those yarns: a candidate on
+//! one of them is not tracked again. With [`SegmentOptions::auto_directions`] the two families'
+//! directions are first estimated by the structure tensor ([`structure_tensor`]).
 //!
 //! Candidates are taken best correlation first; one that lies on a lattice image of a yarn already
 //! found is the same yarn. A candidate that cannot be tracked is reported with where and why
 //! ([`Segmentation::rejected`]); when the number of yarns of a kind is given and fewer are found,
 //! that is an error listing the reasons. No partial track is ever fitted as a whole yarn.
 
+pub mod annotations;
 pub mod elliptical_mode;
 pub mod figures;
+pub mod figures_3d;
 pub mod fourier_fit;
 pub mod section_size;
+pub mod structure_tensor;
 pub mod template_match;
 pub mod warp_tracking;
 pub mod weft_heatmap;
@@ -32,12 +41,15 @@ use ndarray::{Array3, ArrayView3};
 
 use crate::cell::{CellGrid, CellIndex, PeriodicCell};
 use crate::error::{Error, Result};
-use crate::yarns::YarnKind;
+use crate::yarns::{Polyline, YarnKind};
+use annotations::JoinedYarn;
 use elliptical_mode::{slice_frame, EllipticalMode};
 use fourier_fit::fit_periodic;
 use template_match::Field;
 use warp_tracking::{near_lattice_image, SliceTracker, Track, TrackOptions};
-use yarn_model::{CellModel, YarnModel, YarnSource, FRAME, MODEL_VERSION};
+use yarn_model::{
+    CellModel, FamilyParameters, ParameterSource, SegmentationParameters, YarnModel, YarnSource, FRAME, MODEL_VERSION,
+};
 
 /// What to look for, per yarn family.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,6 +76,10 @@ pub struct SegmentOptions {
     /// Enlargement of each warp semi-axis when erasing the warps, voxels.
     pub mask_margin: f64,
     pub track: TrackOptions,
+    /// Annotated yarns, region coordinates ([`annotations::read_annotations`]).
+    pub annotations: Vec<Polyline>,
+    /// Estimate both families' directions by the structure tensor, the given ones naming them.
+    pub auto_directions: bool,
 }
 
 impl Default for SegmentOptions {
@@ -76,6 +92,8 @@ impl Default for SegmentOptions {
             mode_margin: 2.0,
             mask_margin: 0.75,
             track: TrackOptions::default(),
+            annotations: Vec::new(),
+            auto_directions: false,
         }
     }
 }
@@ -104,6 +122,10 @@ pub struct Segmentation {
     pub background: f32,
     /// Candidates that were not yarns, with why.
     pub rejected: Vec<String>,
+    /// The directions found by the structure tensor, when asked for.
+    pub directions: Option<structure_tensor::DominantDirections>,
+    /// The annotated yarns as joined, warps then wefts, in the order of their models.
+    pub annotated: Vec<JoinedYarn>,
 }
 
 /// Segments the unit cell `cell` (`[c₃][c₂][c₁]` on `grid`, counted from cell `anchor`).
@@ -114,6 +136,38 @@ pub fn segment_cell(
     options: &SegmentOptions,
 ) -> Result<Segmentation> {
     let data = cell.to_owned();
+    let mut opts = options.clone();
+    let directions = if options.auto_directions {
+        let d = structure_tensor::dominant_directions(
+            grid,
+            cell,
+            2,
+            (unit(options.warp.direction)?, unit(options.weft.direction)?),
+        )?;
+        log::info!(
+            "structure tensor: warp ({:.3}, {:.3}, {:.3}), weft ({:.3}, {:.3}, {:.3})",
+            d.warp[0],
+            d.warp[1],
+            d.warp[2],
+            d.weft[0],
+            d.weft[1],
+            d.weft[2]
+        );
+        opts.warp.direction = d.warp;
+        opts.weft.direction = d.weft;
+        Some(d)
+    } else {
+        None
+    };
+    let options = &opts;
+    let joined = annotations::join_all(
+        &grid.lattice,
+        &options.annotations,
+        &unit(options.warp.direction)?,
+        &unit(options.weft.direction)?,
+    )?;
+    let (warp_given, weft_given): (Vec<JoinedYarn>, Vec<JoinedYarn>) =
+        joined.into_iter().partition(|j| j.kind == YarnKind::Warp);
     let periodic = PeriodicCell::new(grid, anchor, cell)?;
     let (background, plateau) = two_levels(&data);
     let mut rejected = Vec::new();
@@ -128,6 +182,7 @@ pub fn segment_cell(
         background,
         plateau,
         0,
+        &warp_given,
         &mut rejected,
     )?;
     let (masked, erased) =
@@ -144,8 +199,26 @@ pub fn segment_cell(
         background,
         plateau,
         warp_models.len() as u32,
+        &weft_given,
         &mut rejected,
     )?;
+    let family = |f: &FamilyOptions, r: &FamilyResult, n: usize, annotated: usize| -> Result<FamilyParameters> {
+        let source = |given: bool| if given { ParameterSource::Given } else { ParameterSource::Estimated };
+        Ok(FamilyParameters {
+            direction: unit(f.direction)?.into(),
+            direction_source: source(directions.is_none()),
+            count: n,
+            count_source: source(f.count.is_some()),
+            mode_semi_axes: r.mode_semi_axes,
+            mode_semi_axes_source: source(f.semi_axes.is_some()),
+            annotated,
+        })
+    };
+    let parameters = SegmentationParameters {
+        warp: family(&options.warp, &warp, warp_models.len(), warp_given.len())?,
+        weft: family(&options.weft, &weft, weft_models.len(), weft_given.len())?,
+        harmonics: options.harmonics,
+    };
     let model = CellModel {
         version: MODEL_VERSION,
         frame: FRAME.into(),
@@ -153,9 +226,11 @@ pub fn segment_cell(
         warp_direction: unit(options.warp.direction)?.into(),
         weft_direction: unit(options.weft.direction)?.into(),
         yarns: warp_models.into_iter().chain(weft_models).collect(),
+        parameters: Some(parameters),
     };
     model.validate()?;
-    Ok(Segmentation { model, warp, weft, masked, background: background as f32, rejected })
+    let annotated = warp_given.into_iter().chain(weft_given).collect();
+    Ok(Segmentation { model, warp, weft, masked, background: background as f32, rejected, directions, annotated })
 }
 
 fn unit(d: [f64; 3]) -> Result<Vector3<f64>> {
@@ -177,6 +252,7 @@ fn segment_family<F: Field>(
     background: f64,
     plateau: f64,
     first_id: u32,
+    annotated: &[JoinedYarn],
     rejected: &mut Vec<String>,
 ) -> Result<(Vec<YarnModel>, FamilyResult)> {
     let lattice = &grid.lattice;
@@ -201,14 +277,17 @@ fn segment_family<F: Field>(
     let tracker = SliceTracker { field, lattice, mode: &mode, eu, ev, d, options: options.track.clone() };
     let candidates = tracker.seeds(centre, half, options.seed_ncc);
     let tol = semi[1].max(1.5);
+    // Annotated yarns come first; a candidate on one of them is that yarn.
+    let known: Vec<Vec<Point3<f64>>> = annotated.iter().map(|a| a.dense_points()).collect();
+    let on_known = |p: &Point3<f64>| known.iter().any(|k| near_lattice_image(lattice, k, p, tol));
     let mut tracks: Vec<Track> = Vec::new();
     let mut failures = Vec::new();
     for (seed, ncc) in candidates {
-        if fam.count.is_some_and(|n| tracks.len() >= n) {
+        if fam.count.is_some_and(|n| tracks.len() + annotated.len() >= n) {
             break;
         }
         let sp = Point3::from(seed);
-        if tracks.iter().any(|t| near_lattice_image(lattice, &t.points, &sp, tol)) {
+        if tracks.iter().any(|t| near_lattice_image(lattice, &t.points, &sp, tol)) || on_known(&sp) {
             continue;
         }
         let at = format!("{kind} candidate at ({:.1}, {:.1}, {:.1}) (correlation {ncc:.2})", seed.x, seed.y, seed.z);
@@ -221,7 +300,7 @@ fn segment_family<F: Field>(
                 let dup = tracks.iter().any(|t| {
                     let near = track.points.iter().filter(|p| near_lattice_image(lattice, &t.points, p, tol)).count();
                     near * 10 > track.points.len() * 3
-                });
+                }) || track.points.iter().filter(|p| on_known(p)).count() * 10 > track.points.len() * 3;
                 if dup {
                     failures.push(format!("{at}: its track joins a yarn already found"));
                     continue;
@@ -232,15 +311,15 @@ fn segment_family<F: Field>(
         }
     }
     if let Some(n) = fam.count {
-        if tracks.len() < n {
+        if tracks.len() + annotated.len() < n {
             return Err(Error::Data(format!(
                 "found {} of the {n} {kind} yarns asked for; {}",
-                tracks.len(),
+                tracks.len() + annotated.len(),
                 if failures.is_empty() { "no further candidate position".to_string() } else { failures.join("; ") }
             )));
         }
     }
-    if tracks.is_empty() {
+    if tracks.is_empty() && annotated.is_empty() {
         return Err(Error::Data(format!(
             "no {kind} yarn could be tracked along ({:.2}, {:.2}, {:.2}) from the slice through the cell's centre; {}",
             d.x,
@@ -254,8 +333,17 @@ fn segment_family<F: Field>(
         )));
     }
     rejected.extend(failures);
+    let given = annotated.iter().map(|a| Track {
+        points: a.points.clone(),
+        ncc: vec![f64::NAN; a.points.len()],
+        period: a.period,
+        crossings: Vec::new(),
+    });
+    let sources: Vec<YarnSource> =
+        annotated.iter().map(|_| YarnSource::Annotated).chain(tracks.iter().map(|_| YarnSource::Tracked)).collect();
+    let tracks: Vec<Track> = given.chain(tracks).collect();
     let mut models = Vec::new();
-    for (k, track) in tracks.iter().enumerate() {
+    for (k, (track, source)) in tracks.iter().zip(sources).enumerate() {
         let id = first_id + k as u32;
         let pv = lattice.voxel_from_cell()
             * Vector3::new(track.period[0] as f64, track.period[1] as f64, track.period[2] as f64);
@@ -271,7 +359,7 @@ fn segment_family<F: Field>(
             semi_axes: semi,
             fit_rms: fit.rms,
             points: track.points.len(),
-            source: YarnSource::Tracked,
+            source,
         };
         let reach = 4.0 * semi[0].max(semi[1]);
         match section_size::measure_semi_axes(field, &y, plateau, background, reach, 64) {
@@ -320,6 +408,7 @@ fn choose_mode<F: Field>(
     best.0
 }
 
+/// True when the components of `p` have no common divisor.
 fn is_primitive(p: [i32; 3]) -> bool {
     fn gcd(a: u32, b: u32) -> u32 {
         if b == 0 {

@@ -81,6 +81,48 @@ pub struct CellModel {
     /// Unit direction along which weft yarns were tracked, (x, y, z).
     pub weft_direction: [f64; 3],
     pub yarns: Vec<YarnModel>,
+    /// How the segmentation's parameters were obtained (a report; absent in models written by
+    /// hand or by older versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parameters: Option<SegmentationParameters>,
+}
+
+/// Whether a parameter was given (an option, or its default) or estimated from the cell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ParameterSource {
+    Given,
+    Estimated,
+}
+
+/// The parameters one yarn family was segmented with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FamilyParameters {
+    /// Unit direction the family was tracked along, (x, y, z).
+    pub direction: [f64; 3],
+    /// `given`, or `estimated` by the structure tensor (`--directions auto`).
+    pub direction_source: ParameterSource,
+    /// Number of yarns of the family in the model.
+    pub count: usize,
+    /// `given` (`--warps`, `--wefts`) or `estimated` (every candidate that tracked).
+    pub count_source: ParameterSource,
+    /// `[width, thickness]` semi-axes of the elliptical mode used for tracking, voxels.
+    pub mode_semi_axes: [f64; 2],
+    /// `given`, or `estimated` (the best-correlating mode).
+    pub mode_semi_axes_source: ParameterSource,
+    /// How many of the family's yarns came from the annotation file.
+    pub annotated: usize,
+}
+
+/// How the segmentation's parameters were obtained, per family.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentationParameters {
+    pub warp: FamilyParameters,
+    pub weft: FamilyParameters,
+    /// Harmonics asked for in the periodic fit (fewer are fitted to yarns with few points).
+    pub harmonics: usize,
 }
 
 /// The frame string written in every model.

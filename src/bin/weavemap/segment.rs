@@ -4,7 +4,13 @@
 //! - `cell_yarns.json`: the yarn model (docs/yarn_model.md), in the region's voxel coordinates;
 //! - `cell_yarns.csv`: one period of each cell yarn, `yarn_id,kind,x,y,z`, region coordinates;
 //! - `warp_paths.png`, `weft_paths.png`: each yarn developed along its direction (grey levels
-//!   through the fitted path, fitted path red, tracked points blue; wefts on the masked cell).
+//!   through the fitted path, fitted path red, tracked points blue; wefts on the masked cell);
+//! - `warp_yarns_3d.png`, `weft_yarns_3d.png`: each family's tracked points and fitted yarns in
+//!   the cell with their projections on the three faces (paper Figs 11 and 13).
+//!
+//! `--annotations FILE` gives yarns by hand (`yarn_id,kind,x,y,z`, in the cell's sample
+//! coordinates or, with `--annotations-frame region`, in region coordinates; docs/yarn_model.md);
+//! `--directions auto` estimates both families' directions by the structure tensor.
 
 use std::path::PathBuf;
 
@@ -12,8 +18,12 @@ use anyhow::{bail, Context, Result};
 use clap::Args as ClapArgs;
 use weavemap::atomic::create_dir;
 use weavemap::cell::{CellGrid, CellIndex, PeriodicCell};
-use weavemap::segment::{figures, segment_cell, FamilyOptions, SegmentOptions};
+use weavemap::segment::annotations::{read_annotations, AnnotationFrame};
+use weavemap::segment::yarn_model::{FamilyParameters, ParameterSource};
+use weavemap::segment::{figures, figures_3d, segment_cell, FamilyOptions, SegmentOptions};
 use weavemap::volume::io::{read_volume, ReadOptions};
+use weavemap::yarns::YarnKind;
+use weavemap::segment::yarn_model::YarnSource;
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
@@ -43,6 +53,18 @@ pub struct Args {
     /// Harmonics of the periodic fit.
     #[arg(long, default_value_t = 4)]
     pub harmonics: usize,
+    /// `given`: the --warp-direction and --weft-direction vectors; `auto`: the two dominant fibre
+    /// directions of the cell by the structure tensor (the given vectors name which is which).
+    #[arg(long, default_value = "given", value_parser = ["given", "auto"])]
+    pub directions: String,
+    /// Annotated yarn polylines (CSV `yarn_id,kind,x,y,z`), used instead of tracking for the yarns
+    /// they give.
+    #[arg(long)]
+    pub annotations: Option<PathBuf>,
+    /// Frame of the annotations: `cell` (sample coordinates c1,c2,c3 of cell.tif) or `region`
+    /// (the region's voxel coordinates).
+    #[arg(long, default_value = "cell")]
+    pub annotations_frame: AnnotationFrame,
 }
 
 fn arr3(v: &[f64]) -> [f64; 3] {
@@ -75,6 +97,11 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let semi = |s: &Option<Vec<f64>>| s.as_ref().map(|v| [v[0], v[1]]);
+    let annotations = match &args.annotations {
+        Some(path) => read_annotations(path, args.annotations_frame, &grid, anchor)
+            .with_context(|| format!("cannot read the annotations {}", path.display()))?,
+        None => Vec::new(),
+    };
     let options = SegmentOptions {
         warp: FamilyOptions {
             direction: arr3(&args.warp_direction),
@@ -87,6 +114,8 @@ pub fn run(args: Args) -> Result<()> {
             count: args.wefts,
         },
         harmonics: args.harmonics,
+        annotations,
+        auto_directions: args.directions == "auto",
         ..SegmentOptions::default()
     };
     let t0 = std::time::Instant::now();
@@ -100,7 +129,7 @@ pub fn run(args: Args) -> Result<()> {
     let periodic = PeriodicCell::new(&grid, anchor, cell.data.view())?;
     let masked = PeriodicCell::new(&grid, anchor, seg.masked.view())?;
     let pairs = |kind| -> Vec<_> {
-        let fam = if kind == weavemap::yarns::YarnKind::Warp { &seg.warp } else { &seg.weft };
+        let fam = if kind == YarnKind::Warp { &seg.warp } else { &seg.weft };
         seg.model.yarns.iter().filter(|y| y.kind == kind).zip(fam.tracks.iter()).collect()
     };
     figures::save_developed_paths(
@@ -115,17 +144,55 @@ pub fn run(args: Args) -> Result<()> {
         10,
         &args.out.join("weft_paths.png"),
     )?;
+    for (kind, name) in [(YarnKind::Warp, "warp_yarns_3d.png"), (YarnKind::Weft, "weft_yarns_3d.png")] {
+        figures_3d::save_cell_yarns_3d(&grid, anchor, &pairs(kind), &args.out.join(name))?;
+    }
 
     println!("cell        {} x {} x {} samples, segmented in {elapsed:.2} s", shape[0], shape[1], shape[2]);
-    println!(
-        "modes       warp {:.1} x {:.1}, weft {:.1} x {:.1} voxels",
-        seg.warp.mode_semi_axes[0], seg.warp.mode_semi_axes[1], seg.weft.mode_semi_axes[0], seg.weft.mode_semi_axes[1]
-    );
+    let src = |s: ParameterSource| match s {
+        ParameterSource::Given => "given",
+        ParameterSource::Estimated => "estimated",
+    };
+    if let Some(p) = &seg.model.parameters {
+        for (kind, f) in [("warp", &p.warp), ("weft", &p.weft)] {
+            let f: &FamilyParameters = f;
+            println!(
+                "{kind}        direction ({:.4}, {:.4}, {:.4}) {}, {} yarns {} ({} annotated), mode {:.1} x {:.1} voxels {}",
+                f.direction[0],
+                f.direction[1],
+                f.direction[2],
+                if f.direction_source == ParameterSource::Estimated { "estimated (structure tensor)" } else { "given" },
+                f.count,
+                src(f.count_source),
+                f.annotated,
+                f.mode_semi_axes[0],
+                f.mode_semi_axes[1],
+                src(f.mode_semi_axes_source)
+            );
+        }
+    }
+    if let Some(d) = &seg.directions {
+        println!(
+            "orientation structure tensor clusters: warp {:.0} % of the weight, spread {:.1}°; weft {:.0} %, spread {:.1}°",
+            100.0 * d.share[0],
+            d.spread_deg[0],
+            100.0 * d.share[1],
+            d.spread_deg[1]
+        );
+    }
+    let annotated_models = seg.model.yarns.iter().filter(|y| y.source == YarnSource::Annotated);
+    for (j, y) in seg.annotated.iter().zip(annotated_models) {
+        println!(
+            "annotation  yarn {} ({}) -> yarn {}: {} pieces, jumps {:?}, period {:?}",
+            j.source_id, j.kind, y.id, j.pieces, j.jumps, j.period
+        );
+    }
     for y in &seg.model.yarns {
         println!(
-            "yarn {:<3}    {} period {:?} ({:.1}, {:.1}, {:.1}) semi-axes {:.2} x {:.2} fit rms {:.3} ({} points)",
+            "yarn {:<3}    {} {} period {:?} ({:.1}, {:.1}, {:.1}) semi-axes {:.2} x {:.2} fit rms {:.3} ({} points)",
             y.id,
             y.kind,
+            if y.source == YarnSource::Annotated { "annotated" } else { "tracked" },
             y.period,
             y.period_vector[0],
             y.period_vector[1],
