@@ -67,7 +67,12 @@ impl std::fmt::Display for AnnotationFrame {
 /// rows are errors naming the file and line (from [`read_csv`]); in the cell frame a point outside
 /// the cell's samples (`c_i` beyond `[−1, N_i]`) is an error naming its line, as is a yarn with
 /// fewer than 3 points.
-pub fn read_annotations(path: &Path, frame: AnnotationFrame, grid: &CellGrid, anchor: CellIndex) -> Result<Vec<Polyline>> {
+pub fn read_annotations(
+    path: &Path,
+    frame: AnnotationFrame,
+    grid: &CellGrid,
+    anchor: CellIndex,
+) -> Result<Vec<Polyline>> {
     let yarns = read_csv(path)?;
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     // Line numbers of the data rows, in order (the header and blank lines skipped as read_csv does).
@@ -126,7 +131,8 @@ pub struct JoinedYarn {
     pub period: [i32; 3],
     /// Number of pieces the annotation was cut into.
     pub pieces: usize,
-    /// The lattice jumps between consecutive pieces and the closing one (their sum is `period`).
+    /// The lattice jumps between consecutive pieces and the closing one, zero jumps left out
+    /// (their sum is `period`).
     pub jumps: Vec<[i32; 3]>,
 }
 
@@ -251,7 +257,9 @@ pub fn join_pieces(lattice: &Lattice, yarn: &Polyline, direction: &Vector3<f64>)
         )));
     }
     shifts.push(period);
-    let mut jumps: Vec<[i32; 3]> = shifts.windows(2).map(|w| [0, 1, 2].map(|a| w[1][a] - w[0][a])).collect();
+    // A zero jump joins two pieces of one cell's worth of path (the annotation started inside it).
+    let mut jumps: Vec<[i32; 3]> =
+        shifts.windows(2).map(|w| [0, 1, 2].map(|a| w[1][a] - w[0][a])).filter(|j| *j != [0, 0, 0]).collect();
     let pv = t * Vector3::new(period[0] as f64, period[1] as f64, period[2] as f64);
     if pv.dot(direction) < 0.0 {
         path.reverse();

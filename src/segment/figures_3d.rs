@@ -102,23 +102,29 @@ pub fn save_cell_yarns_3d(
             } else {
                 format!("{kind} yarns: fitted periodic centrelines")
             };
+            area.draw(&Text::new(
+                "cell samples: c1 along a1 (left axis), c2 along a2 (up), c3 along a3 (right axis)",
+                (12, h as i32 - 22),
+                ("sans-serif", 14).into_font().color(&BLACK),
+            ))
+            .map_err(|e| err(&e))?;
             let mut chart = ChartBuilder::on(&area)
                 .caption(title, ("sans-serif", 20))
                 .margin(10)
                 .build_cartesian_3d(0.0..n[0], 0.0..n[1], 0.0..n[2])
                 .map_err(|e| err(&e))?;
+            // Axes in proportion to the cell's samples, the thinnest drawn at least 45 % of the longest.
+            let longest = n.iter().fold(1.0f64, |a, &b| a.max(b));
+            let base = 0.8 * (w / 2).min(h) as f64;
+            let px = n.map(|v| (base * (v / longest).max(0.45)).round() as i32);
+            chart.set_3d_pixel_range((px[0], px[1], px[2]));
             chart.with_projection(|mut p| {
                 p.yaw = 0.6;
                 p.pitch = 0.35;
                 p.scale = 0.85;
                 p.into_matrix()
             });
-            chart
-                .configure_axes()
-                .label_style(("sans-serif", 13))
-                .max_light_lines(2)
-                .draw()
-                .map_err(|e| err(&e))?;
+            chart.configure_axes().label_style(("sans-serif", 13)).max_light_lines(2).draw().map_err(|e| err(&e))?;
             for (i, (y, track)) in yarns.iter().enumerate() {
                 let colour = PALETTE[y.id as usize % PALETTE.len()];
                 let pieces = if panel == 0 {

@@ -17,7 +17,8 @@
 //! Yarns given by [`SegmentOptions::annotations`] are joined through the cell's faces and fitted
 //! the same way ([`annotations`]) and take the place of tracking for those yarns: a candidate on
 //! one of them is not tracked again. With [`SegmentOptions::auto_directions`] the two families'
-//! directions are first estimated by the structure tensor ([`structure_tensor`]).
+//! directions are first estimated by the structure tensor ([`structure_tensor`]) and refined by
+//! the period vectors of the yarns found ([`direction_estimate`]).
 //!
 //! Candidates are taken best correlation first; one that lies on a lattice image of a yarn already
 //! found is the same yarn. A candidate that cannot be tracked is reported with where and why
@@ -25,6 +26,7 @@
 //! that is an error listing the reasons. No partial track is ever fitted as a whole yarn.
 
 pub mod annotations;
+pub mod direction_estimate;
 pub mod elliptical_mode;
 pub mod figures;
 pub mod figures_3d;
@@ -135,31 +137,10 @@ pub fn segment_cell(
     cell: ArrayView3<f32>,
     options: &SegmentOptions,
 ) -> Result<Segmentation> {
+    if options.auto_directions {
+        return direction_estimate::segment_with_estimated_directions(grid, anchor, cell, options);
+    }
     let data = cell.to_owned();
-    let mut opts = options.clone();
-    let directions = if options.auto_directions {
-        let d = structure_tensor::dominant_directions(
-            grid,
-            cell,
-            2,
-            (unit(options.warp.direction)?, unit(options.weft.direction)?),
-        )?;
-        log::info!(
-            "structure tensor: warp ({:.3}, {:.3}, {:.3}), weft ({:.3}, {:.3}, {:.3})",
-            d.warp[0],
-            d.warp[1],
-            d.warp[2],
-            d.weft[0],
-            d.weft[1],
-            d.weft[2]
-        );
-        opts.warp.direction = d.warp;
-        opts.weft.direction = d.weft;
-        Some(d)
-    } else {
-        None
-    };
-    let options = &opts;
     let joined = annotations::join_all(
         &grid.lattice,
         &options.annotations,
@@ -206,7 +187,7 @@ pub fn segment_cell(
         let source = |given: bool| if given { ParameterSource::Given } else { ParameterSource::Estimated };
         Ok(FamilyParameters {
             direction: unit(f.direction)?.into(),
-            direction_source: source(directions.is_none()),
+            direction_source: ParameterSource::Given,
             count: n,
             count_source: source(f.count.is_some()),
             mode_semi_axes: r.mode_semi_axes,
@@ -230,7 +211,7 @@ pub fn segment_cell(
     };
     model.validate()?;
     let annotated = warp_given.into_iter().chain(weft_given).collect();
-    Ok(Segmentation { model, warp, weft, masked, background: background as f32, rejected, directions, annotated })
+    Ok(Segmentation { model, warp, weft, masked, background: background as f32, rejected, directions: None, annotated })
 }
 
 fn unit(d: [f64; 3]) -> Result<Vector3<f64>> {

@@ -19,11 +19,11 @@ use clap::Args as ClapArgs;
 use weavemap::atomic::create_dir;
 use weavemap::cell::{CellGrid, CellIndex, PeriodicCell};
 use weavemap::segment::annotations::{read_annotations, AnnotationFrame};
+use weavemap::segment::yarn_model::YarnSource;
 use weavemap::segment::yarn_model::{FamilyParameters, ParameterSource};
 use weavemap::segment::{figures, figures_3d, segment_cell, FamilyOptions, SegmentOptions};
 use weavemap::volume::io::{read_volume, ReadOptions};
 use weavemap::yarns::YarnKind;
-use weavemap::segment::yarn_model::YarnSource;
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
@@ -161,7 +161,7 @@ pub fn run(args: Args) -> Result<()> {
                 f.direction[0],
                 f.direction[1],
                 f.direction[2],
-                if f.direction_source == ParameterSource::Estimated { "estimated (structure tensor)" } else { "given" },
+                if f.direction_source == ParameterSource::Estimated { "estimated" } else { "given" },
                 f.count,
                 src(f.count_source),
                 f.annotated,
@@ -173,9 +173,16 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(d) = &seg.directions {
         println!(
-            "orientation structure tensor clusters: warp {:.0} % of the weight, spread {:.1}°; weft {:.0} %, spread {:.1}°",
+            "structure   tensor: warp ({:.4}, {:.4}, {:.4}), {:.0} % of the weight, spread {:.1}°; weft ({:.4}, {:.4}, \
+             {:.4}), {:.0} %, spread {:.1}° (then refined by the yarns' period vectors)",
+            d.warp[0],
+            d.warp[1],
+            d.warp[2],
             100.0 * d.share[0],
             d.spread_deg[0],
+            d.weft[0],
+            d.weft[1],
+            d.weft[2],
             100.0 * d.share[1],
             d.spread_deg[1]
         );
