@@ -132,15 +132,16 @@ pub fn save_cell_yarns_3d(
                 } else {
                     wrap_into_cell(grid, anchor, &y.sample(4 * y.samples_per_voxel()))
                 };
-                let projections: [fn([f64; 3], [f64; 3]) -> [f64; 3]; 3] =
-                    [|c, _| [0.0, c[1], c[2]], |c, _| [c[0], 0.0, c[2]], |c, n| [c[0], c[1], n[2]]];
-                for proj in projections {
+                // Projections on the faces c1 = 0, c2 = 0 and c3 = N3.
+                let faces: [(usize, f64); 3] = [(0, 0.0), (1, 0.0), (2, n[2])];
+                for (axis, at) in faces {
                     let style = lighter(colour).stroke_width(1);
                     for piece in &pieces {
                         let pts: Vec<(f64, f64, f64)> = piece
                             .iter()
                             .map(|c| {
-                                let q = proj(*c, n);
+                                let mut q = *c;
+                                q[axis] = at;
                                 (q[0], q[1], q[2])
                             })
                             .collect();
