@@ -173,6 +173,13 @@ fn annotated_yarns_in_both_frames_match_the_truth() {
         let annotations = read_annotations(&path, frame, grid, anchor).unwrap();
         let seg = segment(&s, &SegmentOptions { annotations, ..SegmentOptions::default() });
         let matched = check_against_truth(&s, &seg.model, 0.3);
+        // Sections measured along the annotated centrelines as along tracked ones: within 15 %.
+        for (tr, y) in s.model.yarns.yarns.iter().zip(&matched) {
+            for i in 0..2 {
+                let e = y.semi_axes[i] / tr.semi_axes[i] - 1.0;
+                assert!(e.abs() < 0.15, "yarn {}: semi-axes {:?} vs {:?}", y.id, y.semi_axes, tr.semi_axes);
+            }
+        }
         let annotated = seg.model.yarns.iter().filter(|y| y.source == YarnSource::Annotated).count();
         assert_eq!(annotated, rows.len());
         // The joined yarns: as many pieces as cut, and the jumps add up to the period.
