@@ -154,9 +154,24 @@ fn model_json_round_trips_and_cli_writes_the_outputs() {
         .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let out = dir.path().join("seg");
-    let st = Command::new(exe).arg("segment").arg(&cell_dir).arg("--out").arg(&out).output().unwrap();
+    // The default directions given explicitly, in the x,y,z form of the help.
+    let st = Command::new(exe)
+        .arg("segment")
+        .arg(&cell_dir)
+        .args(["--warp-direction", "0,0,1", "--weft-direction", "1,0,0", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    for f in ["cell_yarns.json", "cell_yarns.csv", "warp_paths.png", "weft_paths.png", "weft_heatmap.png"] {
+    for f in [
+        "cell_yarns.json",
+        "cell_yarns.csv",
+        "warp_paths.png",
+        "weft_paths.png",
+        "weft_heatmap.png",
+        "warp_yarns_3d.png",
+        "weft_yarns_3d.png",
+    ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     // The JSON reads back to the same model, and the CSV holds one period of each yarn.
@@ -172,6 +187,20 @@ fn model_json_round_trips_and_cli_writes_the_outputs() {
         assert!((span - Vector3::from(y.period_vector)).norm() < 1e-9);
     }
     exactly_periodic(&m);
+    // A direction with two components is refused before any work.
+    let st = Command::new(exe)
+        .arg("segment")
+        .arg(&cell_dir)
+        .args(["--warp-direction", "0,1", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!st.status.success());
+    assert!(
+        String::from_utf8_lossy(&st.stderr).contains("3 finite numbers"),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     // A folder that is not a cell folder: an error naming the file.
     let st = Command::new(exe).arg("segment").arg(dir.path()).arg("--out").arg(&out).output().unwrap();
     assert!(!st.status.success());

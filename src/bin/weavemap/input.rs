@@ -62,6 +62,18 @@ fn parse_shape(s: &str) -> Result<[usize; 3], String> {
     }
 }
 
+/// `N` finite numbers separated by commas, `a,b,c`.
+pub fn parse_floats<const N: usize>(s: &str) -> Result<[f64; N], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().map_err(|_| format!("`{p}` is not a number")))
+        .collect::<Result<_, _>>()?;
+    match <[f64; N]>::try_from(v) {
+        Ok(a) if a.iter().all(|x| x.is_finite()) => Ok(a),
+        _ => Err(format!("`{s}` must be {N} finite numbers separated by commas")),
+    }
+}
+
 fn parse_voxel_size(s: &str) -> Result<[f64; 3], String> {
     let v: Vec<f64> = s
         .split(',')

@@ -26,6 +26,8 @@ use weavemap::segment::yarn_model::YarnSource;
 use weavemap::segment::yarn_model::{FamilyParameters, ParameterSource};
 use weavemap::segment::{figures, figures_3d, heatmap_figure, segment_cell, FamilyOptions, SegmentOptions};
 use weavemap::volume::io::{read_volume, ReadOptions};
+
+use crate::input::parse_floats;
 use weavemap::yarns::YarnKind;
 
 #[derive(Debug, ClapArgs)]
@@ -36,17 +38,17 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Warp direction x,y,z.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 1.0])]
-    pub warp_direction: Vec<f64>,
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_floats::<3>, default_value = "0,0,1")]
+    pub warp_direction: [f64; 3],
     /// Weft direction x,y,z.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [1.0, 0.0, 0.0])]
-    pub weft_direction: Vec<f64>,
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_floats::<3>, default_value = "1,0,0")]
+    pub weft_direction: [f64; 3],
     /// Warp mode semi-axes WIDTH,THICKNESS in voxels (default: chosen by best correlation).
-    #[arg(long, value_delimiter = ',', num_args = 2)]
-    pub warp_semi_axes: Option<Vec<f64>>,
+    #[arg(long, value_name = "WIDTH,THICKNESS", value_parser = parse_floats::<2>)]
+    pub warp_semi_axes: Option<[f64; 2]>,
     /// Weft mode semi-axes WIDTH,THICKNESS in voxels (default: chosen by best correlation).
-    #[arg(long, value_delimiter = ',', num_args = 2)]
-    pub weft_semi_axes: Option<Vec<f64>>,
+    #[arg(long, value_name = "WIDTH,THICKNESS", value_parser = parse_floats::<2>)]
+    pub weft_semi_axes: Option<[f64; 2]>,
     /// Number of warp yarns in the cell (default: every candidate that tracks).
     #[arg(long)]
     pub warps: Option<usize>,
@@ -82,10 +84,6 @@ fn parse_kind(s: &str) -> std::result::Result<weavemap::yarns::YarnKind, String>
     }
 }
 
-fn arr3(v: &[f64]) -> [f64; 3] {
-    [v[0], v[1], v[2]]
-}
-
 pub fn run(args: Args) -> Result<()> {
     let json_path = args.cell_dir.join("cell.json");
     let tif_path = args.cell_dir.join("cell.tif");
@@ -111,23 +109,14 @@ pub fn run(args: Args) -> Result<()> {
             shape
         );
     }
-    let semi = |s: &Option<Vec<f64>>| s.as_ref().map(|v| [v[0], v[1]]);
     let annotations = match &args.annotations {
         Some(path) => read_annotations(path, args.annotations_frame, &grid, anchor)
             .with_context(|| format!("cannot read the annotations {}", path.display()))?,
         None => Vec::new(),
     };
     let options = SegmentOptions {
-        warp: FamilyOptions {
-            direction: arr3(&args.warp_direction),
-            semi_axes: semi(&args.warp_semi_axes),
-            count: args.warps,
-        },
-        weft: FamilyOptions {
-            direction: arr3(&args.weft_direction),
-            semi_axes: semi(&args.weft_semi_axes),
-            count: args.wefts,
-        },
+        warp: FamilyOptions { direction: args.warp_direction, semi_axes: args.warp_semi_axes, count: args.warps },
+        weft: FamilyOptions { direction: args.weft_direction, semi_axes: args.weft_semi_axes, count: args.wefts },
         harmonics: args.harmonics,
         first: args.first,
         annotations,
