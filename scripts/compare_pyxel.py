@@ -45,14 +45,16 @@ def truth_u(w, pts):
     return u
 
 
-def make_texture_pair(shape, amp, noise, work):
+def make_texture_pair(shape, amp, noise, work, reuse=False):
+    nx, ny, nz = shape
+    w = warp_field(shape, amp)
+    if reuse and all(os.path.exists(os.path.join(work, n)) for n in ("f.tif", "g.tif")):
+        return lambda pts: truth_u(w, pts)
     from scipy import ndimage
     import tifffile
-    nx, ny, nz = shape
     rng = np.random.default_rng(5)
     t = ndimage.gaussian_filter(rng.standard_normal((nz, ny, nx)).astype(np.float32), 2.0)
     t = (20 + 200 * (t - t.min()) / (t.max() - t.min())).astype(np.float32)
-    w = warp_field(shape, amp)
     z, y, x = np.meshgrid(np.arange(nz, dtype=np.float32), np.arange(ny, dtype=np.float32),
                           np.arange(nx, dtype=np.float32), indexing="ij")
     wx, wy, wz = w(x, y, z)
@@ -104,6 +106,7 @@ import json, sys, time, resource, io, contextlib
 import numpy as np
 import pyxel as px
 work, h, l0, nx, ny, nz = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), *map(int, sys.argv[4:7])
+integration = sys.argv[7]
 f = px.Volume(work + "/f.tif").Load(); f.pix = np.ascontiguousarray(f.pix.transpose(2, 1, 0))
 g = px.Volume(work + "/g.tif").Load(); g.pix = np.ascontiguousarray(g.pix.transpose(2, 1, 0))
 t0 = time.time()
@@ -113,7 +116,10 @@ m = px.StructuredMeshTet4(box, h)
 __import__("os").chdir(cwd)
 cam = px.CameraVol([1, 0, 0, 0, 0, 0, 0])
 m.Connectivity()
-m.DVCIntegration(cam)
+if integration == "voxel":
+    m.DVCIntegrationTetVoxel(f, cam)
+else:
+    m.DVCIntegration(cam)
 dic = px.DVCEngine()
 H = dic.ComputeLHS(f, m, cam)
 setup = time.time() - t0
@@ -126,16 +132,27 @@ iters = sum(1 for line in buf.getvalue().splitlines() if line.startswith("Iter #
 u = np.stack([U[m.conn[:, 0]], U[m.conn[:, 1]], U[m.conn[:, 2]]], axis=1)
 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 np.save(work + "/pyxel_nodes.npy", m.n); np.save(work + "/pyxel_u.npy", u)
-print(json.dumps(dict(setup=setup, run=run, iters=iters, rss=rss)))
+out = dict(setup=setup, run=run, iters=iters, rss=rss, integration=integration)
+with open(work + "/pyxel_result.json", "w") as fh:
+    json.dump(out, fh)
+print(json.dumps(out))
 '''
 
 
 def run_pyxel(args, work, shape):
+    done = os.path.join(work, "pyxel_result.json")
+    if args.reuse and os.path.exists(done):
+        with open(done) as fh:
+            d = json.load(fh)
+        d.update(wall=d["setup"] + d["run"], per_iter=d["run"] / max(d["iters"], 1),
+                 nodes=np.load(os.path.join(work, "pyxel_nodes.npy")), u=np.load(os.path.join(work, "pyxel_u.npy")))
+        return d
     script = os.path.join(work, "pyxel_worker.py")
     with open(script, "w") as fh:
         fh.write(PYXEL_WORKER)
     t0 = time.time()
-    p = subprocess.run([sys.executable, script, work, str(args.element), str(args.length), *map(str, shape)],
+    p = subprocess.run([sys.executable, script, work, str(args.element), str(args.length), *map(str, shape),
+                        args.pyxel_integration],
                        capture_output=True, text=True)
     wall = time.time() - t0
     if p.returncode != 0:
@@ -156,16 +173,26 @@ def main():
     ap.add_argument("--weavemap", default=os.path.join(os.path.dirname(__file__), "..", "target", "release", "weavemap"))
     ap.add_argument("--work", default=None)
     ap.add_argument("--skip-pyxel", action="store_true")
+    ap.add_argument("--codes", default="weavemap,pyxel", help="comma-separated subset of weavemap,pyxel")
+    ap.add_argument("--reuse", action="store_true",
+                    help="reuse the pair and a finished pyxel result found in --work (long runs in two steps)")
+    ap.add_argument("--pyxel-integration", default="voxel", choices=["voxel", "gauss"],
+                    help="pyxel's voxel-wise Tet4 integration (one point per voxel, as weavemap) or its Gauss scheme")
     args = ap.parse_args()
     shape = [int(v) for v in args.shape.split(",")]
     work = args.work or tempfile.mkdtemp(prefix="dvc_compare_")
     os.makedirs(work, exist_ok=True)
-    truth = make_texture_pair(shape, args.amp, args.noise, work)
+    codes = args.codes.split(",")
+    if args.skip_pyxel:
+        codes = [c for c in codes if c != "pyxel"]
+    truth = make_texture_pair(shape, args.amp, args.noise, work, args.reuse)
     nvox = shape[0] * shape[1] * shape[2]
     lo, hi = np.zeros(3), np.array(shape, dtype=float) - 1
     rows = []
-    results = [("weavemap", run_weavemap(args, work))]
-    if not args.skip_pyxel:
+    results = []
+    if "weavemap" in codes:
+        results.append(("weavemap", run_weavemap(args, work)))
+    if "pyxel" in codes:
         results.append(("pyxel-dic", run_pyxel(args, work, shape)))
     for name, r in results:
         keep = interior(r["nodes"], lo, hi)

@@ -11,6 +11,7 @@
 use rayon::prelude::*;
 
 use super::functional::DvcImages;
+use super::reference_gradient::gradient_at;
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use crate::mesh::locate::tet_in_cell;
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
@@ -123,12 +124,12 @@ pub fn assemble_matrix(
             for a in acc.iter_mut() {
                 a.fill(0.0);
             }
-            for_each_voxel(mesh, cells, shape, start + o, |v, _, t, l| {
+            for_each_voxel(mesh, cells, shape, start + o, |v, ijk, t, l| {
                 if mask.is_some_and(|m| m[v] == 0) {
                     return;
                 }
-                let r = reference[v];
-                let q = [-r[1], -r[2], -r[3], 1.0, r[0]];
+                let gr = gradient_at(reference, shape, ijk);
+                let q = [-gr[0], -gr[1], -gr[2], 1.0, reference[v]];
                 let mut phi = [0.0f64; ED];
                 for a in 0..4 {
                     for k in 0..DOFS_PER_NODE {
@@ -315,9 +316,10 @@ pub fn cell_rhs_reference(
             return;
         }
         let gv = images.g.value(x);
-        let rf = reference[v];
-        let r = rf[0] * (1.0 + fld[4]) + fld[3] - gv;
-        let q = [-rf[1] * r, -rf[2] * r, -rf[3] * r, r, rf[0] * r];
+        let fv = reference[v];
+        let gr = gradient_at(reference, shape, ijk);
+        let r = fv * (1.0 + fld[4]) + fld[3] - gv;
+        let q = [-gr[0] * r, -gr[1] * r, -gr[2] * r, r, fv * r];
         let e = &mut s.rhs[t];
         for a in 0..4 {
             for k in 0..DOFS_PER_NODE {

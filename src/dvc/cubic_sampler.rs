@@ -67,9 +67,20 @@ pub fn weight_derivatives(t: f32) -> [f32; 4] {
 impl CubicCoefficients {
     /// The coefficients of `vol` (`[z][y][x]`).
     pub fn from_volume(vol: ArrayView3<f32>) -> Self {
-        let (nz, ny, nx) = vol.dim();
-        let spline = BSpline3::from_volume(vol);
+        Self::from_spline(&BSpline3::from_volume(vol))
+    }
+
+    /// The coefficients of `vol`, released once prefiltered (before the padded copy is made).
+    pub fn from_owned(vol: Array3<f32>) -> Self {
+        let spline = BSpline3::from_volume(vol.view());
+        drop(vol);
+        Self::from_spline(&spline)
+    }
+
+    /// The padded copy of a spline's coefficients.
+    fn from_spline(spline: &BSpline3) -> Self {
         let c = spline.coefficients();
+        let (nz, ny, nx) = c.dim();
         let (px, py, pz) = (nx + 2 * PAD, ny + 2 * PAD, nz + 2 * PAD);
         let mut data = vec![0.0f32; px * py * pz];
         data.par_chunks_mut(px * py).enumerate().for_each(|(kp, plane)| {

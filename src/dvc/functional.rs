@@ -10,7 +10,8 @@
 //! there is one). `g` is interpolated with cubic B-splines.
 //!
 //! Modified Gauss–Newton: `g(x + u + δu) ≈ g(x + u) + ∇f(x)·δu`, with the *reference* gradient
-//! `∇f` (the gradient of `f`'s own cubic B-spline at the voxel centres), so that the linearised
+//! `∇f` (central differences of `f`, see [`reference_gradient`](super::reference_gradient),
+//! computed where it is used rather than stored), so that the linearised
 //! residual is `r + φᵀ δp` with, per node `a` of the voxel's element with shape value `Nₐ`,
 //! `φ = Nₐ (−∂ₓf, −∂ᵧf, −∂_zf, 1, f)`, independent of the current fields. The Gauss–Newton
 //! matrix `M = Σ φ φᵀ` is therefore built once; only the right-hand side `Σ φ r` follows the
@@ -23,12 +24,13 @@ use crate::error::{Error, Result};
 
 /// The two volumes of a registration, prepared for the correlation loop.
 ///
-/// Memory: 16 bytes per reference voxel (`f` and `∇f` interleaved), 4 per real voxel (the
-/// B-spline coefficients of `g`, with a 2-voxel margin) and 1 per voxel for an optional mask.
+/// Memory: 4 bytes per reference voxel (`f` alone; `∇f` is computed on the fly), 4 per real
+/// voxel (the B-spline coefficients of `g`, with a 2-voxel margin) and 1 per voxel for an
+/// optional mask.
 #[derive(Debug, Clone)]
 pub struct DvcImages {
-    /// `[f, ∂f/∂x, ∂f/∂y, ∂f/∂z]` at each reference voxel, `[z][y][x]`.
-    pub reference: Array3<[f32; 4]>,
+    /// The reference grey levels `f`, `[z][y][x]`, standard layout.
+    pub reference: Array3<f32>,
     /// B-spline coefficients of the real volume.
     pub g: CubicCoefficients,
     /// Voxels that take part in the sums (non-zero), `[z][y][x]`, same shape as `f`.
@@ -40,7 +42,7 @@ impl DvcImages {
     /// shape as `f`) restricts the sums to its non-zero voxels.
     pub fn new(f: ArrayView3<f32>, g: ArrayView3<f32>, mask: Option<Array3<u8>>) -> Result<Self> {
         Self::check(f, g, mask.as_ref())?;
-        let reference = CubicCoefficients::from_volume(f).grid_gradient(f);
+        let reference = f.as_standard_layout().into_owned();
         let g = CubicCoefficients::from_volume(g);
         Ok(DvcImages { reference, g, mask })
     }
@@ -70,14 +72,13 @@ impl DvcImages {
         Ok(())
     }
 
-    /// [`DvcImages::new`] taking the volumes, each released as soon as it has been converted, so
-    /// that the peak memory stays at the images' own size plus one coefficient volume.
+    /// [`DvcImages::new`] taking the volumes: `f` is kept as it is (no copy when it is in
+    /// standard layout) and `g` released as soon as its coefficients are computed, so that the
+    /// peak memory stays at the images' own size plus one volume.
     pub fn from_volumes(f: Array3<f32>, g: Array3<f32>, mask: Option<Array3<u8>>) -> Result<Self> {
         DvcImages::check(f.view(), g.view(), mask.as_ref())?;
-        let reference = CubicCoefficients::from_volume(f.view()).grid_gradient(f.view());
-        drop(f);
-        let g_coef = CubicCoefficients::from_volume(g.view());
-        drop(g);
+        let reference = if f.is_standard_layout() { f } else { f.as_standard_layout().into_owned() };
+        let g_coef = CubicCoefficients::from_owned(g);
         Ok(DvcImages { reference, g: g_coef, mask })
     }
 
@@ -89,6 +90,6 @@ impl DvcImages {
 
     /// Bytes held by the images.
     pub fn bytes(&self) -> usize {
-        self.reference.len() * 16 + self.g.bytes() + self.mask.as_ref().map_or(0, |m| m.len())
+        self.reference.len() * 4 + self.g.bytes() + self.mask.as_ref().map_or(0, |m| m.len())
     }
 }

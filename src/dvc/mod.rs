@@ -11,6 +11,7 @@ pub mod functional;
 pub mod gauss_newton;
 pub mod laplacian;
 pub mod outputs;
+pub mod reference_gradient;
 pub mod rhs_kernel;
 pub mod rigid_init;
 pub mod schedule;

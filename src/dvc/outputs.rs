@@ -70,8 +70,8 @@ pub fn field_volume(
                 let at =
                     |d: [f64; 3]| images.g.value([(x[0] + d[0]) as f32, (x[1] + d[1]) as f32, (x[2] + d[2]) as f32]);
                 plane[[j, i]] = match (which, u) {
-                    (FieldVolume::InitialDifference, _) => r[0] - at([0.0; 3]),
-                    (FieldVolume::Residual, Some(u)) => (r[0] as f64 * (1.0 + c) + b - at(u) as f64) as f32,
+                    (FieldVolume::InitialDifference, _) => r - at([0.0; 3]),
+                    (FieldVolume::Residual, Some(u)) => (r as f64 * (1.0 + c) + b - at(u) as f64) as f32,
                     (FieldVolume::Residual, None) => 0.0,
                     (FieldVolume::Corrected, Some(u)) => at(u),
                     (FieldVolume::Corrected, None) => at([0.0; 3]),

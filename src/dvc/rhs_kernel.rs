@@ -3,7 +3,9 @@
 //! Along a row of voxels (x fastest) inside a hexahedron, the tetrahedron changes at most twice,
 //! so the row splits into runs of one tetrahedron, on which the shape functions are affine in the
 //! voxel offset `n`: `λₐ(n) = λₐ⁰ + n Δλₐ`, and so are the fields `u, b, c`. The kernel therefore
-//! accumulates per run only `S_k = Σ q_k r` and `T_k = Σ n q_k r` (with `q = (−∇f, 1, f)`) and
+//! accumulates per run only `S_k = Σ q_k r` and `T_k = Σ n q_k r` (with `q = (−∇f, 1, f)`, the
+//! reference gradient by central differences of the rows around, see
+//! [`reference_gradient`](super::reference_gradient)) and
 //! folds them into the nodes at the end of the run: `Σ λₐ q_k r = λₐ⁰ S_k + Δλₐ T_k`.
 //!
 //! The cubic B-spline of `g` is evaluated for eight consecutive voxels together: when their
@@ -17,6 +19,7 @@
 use super::assemble::{CellSums, VoxelCells, ED};
 use super::cubic_sampler::{weights, PAD};
 use super::functional::DvcImages;
+use super::reference_gradient::gradient_row;
 use super::sparse_pattern::DOFS_PER_NODE;
 use crate::mesh::structured_tet_mesh::{KUHN_AXES, KUHN_SWAPPED, TET_FROM_ORDER};
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
@@ -80,7 +83,7 @@ fn cell_rhs_avx2(
 
 /// Hints the processor to load `data[start..start + len]` (no effect past the end).
 #[inline(always)]
-fn prefetch(data: &[[f32; 4]], start: usize, len: usize) {
+fn prefetch(data: &[f32], start: usize, len: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         let end = (start + len).min(data.len());
@@ -90,7 +93,7 @@ fn prefetch(data: &[[f32; 4]], start: usize, len: usize) {
             unsafe {
                 std::arch::x86_64::_mm_prefetch(data.as_ptr().add(v) as *const i8, std::arch::x86_64::_MM_HINT_T0)
             };
-            v += 4;
+            v += 16;
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
@@ -323,17 +326,21 @@ fn cell_rhs_impl(
                     }
                 }
             }
-            // (c) Residuals and q r = (−∇f, 1, f) r.
-            let refs = &reference[row..row + len];
-            for v in 0..len {
-                let rf = refs[v];
-                let r = scratch.w[v] * (rf[0] * (1.0 + scratch.c[v]) + scratch.b[v] - scratch.g[v]);
-                scratch.r[v] = r;
-                scratch.q[0][v] = -rf[1] * r;
-                scratch.q[1][v] = -rf[2] * r;
-                scratch.q[2][v] = -rf[3] * r;
-                scratch.q[3][v] = r;
-                scratch.q[4][v] = rf[0] * r;
+            // (c) Residuals and q r = (−∇f, 1, f) r, with ∇f from the reference rows around.
+            {
+                let [q0, q1, q2, q3, q4] = &mut scratch.q;
+                gradient_row(reference, shape, row, rx.0, len, [j, k], q0, q1, q2);
+                let refs = &reference[row..row + len];
+                for v in 0..len {
+                    let fv = refs[v];
+                    let r = scratch.w[v] * (fv * (1.0 + scratch.c[v]) + scratch.b[v] - scratch.g[v]);
+                    scratch.r[v] = r;
+                    q0[v] *= -r;
+                    q1[v] *= -r;
+                    q2[v] *= -r;
+                    q3[v] = r;
+                    q4[v] = fv * r;
+                }
             }
             // (d) Per run, S_k = Σ q_k r and T_k = Σ n q_k r, folded into its tetrahedron.
             for run in &runs[..n_runs] {
