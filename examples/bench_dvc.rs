@@ -105,26 +105,26 @@ fn bench(shape: [usize; 3], h: f64) {
     let stream = t.elapsed().as_secs_f64() / reps as f64;
     let rss0 = peak_rss_mib();
     let t = Instant::now();
+    let c0 = cpu_seconds();
     let images = DvcImages::from_volumes(f, g, None).unwrap();
     let t_images = t.elapsed().as_secs_f64();
+    let cpu_images = cpu_seconds() - c0;
     let mesh = StructuredTetMesh::over_volume(shape, [h; 3]).unwrap();
     let t = Instant::now();
+    let c0 = cpu_seconds();
     let sys = System::new(&images, &mesh).unwrap();
     let t_system = t.elapsed().as_secs_f64();
-    // Size of the Cholesky factor (the same analysis the system holds).
-    let factor_bytes = faer::sparse::linalg::cholesky::factorize_symbolic_cholesky(
-        sys.pattern.symbolic.as_ref(),
-        faer::Side::Lower,
-        Default::default(),
-        Default::default(),
-    )
-    .map_or(0, |s| s.len_val() * 8);
+    let cpu_system = cpu_seconds() - c0;
+    let factor_bytes = sys.analysis.factor_bytes();
+    let [nd_entries, amd_entries] = sys.analysis.factor_entries;
     let system_bytes = 5 * sys.pattern.nnz() * 8 + sys.pattern.nnz() * 8;
     let t = Instant::now();
+    let c0 = cpu_seconds();
     let w = sys.weights(50.0, 50.0);
     let reg = sys.regulariser(&w);
     let llt = sys.factorise(&reg, false).unwrap();
     let t_factor = t.elapsed().as_secs_f64();
+    let cpu_factor = cpu_seconds() - c0;
     black_box(&llt);
     let p = NodalFields::translation(mesh.n_nodes(), [0.5, -0.3, 0.2]).to_unknowns();
     let mut ws = RhsWorkspace::default();
@@ -148,16 +148,17 @@ fn bench(shape: [usize; 3], h: f64) {
     let t = Instant::now();
     let mut rhs = vec![0.0; p.len()];
     for _ in 0..reps {
-        use faer::prelude::*;
         rhs.iter_mut().for_each(|v| *v = 1.0);
-        llt.solve_in_place(ColMut::from_slice_mut(&mut rhs));
+        llt.solve_in_place(&mut rhs);
     }
     let t_solve = t.elapsed().as_secs_f64() / reps as f64;
     let rss = peak_rss_mib();
     println!(
         "{}x{}x{} ({:.2} Mvox), h = {h}: {} nodes, {} unknowns, {} entries | streaming pass {:.4} s ({:.5} s/Mvox) | \
-         GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox (rhs CPU {:.4} s/Mvox; plain scalar rhs {:.4} s/Mvox, CPU {:.4}) | set-up: images {:.2} s, system {:.2} s, \
-         factorisation {:.2} s | images {:.1} B/voxel, system {:.1} B/voxel, Cholesky factor {:.1} B/voxel, peak RSS {:.0} MiB ({:.1} B/voxel; {:.0} MiB before set-up)",
+         GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox (rhs CPU {:.4} s/Mvox; plain scalar rhs {:.4} s/Mvox, CPU {:.4}) | set-up: images {:.2} s (CPU {:.2}), \
+         system {:.2} s (CPU {:.2}), factorisation {:.2} s (CPU {:.2}) | images {:.1} B/voxel, system {:.1} B/voxel, \
+         Cholesky factor {:.1} B/voxel ({:?}; entries nested dissection {}, AMD {}), peak RSS {:.0} MiB ({:.1} B/voxel; \
+         {:.0} MiB before set-up) | load average {}",
         shape[0],
         shape[1],
         shape[2],
@@ -174,14 +175,21 @@ fn bench(shape: [usize; 3], h: f64) {
         t_plain / mvox,
         cpu_plain / mvox,
         t_images,
+        cpu_images,
         t_system,
+        cpu_system,
         t_factor,
+        cpu_factor,
         images.bytes() as f64 / nvox,
         system_bytes as f64 / nvox,
         factor_bytes as f64 / nvox,
+        sys.analysis.ordering,
+        nd_entries,
+        amd_entries,
         rss,
         rss * 1048576.0 / nvox,
-        rss0
+        rss0,
+        std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim()
     );
 }
 

@@ -11,15 +11,11 @@
 //! root mean square nodal displacement update is below the tolerance (absolute, in voxels), after
 //! the iteration limit, or on divergence; the iterate of lowest residual is kept.
 
-use faer::prelude::*;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::sparse::SparseColMatRef;
-use faer::Side;
-
 use super::assemble::{assemble_matrix, assemble_rhs, RhsPass, RhsWorkspace, VoxelCells};
 use super::equilibrium_gap::{bulk_operator, surface_operator};
 use super::functional::DvcImages;
 use super::laplacian::{laplacian_matrix, lumped_diagonal, wave_energy, wave_weight};
+use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor};
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
@@ -33,7 +29,8 @@ pub struct System {
     pub mesh: StructuredTetMesh,
     pub cells: VoxelCells,
     pub pattern: SparsePattern,
-    symbolic: SymbolicLlt<usize>,
+    /// The symbolic Cholesky analysis (elimination order and factor structure).
+    pub analysis: CholeskyAnalysis,
     /// `M`, lower triangle.
     pub m: Vec<f64>,
     /// `L_mᵀ P L_m` (bulk), `L_sᵀ P L_s` (surface), Laplacians of `b` and `c`.
@@ -62,8 +59,7 @@ impl System {
     pub fn new(images: &DvcImages, mesh: &StructuredTetMesh) -> Result<Self> {
         let cells = VoxelCells::new(mesh, images.shape());
         let pattern = SparsePattern::new(mesh)?;
-        let symbolic = SymbolicLlt::try_new(pattern.symbolic.as_ref(), Side::Lower)
-            .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis failed: {e:?}")))?;
+        let analysis = CholeskyAnalysis::new(&pattern, mesh.node_dims())?;
         let m = assemble_matrix(images, mesh, &cells, &pattern);
         let bulk_op = bulk_operator(mesh, POISSON_RATIO);
         let surf_op = surface_operator(mesh);
@@ -81,7 +77,7 @@ impl System {
             mesh: mesh.clone(),
             cells,
             pattern,
-            symbolic,
+            analysis,
             m,
             bulk,
             surface,
@@ -113,7 +109,7 @@ impl System {
     }
 
     /// Factorises `M + R` (numeric Cholesky on the stored symbolic analysis).
-    pub fn factorise(&self, reg: &[f64], frozen_bc: bool) -> Result<Llt<usize, f64>> {
+    pub fn factorise(&self, reg: &[f64], frozen_bc: bool) -> Result<CholeskyFactor> {
         let mut h: Vec<f64> = self.m.iter().zip(reg).map(|(a, b)| a + b).collect();
         // A tiny relative shift keeps unknowns the images do not see (a constant region) solvable.
         let mean_diag = (0..self.pattern.n_dofs).filter_map(|c| self.pattern.position(c, c).map(|p| h[p])).sum::<f64>()
@@ -126,9 +122,7 @@ impl System {
                 }
             }
         }
-        let mat = SparseColMatRef::new(self.pattern.symbolic.as_ref(), &h);
-        Llt::try_new_with_symbolic(self.symbolic.clone(), mat, Side::Lower)
-            .map_err(|e| Error::Numerical(format!("Cholesky factorisation of the correlation matrix failed: {e:?}")))
+        self.analysis.factorise(&self.pattern, h)
     }
 
     /// Root mean square of the nodal displacement part of `dp`.
@@ -237,7 +231,7 @@ pub fn run_stage(
                 }
             }
         }
-        llt.solve_in_place(ColMut::from_slice_mut(&mut rhs));
+        llt.solve_in_place(&mut rhs);
         let norm = System::displacement_rms(&rhs);
         for (a, d) in p.iter_mut().zip(&rhs) {
             *a += d;

@@ -44,8 +44,8 @@ pub fn laplacian_matrix(mesh: &StructuredTetMesh, pattern: &SparsePattern, comp:
 pub fn lumped_diagonal(pattern: &SparsePattern, vals: &[f64]) -> Vec<f64> {
     let mut m = vec![0.0; pattern.n_dofs];
     for c in 0..pattern.n_dofs {
-        for p in pattern.col_ptr[c]..pattern.col_ptr[c + 1] {
-            let r = pattern.row_idx[p];
+        for p in pattern.col_ptr()[c]..pattern.col_ptr()[c + 1] {
+            let r = pattern.row_idx()[p];
             if r % DOFS_PER_NODE == c % DOFS_PER_NODE {
                 m[r] += vals[p];
                 if r != c {

@@ -10,11 +10,13 @@ pub mod equilibrium_gap;
 pub mod functional;
 pub mod gauss_newton;
 pub mod laplacian;
+pub mod nested_dissection;
 pub mod outputs;
 pub mod reference_gradient;
 pub mod rhs_kernel;
 pub mod rigid_init;
 pub mod schedule;
+pub mod sparse_cholesky;
 pub mod sparse_pattern;
 
 pub use functional::DvcImages;

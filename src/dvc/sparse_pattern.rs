@@ -7,6 +7,8 @@
 //! unknowns when they are two rings apart (the equilibrium gap `KᵀK` couples every pair of
 //! neighbours of a node).
 
+use std::sync::Arc;
+
 use faer::sparse::SymbolicSparseColMat;
 
 use crate::error::{Error, Result};
@@ -47,13 +49,12 @@ pub fn ring2_offsets() -> Vec<[i64; 3]> {
     v
 }
 
-/// The lower-triangular pattern over `5 · n_nodes` unknowns, with its faer symbolic matrix.
+/// The lower-triangular pattern over `5 · n_nodes` unknowns, held once as a faer symbolic matrix
+/// (shared with the Cholesky factors).
 #[derive(Debug, Clone)]
 pub struct SparsePattern {
     pub n_dofs: usize,
-    pub col_ptr: Vec<usize>,
-    pub row_idx: Vec<usize>,
-    pub symbolic: SymbolicSparseColMat<usize>,
+    pub symbolic: Arc<SymbolicSparseColMat<usize>>,
 }
 
 impl SparsePattern {
@@ -97,16 +98,28 @@ impl SparsePattern {
                 col_ptr.push(row_idx.len());
             }
         }
-        let symbolic = SymbolicSparseColMat::new_checked(n_dofs, n_dofs, col_ptr.clone(), None, row_idx.clone());
         if row_idx.is_empty() {
             return Err(Error::InvalidInput("empty correlation system".into()));
         }
-        Ok(SparsePattern { n_dofs, col_ptr, row_idx, symbolic })
+        let symbolic = Arc::new(SymbolicSparseColMat::new_checked(n_dofs, n_dofs, col_ptr, None, row_idx));
+        Ok(SparsePattern { n_dofs, symbolic })
+    }
+
+    /// Column starts (length `n_dofs + 1`) into [`SparsePattern::row_idx`].
+    #[inline]
+    pub fn col_ptr(&self) -> &[usize] {
+        self.symbolic.col_ptr()
+    }
+
+    /// Row indices of the stored entries, column by column, sorted.
+    #[inline]
+    pub fn row_idx(&self) -> &[usize] {
+        self.symbolic.row_idx()
     }
 
     /// Number of stored (lower) entries.
     pub fn nnz(&self) -> usize {
-        self.row_idx.len()
+        self.row_idx().len()
     }
 
     /// Value index of entry `(row, col)` (either order; the lower one is stored); `None` when
@@ -114,8 +127,9 @@ impl SparsePattern {
     #[inline]
     pub fn position(&self, row: usize, col: usize) -> Option<usize> {
         let (r, c) = if row >= col { (row, col) } else { (col, row) };
-        let rows = &self.row_idx[self.col_ptr[c]..self.col_ptr[c + 1]];
-        rows.binary_search(&r).ok().map(|p| p + self.col_ptr[c])
+        let (col_ptr, row_idx) = (self.col_ptr(), self.row_idx());
+        let rows = &row_idx[col_ptr[c]..col_ptr[c + 1]];
+        rows.binary_search(&r).ok().map(|p| p + col_ptr[c])
     }
 
     /// Adds `v` to entry `(row, col)`; panics outside the pattern (a programming error).
@@ -129,12 +143,13 @@ impl SparsePattern {
 
     /// `y = A x` for the symmetric matrix whose lower triangle is `vals`.
     pub fn sym_matvec(&self, vals: &[f64], x: &[f64], y: &mut [f64]) {
+        let (col_ptr, row_idx) = (self.col_ptr(), self.row_idx());
         y.iter_mut().for_each(|v| *v = 0.0);
         for c in 0..self.n_dofs {
             let xc = x[c];
             let mut acc = 0.0;
-            for p in self.col_ptr[c]..self.col_ptr[c + 1] {
-                let r = self.row_idx[p];
+            for p in col_ptr[c]..col_ptr[c + 1] {
+                let r = row_idx[p];
                 let v = vals[p];
                 y[r] += v * xc;
                 if r != c {
@@ -147,10 +162,11 @@ impl SparsePattern {
 
     /// `xᵀ A x` for the symmetric matrix whose lower triangle is `vals`.
     pub fn quad_form(&self, vals: &[f64], x: &[f64]) -> f64 {
+        let (col_ptr, row_idx) = (self.col_ptr(), self.row_idx());
         let mut s = 0.0;
         for c in 0..self.n_dofs {
-            for p in self.col_ptr[c]..self.col_ptr[c + 1] {
-                let r = self.row_idx[p];
+            for p in col_ptr[c]..col_ptr[c + 1] {
+                let r = row_idx[p];
                 let w = if r == c { 1.0 } else { 2.0 };
                 s += w * vals[p] * x[r] * x[c];
             }
