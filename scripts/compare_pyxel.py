@@ -1,18 +1,25 @@
 #!/usr/bin/env python3
 """Side-by-side FE-DVC comparison: weavemap against pyxel-dic (PyPI) on the same pair.
 
-The pair is a smooth random texture (Gaussian-filtered white noise) and its copy warped by a known
-smooth displacement of up to AMP voxels, each with independent noise; the truth u solves
-u(x) = w(x + u(x)) for the warp g(y) = T(y - w(y)). Both codes get 16-voxel tetrahedral elements
+The default pair is a smooth random texture (Gaussian-filtered white noise) and its copy warped by
+a known smooth displacement of up to AMP voxels, each with independent noise; the truth u solves
+u(x) = w(x + u(x)) for the warp g(y) = T(y - w(y)). With --pair woven the pair is the synthetic
+woven pseudo-CT of `weavemap synth --preset PRESET` (undeformed textile vs the deformed, noisy,
+cupped real volume), scored against the generator's displacement. Both codes get 16-voxel tetrahedral elements
 and a 50-voxel regularisation length (weavemap: equilibrium gap with its default schedule ending at
 50; pyxel: its Laplacian weak regularisation with l0 = 50), start from zero, and are scored by the
 RMS displacement error at the interior mesh nodes. Each code runs in its own process, so that its
 peak memory is its own.
 
-usage: scripts/compare_pyxel.py [--shape 256,128,256] [--element 16] [--length 50] [--amp 3]
-                                [--noise 2] [--weavemap target/release/weavemap] [--work DIR]
-Needs numpy, scipy, tifffile, vtk and pyxel-dic (`pip install pyxel-dic`), and a release build
-of weavemap (`cargo build --release`).
+usage: scripts/compare_pyxel.py [--pair texture|woven] [--preset demo] [--shape 256,128,256]
+                                [--element 16] [--length 50] [--amp 3] [--noise 2]
+                                [--codes weavemap,pyxel] [--pyxel-integration voxel|gauss]
+                                [--weavemap target/release/weavemap] [--work DIR] [--reuse]
+Needs numpy, scipy, tifffile, vtk and pyxel-dic (`pip install pyxel-dic`; not a test dependency),
+and a release build of weavemap (`cargo build --release`). pyxel runs with its voxel-wise Tet4
+integration (one point per voxel, like weavemap) unless --pyxel-integration gauss. A long pair
+can be run in two steps: `--codes pyxel --work DIR`, then `--reuse --work DIR` reuses the pair and
+pyxel's result and runs weavemap.
 """
 import argparse
 import json
@@ -65,6 +72,35 @@ def make_texture_pair(shape, amp, noise, work, reuse=False):
     tifffile.imwrite(os.path.join(work, "f.tif"), f)
     tifffile.imwrite(os.path.join(work, "g.tif"), g)
     return lambda pts: truth_u(w, pts)
+
+
+def make_woven_pair(args, work):
+    """The synthetic woven pair of `weavemap synth --preset PRESET`: f = undeformed.tif (the textile
+    without displacement, independent noise), g = real.tif (deformed, noisy, cupped); the truth u
+    is the generator's displacement grid (ux/uy/uz.tif, u at x = spacing (i, j, k)), interpolated
+    at the mesh nodes by cubic splines. Returns the shape (x, y, z) and the truth function."""
+    import tifffile
+    from scipy import ndimage
+    synth = os.path.join(work, "synth")
+    if not (args.reuse and os.path.exists(os.path.join(synth, "truth.json"))):
+        p = subprocess.run([args.weavemap, "synth", "--preset", args.preset, "--out", synth],
+                           capture_output=True, text=True)
+        if p.returncode != 0:
+            sys.exit(f"weavemap synth failed: {p.stderr}")
+    for name, src in (("f.tif", "undeformed.tif"), ("g.tif", "real.tif")):
+        dst = os.path.join(work, name)
+        if not os.path.exists(dst):
+            os.link(os.path.join(synth, src), dst)
+    with open(os.path.join(synth, "truth.json")) as fh:
+        truth = json.load(fh)
+    grid = truth["displacement_grid"]
+    step = float(grid["spacing"])
+    comps = [tifffile.imread(os.path.join(synth, n)).astype(np.float64) for n in grid["files"]]
+
+    def u_at(pts):
+        c = [pts[:, 2] / step, pts[:, 1] / step, pts[:, 0] / step]
+        return np.stack([ndimage.map_coordinates(a, c, order=3, mode="nearest") for a in comps], axis=1)
+    return list(truth["shape_xyz"]), u_at
 
 
 def interior(nodes, lo, hi):
@@ -165,6 +201,9 @@ def run_pyxel(args, work, shape):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--pair", default="texture", choices=["texture", "woven"],
+                    help="smooth random texture with a known warp, or a synthetic woven pair (weavemap synth)")
+    ap.add_argument("--preset", default="demo", help="synth preset of the woven pair")
     ap.add_argument("--shape", default="256,128,256")
     ap.add_argument("--element", type=int, default=16)
     ap.add_argument("--length", type=float, default=50.0)
@@ -179,13 +218,16 @@ def main():
     ap.add_argument("--pyxel-integration", default="voxel", choices=["voxel", "gauss"],
                     help="pyxel's voxel-wise Tet4 integration (one point per voxel, as weavemap) or its Gauss scheme")
     args = ap.parse_args()
-    shape = [int(v) for v in args.shape.split(",")]
     work = args.work or tempfile.mkdtemp(prefix="dvc_compare_")
     os.makedirs(work, exist_ok=True)
     codes = args.codes.split(",")
     if args.skip_pyxel:
         codes = [c for c in codes if c != "pyxel"]
-    truth = make_texture_pair(shape, args.amp, args.noise, work, args.reuse)
+    if args.pair == "woven":
+        shape, truth = make_woven_pair(args, work)
+    else:
+        shape = [int(v) for v in args.shape.split(",")]
+        truth = make_texture_pair(shape, args.amp, args.noise, work, args.reuse)
     nvox = shape[0] * shape[1] * shape[2]
     lo, hi = np.zeros(3), np.array(shape, dtype=float) - 1
     rows = []
@@ -200,8 +242,10 @@ def main():
         rms = float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
         rows.append((name, r["setup"], r["per_iter"], r["per_iter"] / (nvox / 1e6), r["iters"], r["wall"],
                      r["rss"] / nvox, rms, int(keep.sum())))
-    print(f"pair: {shape[0]}x{shape[1]}x{shape[2]} smooth random texture, displacement up to {args.amp} voxels, "
-          f"noise {args.noise}, {args.element}-voxel Tet4 elements, length {args.length}; work dir {work}")
+    what = (f"woven `{args.preset}` preset (undeformed reference vs real)" if args.pair == "woven" else
+            f"smooth random texture, displacement up to {args.amp} voxels, noise {args.noise}")
+    print(f"pair: {shape[0]}x{shape[1]}x{shape[2]} {what}, {args.element}-voxel Tet4 elements, "
+          f"length {args.length}; work dir {work}; load average {os.getloadavg()}")
     print(f"{'code':<10} {'set-up s':>9} {'s/iter':>8} {'s/iter/Mvox':>12} {'iters':>6} {'total s':>8} "
           f"{'B/voxel':>8} {'RMS err':>8} {'nodes':>6}")
     for r in rows:

@@ -11,7 +11,6 @@
 use rayon::prelude::*;
 
 use super::functional::DvcImages;
-use super::reference_gradient::gradient_at;
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use crate::mesh::locate::tet_in_cell;
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
@@ -124,11 +123,11 @@ pub fn assemble_matrix(
             for a in acc.iter_mut() {
                 a.fill(0.0);
             }
-            for_each_voxel(mesh, cells, shape, start + o, |v, ijk, t, l| {
+            for_each_voxel(mesh, cells, shape, start + o, |v, _, t, l| {
                 if mask.is_some_and(|m| m[v] == 0) {
                     return;
                 }
-                let gr = gradient_at(reference, shape, ijk);
+                let gr = images.gradient.at(v);
                 let q = [-gr[0], -gr[1], -gr[2], 1.0, reference[v]];
                 let mut phi = [0.0f64; ED];
                 for a in 0..4 {
@@ -317,7 +316,7 @@ pub fn cell_rhs_reference(
         }
         let gv = images.g.value(x);
         let fv = reference[v];
-        let gr = gradient_at(reference, shape, ijk);
+        let gr = images.gradient.at(v);
         let r = fv * (1.0 + fld[4]) + fld[3] - gv;
         let q = [-gr[0] * r, -gr[1] * r, -gr[2] * r, r, fv * r];
         let e = &mut s.rhs[t];

@@ -56,6 +56,23 @@ pub fn weights(t: f32) -> [f32; 4] {
     [s * s * s * SIXTH, (3.0 * t3 - 6.0 * t2 + 4.0) * SIXTH, (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) * SIXTH, t3 * SIXTH]
 }
 
+/// [`weights`] of `N` fractional offsets at once, weight-major (`[m][lane]`), so that each
+/// weight is one vector expression across the lanes.
+#[inline(always)]
+pub fn weights_lanes<const N: usize>(t: &[f32; N]) -> [[f32; N]; 4] {
+    const SIXTH: f32 = 1.0 / 6.0;
+    let mut w = [[0.0f32; N]; 4];
+    for l in 0..N {
+        let (t1, s) = (t[l], 1.0 - t[l]);
+        let (t2, t3) = (t1 * t1, t1 * t1 * t1);
+        w[0][l] = s * s * s * SIXTH;
+        w[1][l] = (3.0 * t3 - 6.0 * t2 + 4.0) * SIXTH;
+        w[2][l] = (-3.0 * t3 + 3.0 * t2 + 3.0 * t1 + 1.0) * SIXTH;
+        w[3][l] = t3 * SIXTH;
+    }
+    w
+}
+
 /// Derivatives of the four weights with respect to `t`.
 #[inline(always)]
 pub fn weight_derivatives(t: f32) -> [f32; 4] {

@@ -10,8 +10,8 @@
 //! there is one). `g` is interpolated with cubic B-splines.
 //!
 //! Modified Gauss–Newton: `g(x + u + δu) ≈ g(x + u) + ∇f(x)·δu`, with the *reference* gradient
-//! `∇f` (central differences of `f`, see [`reference_gradient`](super::reference_gradient),
-//! computed where it is used rather than stored), so that the linearised
+//! `∇f` (the gradient of `f`'s own cubic B-spline at the voxel centres, stored in fixed point, see
+//! [`reference_gradient`](super::reference_gradient)), so that the linearised
 //! residual is `r + φᵀ δp` with, per node `a` of the voxel's element with shape value `Nₐ`,
 //! `φ = Nₐ (−∂ₓf, −∂ᵧf, −∂_zf, 1, f)`, independent of the current fields. The Gauss–Newton
 //! matrix `M = Σ φ φᵀ` is therefore built once; only the right-hand side `Σ φ r` follows the
@@ -20,17 +20,20 @@
 use ndarray::{Array3, ArrayView3};
 
 use super::cubic_sampler::CubicCoefficients;
+use super::reference_gradient::ReferenceGradient;
 use crate::error::{Error, Result};
 
 /// The two volumes of a registration, prepared for the correlation loop.
 ///
-/// Memory: 4 bytes per reference voxel (`f` alone; `∇f` is computed on the fly), 4 per real
+/// Memory: 10 bytes per reference voxel (`f` in f32, `∇f` in 16-bit fixed point), 4 per real
 /// voxel (the B-spline coefficients of `g`, with a 2-voxel margin) and 1 per voxel for an
 /// optional mask.
 #[derive(Debug, Clone)]
 pub struct DvcImages {
     /// The reference grey levels `f`, `[z][y][x]`, standard layout.
     pub reference: Array3<f32>,
+    /// `∇f` at each reference voxel.
+    pub gradient: ReferenceGradient,
     /// B-spline coefficients of the real volume.
     pub g: CubicCoefficients,
     /// Voxels that take part in the sums (non-zero), `[z][y][x]`, same shape as `f`.
@@ -43,8 +46,9 @@ impl DvcImages {
     pub fn new(f: ArrayView3<f32>, g: ArrayView3<f32>, mask: Option<Array3<u8>>) -> Result<Self> {
         Self::check(f, g, mask.as_ref())?;
         let reference = f.as_standard_layout().into_owned();
+        let gradient = ReferenceGradient::new(f);
         let g = CubicCoefficients::from_volume(g);
-        Ok(DvcImages { reference, g, mask })
+        Ok(DvcImages { reference, gradient, g, mask })
     }
 
     /// Checks sizes, finiteness and the mask's shape.
@@ -78,8 +82,9 @@ impl DvcImages {
     pub fn from_volumes(f: Array3<f32>, g: Array3<f32>, mask: Option<Array3<u8>>) -> Result<Self> {
         DvcImages::check(f.view(), g.view(), mask.as_ref())?;
         let reference = if f.is_standard_layout() { f } else { f.as_standard_layout().into_owned() };
+        let gradient = ReferenceGradient::new(reference.view());
         let g_coef = CubicCoefficients::from_owned(g);
-        Ok(DvcImages { reference, g: g_coef, mask })
+        Ok(DvcImages { reference, gradient, g: g_coef, mask })
     }
 
     /// Size of the reference along (x, y, z).
@@ -90,6 +95,6 @@ impl DvcImages {
 
     /// Bytes held by the images.
     pub fn bytes(&self) -> usize {
-        self.reference.len() * 4 + self.g.bytes() + self.mask.as_ref().map_or(0, |m| m.len())
+        self.reference.len() * 4 + self.gradient.bytes() + self.g.bytes() + self.mask.as_ref().map_or(0, |m| m.len())
     }
 }

@@ -1,113 +1,144 @@
-//! The reference gradient `∇f` of the modified Gauss–Newton, computed from `f` where it is used.
+//! The reference gradient `∇f` of the modified Gauss–Newton, stored compactly.
 //!
-//! `∂ₓf(i, j, k) = (f(i + 1, j, k) − f(i − 1, j, k)) / 2` (central difference), and likewise along
-//! y and z; on the first and last voxel of an axis the one-sided difference `f(1) − f(0)`,
-//! `f(n − 1) − f(n − 2)` is used. The same formula enters the Gauss–Newton matrix `M` and every
-//! right-hand side, so `M` is exactly `Σ φ φᵀ` for the `φ` the right-hand side uses. Nothing but
-//! `f` itself is stored: four bytes per reference voxel instead of sixteen for `f` and `∇f`.
+//! `∇f` is the gradient of `f`'s own cubic B-spline at the voxel centres (the interpolant whose
+//! values are `f`, see [`CubicCoefficients::grid_gradient`](super::cubic_sampler)): at integer
+//! points the spline weights reduce to `(1, 4, 1)/6` and the derivative weights to `(−1, 0, 1)/2`,
+//! so with the coefficients `c`,
+//!
+//! `∂ₓf(i, j, k) = Σ_{b,a ∈ {−1,0,1}} s_b s_a (c[k+b][j+a][i+1] − c[k+b][j+a][i−1]) / 2`,
+//!
+//! and likewise along y and z. It is the gradient the interpolated `g` has where it matches `f`,
+//! which keeps the modified Gauss–Newton step consistent with the functional.
+//!
+//! Each component is stored as a 16-bit integer `q` with `∂f = scale · q`, where
+//! `scale = (max c − min c) / 2 / 32767`: since the weights `s` sum to one,
+//! `|∂f| ≤ (max c − min c) / 2`, so no value overflows, and the absolute error is at most
+//! `scale / 2` (about 10⁻⁵ of the coefficient range). Six bytes per voxel instead of twelve; the
+//! same stored values enter `M` and every right-hand side.
 
-/// Neighbour offsets (in voxels, relative to a voxel of line position `i` along an axis of `n`
-/// voxels with stride `stride`) and the weight of their difference: `∂f = w (f[+] − f[−])`.
-#[inline(always)]
-pub fn axis_stencil(i: usize, n: usize, stride: usize) -> (usize, usize, f32) {
-    // (offset below, offset above) as distances from the voxel; at least one is `stride`.
-    let lo = if i > 0 { stride } else { 0 };
-    let hi = if i + 1 < n { stride } else { 0 };
-    let w = if lo > 0 && hi > 0 { 0.5 } else { 1.0 };
-    (lo, hi, w)
+use ndarray::ArrayView3;
+use rayon::prelude::*;
+
+use super::cubic_sampler::CubicCoefficients;
+
+/// `∇f` at every reference voxel, fixed point.
+#[derive(Debug, Clone)]
+pub struct ReferenceGradient {
+    /// `[∂ₓf, ∂ᵧf, ∂_zf] / scale` per voxel, x fastest.
+    data: Vec<[i16; 3]>,
+    scale: f32,
 }
 
-/// `∇f` at voxel `(i, j, k)` of `f` (x fastest, size `shape` = (x, y, z), every size ≥ 2).
-#[inline(always)]
-pub fn gradient_at(f: &[f32], shape: [usize; 3], ijk: [usize; 3]) -> [f32; 3] {
-    let strides = [1, shape[0], shape[0] * shape[1]];
-    let v = ijk[0] + strides[1] * ijk[1] + strides[2] * ijk[2];
-    std::array::from_fn(|a| {
-        let (lo, hi, w) = axis_stencil(ijk[a], shape[a], strides[a]);
-        w * (f[v + hi] - f[v - lo])
-    })
-}
-
-/// `∇f` along one row of voxels `(i0 .. i0 + len, j, k)`, written into `gx, gy, gz[..len]`.
-/// `row` is the index of voxel `(i0, j, k)` in `f`.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub fn gradient_row(
-    f: &[f32],
-    shape: [usize; 3],
-    row: usize,
-    i0: usize,
-    len: usize,
-    [j, k]: [usize; 2],
-    gx: &mut [f32],
-    gy: &mut [f32],
-    gz: &mut [f32],
-) {
-    let (sy, sz) = (shape[0], shape[0] * shape[1]);
-    // y and z: whole rows below and above, one weight for the row.
-    let (ylo, yhi, wy) = axis_stencil(j, shape[1], sy);
-    let (zlo, zhi, wz) = axis_stencil(k, shape[2], sz);
-    let (ym, yp) = (&f[row - ylo..row - ylo + len], &f[row + yhi..row + yhi + len]);
-    let (zm, zp) = (&f[row - zlo..row - zlo + len], &f[row + zhi..row + zhi + len]);
-    for v in 0..len {
-        gy[v] = wy * (yp[v] - ym[v]);
-        gz[v] = wz * (zp[v] - zm[v]);
+impl ReferenceGradient {
+    /// The gradient of `f` (`[z][y][x]`).
+    pub fn new(f: ArrayView3<f32>) -> Self {
+        let (nz, ny, nx) = f.dim();
+        let coef = CubicCoefficients::from_volume(f);
+        let (c, sy, sz) = coef.padded();
+        let (lo, hi) = c
+            .par_chunks(1 << 16)
+            .map(|s| s.iter().fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v))))
+            .reduce(|| (f32::MAX, f32::MIN), |(a, b), (x, y)| (a.min(x), b.max(y)));
+        let range = (hi - lo).max(0.0);
+        let scale = if range > 0.0 { 0.5 * range / i16::MAX as f32 } else { 1.0 };
+        let inv = 1.0 / scale;
+        let mut data = vec![[0i16; 3]; nx * ny * nz];
+        const S: [f32; 3] = [1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0];
+        const D: [f32; 3] = [-0.5, 0.0, 0.5];
+        use super::cubic_sampler::PAD;
+        data.par_chunks_mut(nx * ny).enumerate().for_each(|(k, plane)| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    // Padded index of tap (i − 1, j − 1, k − 1).
+                    let base = (i + PAD - 1) + sy * (j + PAD - 1) + sz * (k + PAD - 1);
+                    let mut g = [0.0f32; 3];
+                    for kz in 0..3 {
+                        for ky in 0..3 {
+                            let o = base + kz * sz + ky * sy;
+                            let r = &c[o..o + 3];
+                            let sx = S[0] * r[0] + S[1] * r[1] + S[2] * r[2];
+                            let dx = 0.5 * (r[2] - r[0]);
+                            g[0] += S[kz] * S[ky] * dx;
+                            g[1] += S[kz] * D[ky] * sx;
+                            g[2] += D[kz] * S[ky] * sx;
+                        }
+                    }
+                    plane[i + nx * j] = g.map(|v| (v * inv).round().clamp(-(i16::MAX as f32), i16::MAX as f32) as i16);
+                }
+            }
+        });
+        ReferenceGradient { data, scale }
     }
-    // x: the interior voxels of the row by one shifted pair of slices, the volume's ends apart.
-    let first = usize::from(i0 == 0);
-    let last = len - usize::from(i0 + len == shape[0]);
-    if last > first {
-        let xm = &f[row + first - 1..row + last - 1];
-        let xp = &f[row + first + 1..row + last + 1];
-        for (n, g) in gx[first..last].iter_mut().enumerate() {
-            *g = 0.5 * (xp[n] - xm[n]);
+
+    /// `∇f` at voxel index `v` (x fastest).
+    #[inline(always)]
+    pub fn at(&self, v: usize) -> [f32; 3] {
+        self.data[v].map(|q| q as f32 * self.scale)
+    }
+
+    /// `∇f` at voxels `v0 .. v0 + len`, into `gx, gy, gz[..len]`.
+    #[inline(always)]
+    pub fn row(&self, v0: usize, len: usize, gx: &mut [f32], gy: &mut [f32], gz: &mut [f32]) {
+        let s = self.scale;
+        let src = &self.data[v0..v0 + len];
+        for (((q, x), y), z) in src.iter().zip(&mut gx[..len]).zip(&mut gy[..len]).zip(&mut gz[..len]) {
+            *x = q[0] as f32 * s;
+            *y = q[1] as f32 * s;
+            *z = q[2] as f32 * s;
         }
     }
-    for v in (0..first).chain(last.max(first)..len) {
-        let (lo, hi, w) = axis_stencil(i0 + v, shape[0], 1);
-        gx[v] = w * (f[row + v + hi] - f[row + v - lo]);
+
+    /// The fixed-point step: values are multiples of it.
+    pub fn scale(&self) -> f32 {
+        self.scale
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.data.len() * std::mem::size_of::<[i16; 3]>()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::interp::bspline::BSpline3;
+    use crate::interp::Interpolator;
+    use ndarray::Array3;
 
     #[test]
-    fn exact_on_linear_fields_and_rows_match_voxels() {
-        // A linear field: central and one-sided differences are both exact.
-        let shape = [7, 5, 4];
-        let n = shape.iter().product::<usize>();
-        let at = |v: usize| {
-            let (i, j, k) = (v % shape[0], (v / shape[0]) % shape[1], v / (shape[0] * shape[1]));
-            0.5 * i as f32 - 1.25 * j as f32 + 2.0 * k as f32 + 3.0
-        };
-        let f: Vec<f32> = (0..n).map(at).collect();
-        for k in 0..shape[2] {
-            for j in 0..shape[1] {
-                for i in 0..shape[0] {
-                    let g = gradient_at(&f, shape, [i, j, k]);
-                    assert_eq!(g, [0.5, -1.25, 2.0], "at {:?}", (i, j, k));
-                }
-            }
-        }
-        // A curved field: rows (any start and length) agree with the voxel formula.
-        let f: Vec<f32> = (0..n).map(|v| (v as f32 * 0.37).sin() * 10.0).collect();
-        let (mut gx, mut gy, mut gz) = (vec![0.0; 7], vec![0.0; 7], vec![0.0; 7]);
-        for k in 0..shape[2] {
-            for j in 0..shape[1] {
-                for (i0, len) in [(0, 7), (0, 3), (2, 3), (4, 3), (6, 1), (1, 1)] {
-                    let row = i0 + shape[0] * (j + shape[1] * k);
-                    gradient_row(&f, shape, row, i0, len, [j, k], &mut gx, &mut gy, &mut gz);
-                    for v in 0..len {
-                        let g = gradient_at(&f, shape, [i0 + v, j, k]);
-                        assert_eq!([gx[v], gy[v], gz[v]], g, "row {i0}+{v} at {:?}", (j, k));
+    fn the_spline_gradient_at_voxel_centres_within_half_a_step() {
+        let (nx, ny, nz) = (13, 9, 11);
+        let vol = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| {
+            ((i as f32 * 0.7).sin() + (j as f32 * 1.3).cos() * (k as f32 * 0.4).sin()) * 50.0 + 100.0
+        });
+        let grad = ReferenceGradient::new(vol.view());
+        let spline = BSpline3::from_volume(vol.view());
+        let (mut gx, mut gy, mut gz) = (vec![0.0; nx], vec![0.0; nx], vec![0.0; nx]);
+        for k in 0..nz {
+            for j in 0..ny {
+                let row = nx * (j + ny * k);
+                grad.row(row, nx, &mut gx, &mut gy, &mut gz);
+                for i in 0..nx {
+                    let (_, g) = spline.value_gradient([i as f64, j as f64, k as f64]);
+                    let ours = grad.at(row + i);
+                    assert_eq!(ours, [gx[i], gy[i], gz[i]]);
+                    for a in 0..3 {
+                        // Half a fixed-point step, and single-precision rounding of the sums.
+                        let tol = 0.5 * grad.scale() as f64 + 1e-4 * (1.0 + g[a].abs());
+                        assert!(
+                            (ours[a] as f64 - g[a]).abs() <= tol,
+                            "{:?} axis {a}: {} vs {}",
+                            (i, j, k),
+                            ours[a],
+                            g[a]
+                        );
                     }
                 }
             }
         }
-        // The central difference of a sampled quadratic is its derivative at the centre.
-        let q: Vec<f32> = (0..n).map(|v| ((v % shape[0]) as f32).powi(2)).collect();
-        assert_eq!(gradient_at(&q, shape, [3, 2, 1])[0], 6.0);
+        // The step is a small fraction of the grey-level range (100 ± 100 here).
+        assert!(grad.scale() < 1e-2);
+        assert_eq!(grad.bytes(), 6 * nx * ny * nz);
     }
 }

@@ -3,9 +3,7 @@
 //! Along a row of voxels (x fastest) inside a hexahedron, the tetrahedron changes at most twice,
 //! so the row splits into runs of one tetrahedron, on which the shape functions are affine in the
 //! voxel offset `n`: `λₐ(n) = λₐ⁰ + n Δλₐ`, and so are the fields `u, b, c`. The kernel therefore
-//! accumulates per run only `S_k = Σ q_k r` and `T_k = Σ n q_k r` (with `q = (−∇f, 1, f)`, the
-//! reference gradient by central differences of the rows around, see
-//! [`reference_gradient`](super::reference_gradient)) and
+//! accumulates per run only `S_k = Σ q_k r` and `T_k = Σ n q_k r` (with `q = (−∇f, 1, f)`) and
 //! folds them into the nodes at the end of the run: `Σ λₐ q_k r = λₐ⁰ S_k + Δλₐ T_k`.
 //!
 //! The cubic B-spline of `g` is evaluated for eight consecutive voxels together: when their
@@ -17,9 +15,8 @@
 //! second time for AVX2 + FMA and chosen at run time.
 
 use super::assemble::{CellSums, VoxelCells, ED};
-use super::cubic_sampler::{weights, PAD};
+use super::cubic_sampler::{weights_lanes, PAD};
 use super::functional::DvcImages;
-use super::reference_gradient::gradient_row;
 use super::sparse_pattern::DOFS_PER_NODE;
 use crate::mesh::structured_tet_mesh::{KUHN_AXES, KUHN_SWAPPED, TET_FROM_ORDER};
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
@@ -202,8 +199,23 @@ fn cell_rhs_impl(
             while i < len {
                 let xi0 = xr0 + i as f32 * dxi;
                 let t = tet_of([clamp(xi0), cy, cz]);
-                let mut e = i + 1;
-                while e < len && tet_of([clamp(xr0 + e as f32 * dxi), cy, cz]) == t {
+                // Along x only ξₓ changes: the tetrahedron changes where ξₓ reaches ξ_y or ξ_z.
+                // Start from the computed crossing, then settle rounding by the rule itself.
+                let mut e = len;
+                let xc = clamp(xi0);
+                for cut in [cy, cz] {
+                    if xc < cut {
+                        let n = ((cut - xr0) / dxi).ceil();
+                        if n < e as f32 {
+                            e = (n.max((i + 1) as f32)) as usize;
+                        }
+                    }
+                }
+                let tet_at = |n: usize| tet_of([clamp(xr0 + n as f32 * dxi), cy, cz]);
+                while e > i + 1 && tet_at(e - 1) != t {
+                    e -= 1;
+                }
+                while e < len && tet_at(e) == t {
                     e += 1;
                 }
                 let l0 = lambda_in(t, [xi0, xy, xz]);
@@ -251,18 +263,31 @@ fn cell_rhs_impl(
                 scratch.c[v] = 0.0;
             }
             // Voxels that count: in the row, in the mask, sampling point inside g.
-            for v in 0..padded_len {
-                let o = (-scratch.x[v])
-                    .max(scratch.x[v] - gmax[0])
-                    .max(-scratch.y[v])
-                    .max(scratch.y[v] - gmax[1])
-                    .max(-scratch.z[v])
-                    .max(scratch.z[v] - gmax[2]);
-                let real = v < len && mask.is_none_or(|m| m[row + v] != 0);
-                if real && o > outside {
-                    outside = o;
+            {
+                let (xs, ys, zs) = (&scratch.x[..len], &scratch.y[..len], &scratch.z[..len]);
+                let ws = &mut scratch.w[..len];
+                let excursion =
+                    |x: f32, y: f32, z: f32| (-x).max(x - gmax[0]).max(-y).max(y - gmax[1]).max(-z).max(z - gmax[2]);
+                match mask {
+                    None => {
+                        for (((w, &x), &y), &z) in ws.iter_mut().zip(xs).zip(ys).zip(zs) {
+                            let o = excursion(x, y, z);
+                            outside = outside.max(o);
+                            *w = if o <= 0.0 { 1.0 } else { 0.0 };
+                        }
+                    }
+                    Some(m) => {
+                        let ms = &m[row..row + len];
+                        for ((((w, &x), &y), &z), &keep) in ws.iter_mut().zip(xs).zip(ys).zip(zs).zip(ms) {
+                            let o = if keep != 0 { excursion(x, y, z) } else { f32::INFINITY };
+                            if o.is_finite() {
+                                outside = outside.max(o);
+                            }
+                            *w = if o <= 0.0 { 1.0 } else { 0.0 };
+                        }
+                    }
                 }
-                scratch.w[v] = if real && o <= 0.0 { 1.0 } else { 0.0 };
+                scratch.w[len..padded_len].fill(0.0);
             }
             // (b) g at the sampling points, eight at a time.
             for b0 in (0..len).step_by(W) {
@@ -286,19 +311,10 @@ fn cell_rhs_impl(
                     && (1..W).all(|l| fl[0][l] - l as f32 == fl[0][0] && fl[1][l] == fl[1][0] && fl[2][l] == fl[2][0]);
                 let gv: &mut [f32; W] = (&mut scratch.g[b0..b0 + W]).try_into().expect("block");
                 if same {
-                    let mut wx = [[0.0f32; W]; 4];
-                    let mut wy = [[0.0f32; W]; 4];
-                    let mut wz = [[0.0f32; W]; 4];
-                    for l in 0..W {
-                        let ax = weights(bx[l] - fl[0][l]);
-                        let ay = weights(by[l] - fl[1][l]);
-                        let az = weights(bz[l] - fl[2][l]);
-                        for m in 0..4 {
-                            wx[m][l] = ax[m];
-                            wy[m][l] = ay[m];
-                            wz[m][l] = az[m];
-                        }
-                    }
+                    let frac = |p: &[f32; W], f: &[f32; W]| -> [f32; W] { std::array::from_fn(|l| p[l] - f[l]) };
+                    let wx = weights_lanes(&frac(bx, &fl[0]));
+                    let wy = weights_lanes(&frac(by, &fl[1]));
+                    let wz = weights_lanes(&frac(bz, &fl[2]));
                     // Padded index of tap 0 of lane 0.
                     let base = (fl[0][0] as usize + PAD - 1)
                         + sy * (fl[1][0] as usize + PAD - 1)
@@ -326,15 +342,19 @@ fn cell_rhs_impl(
                     }
                 }
             }
-            // (c) Residuals and q r = (−∇f, 1, f) r, with ∇f from the reference rows around.
+            // (c) Residuals and q r = (−∇f, 1, f) r.
             {
                 let [q0, q1, q2, q3, q4] = &mut scratch.q;
-                gradient_row(reference, shape, row, rx.0, len, [j, k], q0, q1, q2);
+                images.gradient.row(row, len, q0, q1, q2);
                 let refs = &reference[row..row + len];
+                let (ws, bs, cs, gs) = (&scratch.w[..len], &scratch.b[..len], &scratch.c[..len], &scratch.g[..len]);
+                let rs = &mut scratch.r[..len];
+                let (q0, q1, q2, q3, q4) =
+                    (&mut q0[..len], &mut q1[..len], &mut q2[..len], &mut q3[..len], &mut q4[..len]);
                 for v in 0..len {
                     let fv = refs[v];
-                    let r = scratch.w[v] * (fv * (1.0 + scratch.c[v]) + scratch.b[v] - scratch.g[v]);
-                    scratch.r[v] = r;
+                    let r = ws[v] * (fv * (1.0 + cs[v]) + bs[v] - gs[v]);
+                    rs[v] = r;
                     q0[v] *= -r;
                     q1[v] *= -r;
                     q2[v] *= -r;
