@@ -74,9 +74,39 @@ fn symbolic(pattern: &SparsePattern, ord: SymmetricOrdering<'_, usize>) -> Resul
         .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis failed: {e:?}")))
 }
 
+/// Makes the C allocator serve every block of [`MMAP_THRESHOLD`] bytes or more by its own memory
+/// mapping, returned to the system when released (GNU libc; elsewhere nothing is done).
+///
+/// The buffers of a stage (regularised matrix, factor, factorisation workspace) are made and
+/// released once per stage; with glibc's default, adaptive threshold, a released block raises the
+/// threshold to its size, the next stage's blocks of that size come from the heap, and the heap
+/// keeps the freed space: the peak resident memory then grows from stage to stage (by about
+/// 1.5 B/voxel over a default schedule here). A fixed threshold keeps the peak at one stage's needs.
+fn release_large_blocks() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            extern "C" {
+                fn mallopt(param: std::ffi::c_int, value: std::ffi::c_int) -> std::ffi::c_int;
+            }
+            /// `M_MMAP_THRESHOLD` of glibc's `malloc.h`.
+            const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
+            // SAFETY: `mallopt` is glibc's, with its documented signature; it only changes the
+            // allocator's policy for later allocations.
+            unsafe { mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD as std::ffi::c_int) };
+        });
+    }
+}
+
+/// Blocks of at least this many bytes are mapped and unmapped on their own (see
+/// [`release_large_blocks`]).
+pub const MMAP_THRESHOLD: usize = 1 << 20;
+
 impl CholeskyAnalysis {
     /// Analyses `pattern`, the system of a structured grid of `node_dims` (x, y, z) nodes.
     pub fn new(pattern: &SparsePattern, node_dims: [usize; 3]) -> Result<Self> {
+        release_large_blocks();
         let (forward, inverse) = dof_permutation(node_dims);
         if forward.len() != pattern.n_dofs {
             return Err(Error::InvalidInput(format!(
