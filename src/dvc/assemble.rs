@@ -330,3 +330,43 @@ pub fn cell_rhs_reference(
     });
     s.outside = outside;
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array3;
+
+    #[test]
+    fn parallel_pass_equals_the_serial_one_and_the_plain_sums() {
+        let (nx, ny, nz) = (41, 23, 30);
+        let tex = |x: f64, y: f64, z: f64| 100.0 + 30.0 * ((0.6 * x - 0.2 * z).sin() * (0.45 * y + 0.3 * x).cos());
+        let f = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| tex(i as f64, j as f64, k as f64) as f32);
+        let g =
+            Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| tex(i as f64 - 0.4, j as f64 + 0.3, k as f64 - 0.6) as f32);
+        let images = DvcImages::new(f.view(), g.view(), None).unwrap();
+        let mesh = StructuredTetMesh::over_volume(images.shape(), [8.0, 7.0, 9.0]).unwrap();
+        let cells = VoxelCells::new(&mesh, images.shape());
+        let p: Vec<f64> = (0..mesh.n_nodes())
+            .flat_map(|n| {
+                let x = mesh.node_position(n);
+                [0.4 + 0.01 * x[2], -0.3 + 0.005 * x[0], 0.6 - 0.008 * x[1], 0.5, 0.002 * x[0]]
+            })
+            .collect();
+        let mut ws = RhsWorkspace::default();
+        let parallel = assemble_rhs(&images, &mesh, &cells, &p, &mut ws);
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let serial = pool.install(|| assemble_rhs(&images, &mesh, &cells, &p, &mut RhsWorkspace::default()));
+        // Each hexahedron is summed by one task and the hexahedra are folded in order: the
+        // parallel pass is the serial one, bit for bit.
+        assert_eq!(parallel, serial);
+        let plain = assemble_rhs_with(&images, &mesh, &cells, &p, &mut ws, cell_rhs_reference);
+        assert_eq!(parallel.count, plain.count);
+        // Sampling points pushed out of g at the borders are left out, the others all count.
+        assert!(parallel.count > 0 && (parallel.count as usize) < nx * ny * nz);
+        assert!((parallel.r2 - plain.r2).abs() <= 1e-5 * plain.r2, "{} vs {}", parallel.r2, plain.r2);
+        let scale = plain.rhs.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        for (i, (a, b)) in parallel.rhs.iter().zip(&plain.rhs).enumerate() {
+            assert!((a - b).abs() <= 1e-4 * scale, "unknown {i}: {a} vs {b}");
+        }
+    }
+}
