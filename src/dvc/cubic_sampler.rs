@@ -11,7 +11,7 @@
 //! `(1 − t)³/6, (3t³ − 6t² + 4)/6, (−3t³ + 3t² + 3t + 1)/6, t³/6`. A point outside the volume is
 //! clamped onto its border (constant extension).
 
-use ndarray::{Array3, ArrayView3, Axis};
+use ndarray::{Array3, ArrayView3};
 
 use crate::interp::bspline::BSpline3;
 use rayon::prelude::*;
@@ -196,38 +196,6 @@ impl CubicCoefficients {
         }
         (v, g)
     }
-
-    /// The gradient of the interpolant at every voxel centre, with the grey level:
-    /// `[f, ∂f/∂x, ∂f/∂y, ∂f/∂z]` per voxel, `[z][y][x]`. At integer points the weights reduce to
-    /// `(1, 4, 1)/6` and derivative weights to `(−1, 0, 1)/2`.
-    pub fn grid_gradient(&self, f: ArrayView3<f32>) -> Array3<[f32; 4]> {
-        let [nx, ny, nz] = self.shape;
-        let mut out = Array3::from_elem((nz, ny, nx), [0.0f32; 4]);
-        const S: [f32; 3] = [1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0];
-        const D: [f32; 3] = [-0.5, 0.0, 0.5];
-        out.axis_iter_mut(Axis(0)).into_par_iter().enumerate().for_each(|(k, mut plane)| {
-            for j in 0..ny {
-                for i in 0..nx {
-                    // Padded index of tap (i − 1, j − 1, k − 1).
-                    let base = (i + PAD - 1) + self.sy * (j + PAD - 1) + self.sz * (k + PAD - 1);
-                    let mut g = [0.0f32; 3];
-                    for kz in 0..3 {
-                        for ky in 0..3 {
-                            let o = base + kz * self.sz + ky * self.sy;
-                            let r = &self.data[o..o + 3];
-                            let sx = S[0] * r[0] + S[1] * r[1] + S[2] * r[2];
-                            let dx = 0.5 * (r[2] - r[0]);
-                            g[0] += S[kz] * S[ky] * dx;
-                            g[1] += S[kz] * D[ky] * sx;
-                            g[2] += D[kz] * S[ky] * sx;
-                        }
-                    }
-                    plane[[j, i]] = [f[[k, j, i]], g[0], g[1], g[2]];
-                }
-            }
-        });
-        out
-    }
 }
 
 #[cfg(test)]
@@ -257,16 +225,6 @@ mod tests {
             assert!((v2 as f64 - v).abs() < 1e-3);
             for a in 0..3 {
                 assert!((g2[a] as f64 - g[a]).abs() < 1e-3, "gradient at {p:?}: {g2:?} vs {g:?}");
-            }
-        }
-        // At voxel centres the grid gradient is the spline's gradient and the value is the voxel.
-        let grid = ours.grid_gradient(vol.view());
-        for (k, j, i) in [(0, 0, 0), (5, 4, 6), (10, 8, 12), (3, 0, 7)] {
-            let (_, g) = reference.value_gradient([i as f64, j as f64, k as f64]);
-            let r = grid[[k, j, i]];
-            assert_eq!(r[0], vol[[k, j, i]]);
-            for a in 0..3 {
-                assert!((r[a + 1] as f64 - g[a]).abs() < 1e-3, "grid gradient at {:?}", (i, j, k));
             }
         }
         // Outside, the point is clamped onto the border.

@@ -1,7 +1,7 @@
 //! The reference gradient `∇f` of the modified Gauss–Newton, stored compactly.
 //!
 //! `∇f` is the gradient of `f`'s own cubic B-spline at the voxel centres (the interpolant whose
-//! values are `f`, see [`CubicCoefficients::grid_gradient`](super::cubic_sampler)): at integer
+//! values are `f`, [`CubicCoefficients`]): at integer
 //! points the spline weights reduce to `(1, 4, 1)/6` and the derivative weights to `(−1, 0, 1)/2`,
 //! so with the coefficients `c`,
 //!
