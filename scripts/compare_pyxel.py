@@ -1,18 +1,25 @@
 #!/usr/bin/env python3
 """Side-by-side FE-DVC comparison: weavemap against pyxel-dic (PyPI) on the same pair.
 
-The pair is a smooth random texture (Gaussian-filtered white noise) and its copy warped by a known
-smooth displacement of up to AMP voxels, each with independent noise; the truth u solves
-u(x) = w(x + u(x)) for the warp g(y) = T(y - w(y)). Both codes get 16-voxel tetrahedral elements
+The default pair is a smooth random texture (Gaussian-filtered white noise) and its copy warped by
+a known smooth displacement of up to AMP voxels, each with independent noise; the truth u solves
+u(x) = w(x + u(x)) for the warp g(y) = T(y - w(y)). With --pair woven the pair is the synthetic
+woven pseudo-CT of `weavemap synth --preset PRESET` (undeformed textile vs the deformed, noisy,
+cupped real volume), scored against the generator's displacement. Both codes get 16-voxel tetrahedral elements
 and a 50-voxel regularisation length (weavemap: equilibrium gap with its default schedule ending at
 50; pyxel: its Laplacian weak regularisation with l0 = 50), start from zero, and are scored by the
 RMS displacement error at the interior mesh nodes. Each code runs in its own process, so that its
 peak memory is its own.
 
-usage: scripts/compare_pyxel.py [--shape 256,128,256] [--element 16] [--length 50] [--amp 3]
-                                [--noise 2] [--weavemap target/release/weavemap] [--work DIR]
-Needs numpy, scipy, tifffile, vtk and pyxel-dic (`pip install pyxel-dic`), and a release build
-of weavemap (`cargo build --release`).
+usage: scripts/compare_pyxel.py [--pair texture|woven] [--preset demo] [--shape 256,128,256]
+                                [--element 16] [--length 50] [--amp 3] [--noise 2]
+                                [--codes weavemap,pyxel] [--pyxel-integration voxel|gauss]
+                                [--weavemap target/release/weavemap] [--work DIR] [--reuse]
+Needs numpy, scipy, tifffile, vtk and pyxel-dic (`pip install pyxel-dic`; not a test dependency),
+and a release build of weavemap (`cargo build --release`). pyxel runs with its voxel-wise Tet4
+integration (one point per voxel, like weavemap) unless --pyxel-integration gauss. A long pair
+can be run in two steps: `--codes pyxel --work DIR`, then `--reuse --work DIR` reuses the pair and
+pyxel's result and runs weavemap.
 """
 import argparse
 import json
@@ -45,14 +52,16 @@ def truth_u(w, pts):
     return u
 
 
-def make_texture_pair(shape, amp, noise, work):
+def make_texture_pair(shape, amp, noise, work, reuse=False):
+    nx, ny, nz = shape
+    w = warp_field(shape, amp)
+    if reuse and all(os.path.exists(os.path.join(work, n)) for n in ("f.tif", "g.tif")):
+        return lambda pts: truth_u(w, pts)
     from scipy import ndimage
     import tifffile
-    nx, ny, nz = shape
     rng = np.random.default_rng(5)
     t = ndimage.gaussian_filter(rng.standard_normal((nz, ny, nx)).astype(np.float32), 2.0)
     t = (20 + 200 * (t - t.min()) / (t.max() - t.min())).astype(np.float32)
-    w = warp_field(shape, amp)
     z, y, x = np.meshgrid(np.arange(nz, dtype=np.float32), np.arange(ny, dtype=np.float32),
                           np.arange(nx, dtype=np.float32), indexing="ij")
     wx, wy, wz = w(x, y, z)
@@ -63,6 +72,35 @@ def make_texture_pair(shape, amp, noise, work):
     tifffile.imwrite(os.path.join(work, "f.tif"), f)
     tifffile.imwrite(os.path.join(work, "g.tif"), g)
     return lambda pts: truth_u(w, pts)
+
+
+def make_woven_pair(args, work):
+    """The synthetic woven pair of `weavemap synth --preset PRESET`: f = undeformed.tif (the textile
+    without displacement, independent noise), g = real.tif (deformed, noisy, cupped); the truth u
+    is the generator's displacement grid (ux/uy/uz.tif, u at x = spacing (i, j, k)), interpolated
+    at the mesh nodes by cubic splines. Returns the shape (x, y, z) and the truth function."""
+    import tifffile
+    from scipy import ndimage
+    synth = os.path.join(work, "synth")
+    if not (args.reuse and os.path.exists(os.path.join(synth, "truth.json"))):
+        p = subprocess.run([args.weavemap, "synth", "--preset", args.preset, "--out", synth],
+                           capture_output=True, text=True)
+        if p.returncode != 0:
+            sys.exit(f"weavemap synth failed: {p.stderr}")
+    for name, src in (("f.tif", "undeformed.tif"), ("g.tif", "real.tif")):
+        dst = os.path.join(work, name)
+        if not os.path.exists(dst):
+            os.link(os.path.join(synth, src), dst)
+    with open(os.path.join(synth, "truth.json")) as fh:
+        truth = json.load(fh)
+    grid = truth["displacement_grid"]
+    step = float(grid["spacing"])
+    comps = [tifffile.imread(os.path.join(synth, n)).astype(np.float64) for n in grid["files"]]
+
+    def u_at(pts):
+        c = [pts[:, 2] / step, pts[:, 1] / step, pts[:, 0] / step]
+        return np.stack([ndimage.map_coordinates(a, c, order=3, mode="nearest") for a in comps], axis=1)
+    return list(truth["shape_xyz"]), u_at
 
 
 def interior(nodes, lo, hi):
@@ -104,6 +142,7 @@ import json, sys, time, resource, io, contextlib
 import numpy as np
 import pyxel as px
 work, h, l0, nx, ny, nz = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), *map(int, sys.argv[4:7])
+integration = sys.argv[7]
 f = px.Volume(work + "/f.tif").Load(); f.pix = np.ascontiguousarray(f.pix.transpose(2, 1, 0))
 g = px.Volume(work + "/g.tif").Load(); g.pix = np.ascontiguousarray(g.pix.transpose(2, 1, 0))
 t0 = time.time()
@@ -113,7 +152,10 @@ m = px.StructuredMeshTet4(box, h)
 __import__("os").chdir(cwd)
 cam = px.CameraVol([1, 0, 0, 0, 0, 0, 0])
 m.Connectivity()
-m.DVCIntegration(cam)
+if integration == "voxel":
+    m.DVCIntegrationTetVoxel(f, cam)
+else:
+    m.DVCIntegration(cam)
 dic = px.DVCEngine()
 H = dic.ComputeLHS(f, m, cam)
 setup = time.time() - t0
@@ -126,16 +168,27 @@ iters = sum(1 for line in buf.getvalue().splitlines() if line.startswith("Iter #
 u = np.stack([U[m.conn[:, 0]], U[m.conn[:, 1]], U[m.conn[:, 2]]], axis=1)
 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 np.save(work + "/pyxel_nodes.npy", m.n); np.save(work + "/pyxel_u.npy", u)
-print(json.dumps(dict(setup=setup, run=run, iters=iters, rss=rss)))
+out = dict(setup=setup, run=run, iters=iters, rss=rss, integration=integration)
+with open(work + "/pyxel_result.json", "w") as fh:
+    json.dump(out, fh)
+print(json.dumps(out))
 '''
 
 
 def run_pyxel(args, work, shape):
+    done = os.path.join(work, "pyxel_result.json")
+    if args.reuse and os.path.exists(done):
+        with open(done) as fh:
+            d = json.load(fh)
+        d.update(wall=d["setup"] + d["run"], per_iter=d["run"] / max(d["iters"], 1),
+                 nodes=np.load(os.path.join(work, "pyxel_nodes.npy")), u=np.load(os.path.join(work, "pyxel_u.npy")))
+        return d
     script = os.path.join(work, "pyxel_worker.py")
     with open(script, "w") as fh:
         fh.write(PYXEL_WORKER)
     t0 = time.time()
-    p = subprocess.run([sys.executable, script, work, str(args.element), str(args.length), *map(str, shape)],
+    p = subprocess.run([sys.executable, script, work, str(args.element), str(args.length), *map(str, shape),
+                        args.pyxel_integration],
                        capture_output=True, text=True)
     wall = time.time() - t0
     if p.returncode != 0:
@@ -148,6 +201,9 @@ def run_pyxel(args, work, shape):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--pair", default="texture", choices=["texture", "woven"],
+                    help="smooth random texture with a known warp, or a synthetic woven pair (weavemap synth)")
+    ap.add_argument("--preset", default="demo", help="synth preset of the woven pair")
     ap.add_argument("--shape", default="256,128,256")
     ap.add_argument("--element", type=int, default=16)
     ap.add_argument("--length", type=float, default=50.0)
@@ -156,16 +212,29 @@ def main():
     ap.add_argument("--weavemap", default=os.path.join(os.path.dirname(__file__), "..", "target", "release", "weavemap"))
     ap.add_argument("--work", default=None)
     ap.add_argument("--skip-pyxel", action="store_true")
+    ap.add_argument("--codes", default="weavemap,pyxel", help="comma-separated subset of weavemap,pyxel")
+    ap.add_argument("--reuse", action="store_true",
+                    help="reuse the pair and a finished pyxel result found in --work (long runs in two steps)")
+    ap.add_argument("--pyxel-integration", default="voxel", choices=["voxel", "gauss"],
+                    help="pyxel's voxel-wise Tet4 integration (one point per voxel, as weavemap) or its Gauss scheme")
     args = ap.parse_args()
-    shape = [int(v) for v in args.shape.split(",")]
     work = args.work or tempfile.mkdtemp(prefix="dvc_compare_")
     os.makedirs(work, exist_ok=True)
-    truth = make_texture_pair(shape, args.amp, args.noise, work)
+    codes = args.codes.split(",")
+    if args.skip_pyxel:
+        codes = [c for c in codes if c != "pyxel"]
+    if args.pair == "woven":
+        shape, truth = make_woven_pair(args, work)
+    else:
+        shape = [int(v) for v in args.shape.split(",")]
+        truth = make_texture_pair(shape, args.amp, args.noise, work, args.reuse)
     nvox = shape[0] * shape[1] * shape[2]
     lo, hi = np.zeros(3), np.array(shape, dtype=float) - 1
     rows = []
-    results = [("weavemap", run_weavemap(args, work))]
-    if not args.skip_pyxel:
+    results = []
+    if "weavemap" in codes:
+        results.append(("weavemap", run_weavemap(args, work)))
+    if "pyxel" in codes:
         results.append(("pyxel-dic", run_pyxel(args, work, shape)))
     for name, r in results:
         keep = interior(r["nodes"], lo, hi)
@@ -173,8 +242,10 @@ def main():
         rms = float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
         rows.append((name, r["setup"], r["per_iter"], r["per_iter"] / (nvox / 1e6), r["iters"], r["wall"],
                      r["rss"] / nvox, rms, int(keep.sum())))
-    print(f"pair: {shape[0]}x{shape[1]}x{shape[2]} smooth random texture, displacement up to {args.amp} voxels, "
-          f"noise {args.noise}, {args.element}-voxel Tet4 elements, length {args.length}; work dir {work}")
+    what = (f"woven `{args.preset}` preset (undeformed reference vs real)" if args.pair == "woven" else
+            f"smooth random texture, displacement up to {args.amp} voxels, noise {args.noise}")
+    print(f"pair: {shape[0]}x{shape[1]}x{shape[2]} {what}, {args.element}-voxel Tet4 elements, "
+          f"length {args.length}; work dir {work}; load average {os.getloadavg()}")
     print(f"{'code':<10} {'set-up s':>9} {'s/iter':>8} {'s/iter/Mvox':>12} {'iters':>6} {'total s':>8} "
           f"{'B/voxel':>8} {'RMS err':>8} {'nodes':>6}")
     for r in rows:
