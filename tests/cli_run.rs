@@ -71,7 +71,7 @@ fn run_on_the_synthetic_default_finds_the_lattice_and_registers() {
 
     // The registration lowers the residual below its starting value.
     let csv = std::fs::read_to_string(out.join("register/convergence.csv")).unwrap();
-    let rms: Vec<f64> = csv.lines().skip(1).map(|l| l.rsplit(',').next().unwrap().parse().unwrap()).collect();
+    let rms: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(4).unwrap().parse().unwrap()).collect();
     assert!(rms.len() >= 2);
     assert!(rms[rms.len() - 1] < 0.9 * rms[0], "residual did not drop: {rms:?}");
 }

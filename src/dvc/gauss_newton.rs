@@ -8,8 +8,16 @@
 //!
 //! with the matrix `M + R` factorised once per stage (faer sparse Cholesky, on the symbolic
 //! analysis made once per mesh), and only the right-hand side recomputed. A stage stops when the
-//! root mean square nodal displacement update is below the tolerance (absolute, in voxels), after
-//! the iteration limit, or on divergence; the iterate of lowest residual is kept.
+//! root mean square nodal displacement update is below the tolerance (absolute, in voxels), when
+//! the residual has not improved for [`StageOptions::patience`] iterations (a stall), after the
+//! iteration limit, or on divergence; the iterate of lowest residual is kept.
+//!
+//! Step control: the reference gradient makes `δp` an approximate Newton step, which may
+//! overshoot where the real volume's contrast differs from the reference's (a strong gain `c`)
+//! or where the linearisation is poor. A step whose residual is above the previous iterate's is
+//! halved, up to [`StageOptions::backtracks`] times, before it is accepted anyway (and counted as
+//! a residual increase): within a stage the residual then decreases monotonically unless the
+//! iteration is diverging, and [`StageMonitor`] decides when it is.
 
 use faer::prelude::*;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
@@ -94,6 +102,40 @@ impl System {
         })
     }
 
+    /// The system of another mesh of the same topology (a level of the image pyramid: the same
+    /// cells at another scale) over `images`, reusing this system's pattern and symbolic
+    /// analysis.
+    pub fn for_level(&self, images: &DvcImages, mesh: &StructuredTetMesh) -> Result<Self> {
+        if mesh.cells != self.mesh.cells {
+            return Err(Error::InvalidInput(format!(
+                "a pyramid level's mesh has {:?} cells, the full-resolution mesh {:?}",
+                mesh.cells, self.mesh.cells
+            )));
+        }
+        let cells = VoxelCells::new(mesh, images.shape());
+        let pattern = self.pattern.clone();
+        let m = assemble_matrix(images, mesh, &cells, &pattern);
+        let bulk_op = bulk_operator(mesh, POISSON_RATIO);
+        let surf_op = surface_operator(mesh);
+        let lumped = lumped_diagonal(&pattern, &m);
+        let mu = |n: usize| (0..3).map(|k| lumped[DOFS_PER_NODE * n + k]).sum::<f64>() / 3.0;
+        Ok(System {
+            mesh: mesh.clone(),
+            cells,
+            symbolic: self.symbolic.clone(),
+            bulk: bulk_op.normal_matrix(&pattern),
+            surface: surf_op.normal_matrix(&pattern),
+            lap_b: laplacian_matrix(mesh, &pattern, 3),
+            lap_c: laplacian_matrix(mesh, &pattern, 4),
+            m_bulk: bulk_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
+            m_surface: surf_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
+            m_b: (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 3]).sum(),
+            m_c: (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 4]).sum(),
+            m,
+            pattern,
+        })
+    }
+
     /// The regulariser weights for displacement length `l` and grey-level length `l_bc`.
     pub fn weights(&self, l: f64, l_bc: f64) -> StageWeights {
         let e = |vals: &[f64], comps: &[usize], len: f64| wave_energy(&self.mesh, &self.pattern, vals, comps, len);
@@ -149,6 +191,94 @@ pub struct StageOptions {
     pub divergence_window: usize,
     /// Solve for the displacement only (b and c stay as they are).
     pub displacement_only: bool,
+    /// Iterations without a new lowest residual after which the stage counts as stalled.
+    pub patience: usize,
+    /// Step halvings tried when a step raises the residual.
+    pub backtracks: usize,
+    /// Voxels of the images per voxel of the full-resolution volume along each axis (1, 2, 4):
+    /// update norms are logged in full-resolution voxels.
+    pub factor: usize,
+}
+
+impl Default for StageOptions {
+    fn default() -> Self {
+        StageOptions {
+            max_iterations: 100,
+            tolerance: 0.01,
+            divergence_window: 5,
+            displacement_only: false,
+            patience: 10,
+            backtracks: 3,
+            factor: 1,
+        }
+    }
+}
+
+/// What the monitor makes of one iterate.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Observation {
+    /// A valid iterate; `best` when its residual is the lowest of the stage so far.
+    Valid { best: bool },
+    /// The iteration has diverged, for the reason given.
+    Diverged(String),
+}
+
+/// Divergence and stall bookkeeping of one stage: a non-finite residual or field, a node moved
+/// outside the real volume, or a residual that grew for `window` accepted iterates in a row is
+/// divergence; `patience` iterates without a new lowest residual is a stall.
+#[derive(Debug, Clone)]
+pub struct StageMonitor {
+    window: usize,
+    patience: usize,
+    prev: f64,
+    increases: usize,
+    best: f64,
+    since_best: usize,
+}
+
+impl StageMonitor {
+    pub fn new(window: usize, patience: usize) -> Self {
+        StageMonitor {
+            window: window.max(1),
+            patience: patience.max(1),
+            prev: f64::INFINITY,
+            increases: 0,
+            best: f64::INFINITY,
+            since_best: 0,
+        }
+    }
+
+    /// Observes the iterate of residual RMS `rms`; `finite` tells whether its unknowns are all
+    /// finite and `outside` names a node displaced outside the real volume, if any.
+    pub fn observe(&mut self, rms: f64, finite: bool, outside: Option<String>) -> Observation {
+        if !rms.is_finite() || !finite {
+            return Observation::Diverged("the residual or the field is not finite (NaN)".into());
+        }
+        if let Some(node) = outside {
+            return Observation::Diverged(format!("{node} was displaced outside the real volume"));
+        }
+        self.increases = if rms > self.prev { self.increases + 1 } else { 0 };
+        self.prev = rms;
+        let best = rms < self.best;
+        if best {
+            self.best = rms;
+            self.since_best = 0;
+        } else {
+            self.since_best += 1;
+        }
+        if self.increases >= self.window {
+            return Observation::Diverged(format!(
+                "the residual grew for {} iterations in a row (now {rms:.4}, lowest {:.4})",
+                self.increases, self.best
+            ));
+        }
+        Observation::Valid { best }
+    }
+
+    /// True when the last `patience` iterates brought no new lowest residual.
+    pub fn stalled(&self) -> bool {
+        self.since_best >= self.patience
+    }
 }
 
 /// One line of the convergence log.
@@ -161,6 +291,8 @@ pub struct IterationRecord {
     pub update_norm: Option<f64>,
     /// RMS residual at this iterate.
     pub residual_rms: f64,
+    /// Downsampling factor of the images of the stage (1: full resolution).
+    pub factor: usize,
 }
 
 /// How a stage ended.
@@ -170,11 +302,13 @@ pub struct StageResult {
     pub best: Vec<f64>,
     pub best_pass: RhsPass,
     pub converged: bool,
+    /// The residual stopped improving before the update fell below the tolerance.
+    pub stalled: bool,
     /// Why the stage stopped early (divergence), if it did.
     pub stopped: Option<String>,
 }
 
-/// Runs one stage from `p0`, appending to `log`.
+/// Runs one stage from `p0`, appending to `log` and calling `progress` after each iterate.
 #[allow(clippy::too_many_arguments)]
 pub fn run_stage(
     images: &DvcImages,
@@ -185,67 +319,89 @@ pub fn run_stage(
     length: f64,
     opts: &StageOptions,
     log: &mut Vec<IterationRecord>,
+    progress: &mut dyn FnMut(&IterationRecord),
 ) -> Result<StageResult> {
     let reg = sys.regulariser(weights);
     let llt = sys.factorise(&reg, opts.displacement_only)?;
     let mut ws = RhsWorkspace::default();
+    let mut monitor = StageMonitor::new(opts.divergence_window, opts.patience);
     let mut p = p0.to_vec();
     let mut best: Option<(Vec<f64>, RhsPass)> = None;
-    let mut prev = f64::INFINITY;
-    let mut increases = 0;
     let mut rp = vec![0.0; p.len()];
-    let mut converged = false;
-    let mut stopped = None;
+    let (mut converged, mut stalled, mut stopped) = (false, false, None);
     let shape = images.g.shape();
-    for it in 0..=opts.max_iterations {
-        let pass = assemble_rhs(images, &sys.mesh, &sys.cells, &p, &mut ws);
+    let scale = opts.factor as f64;
+    let tolerance = opts.tolerance / scale;
+    let where_ = |it: usize| format!("stage {stage} (l = {length}), iteration {it}");
+    let mut pass = assemble_rhs(images, &sys.mesh, &sys.cells, &p, &mut ws);
+    let mut it = 0;
+    loop {
         let rms = pass.rms();
-        if !rms.is_finite() || p.iter().any(|v| !v.is_finite()) {
-            stopped = Some(format!("stage {stage} (l = {length}): residual is not finite at iteration {it}"));
-            break;
+        let finite = p.iter().all(|v| v.is_finite());
+        let outside = if finite { node_outside(&sys.mesh, &p, shape) } else { None };
+        let outside = outside.map(|n| {
+            let x = sys.mesh.node_position(n).map(|v| v * scale);
+            format!("node {n} (at {x:.1?} in the reference)")
+        });
+        let record = |update_norm: Option<f64>| IterationRecord {
+            stage,
+            length,
+            iteration: it,
+            update_norm,
+            residual_rms: rms,
+            factor: opts.factor,
+        };
+        match monitor.observe(rms, finite, outside) {
+            Observation::Diverged(why) => {
+                stopped = Some(format!("{}: {why}", where_(it)));
+                break;
+            }
+            Observation::Valid { best: true } => best = Some((p.clone(), pass.clone())),
+            Observation::Valid { best: false } => {}
         }
-        if let Some(n) = node_outside(&sys.mesh, &p, shape) {
-            stopped = Some(format!(
-                "stage {stage} (l = {length}): node {n} at {:?} was displaced outside the real volume at iteration {it}",
-                sys.mesh.node_position(n)
-            ));
-            break;
-        }
-        increases = if rms > prev { increases + 1 } else { 0 };
-        prev = rms;
-        if best.as_ref().is_none_or(|(_, b)| rms < b.rms()) {
-            best = Some((p.clone(), pass.clone()));
-        }
-        if increases >= opts.divergence_window {
-            stopped = Some(format!(
-                "stage {stage} (l = {length}): the residual grew for {increases} iterations in a row (now {rms:.4})"
-            ));
-            log.push(IterationRecord { stage, length, iteration: it, update_norm: None, residual_rms: rms });
-            break;
-        }
-        if it == opts.max_iterations || converged {
-            log.push(IterationRecord { stage, length, iteration: it, update_norm: None, residual_rms: rms });
+        stalled = !converged && monitor.stalled();
+        if it == opts.max_iterations || converged || stalled {
+            let r = record(None);
+            log.push(r);
+            progress(&r);
             break;
         }
         // δp = −(M + R)⁻¹ (Σ φ r + R p)
         sys.pattern.sym_matvec(&reg, &p, &mut rp);
-        let mut rhs: Vec<f64> = pass.rhs.iter().zip(&rp).map(|(a, b)| -(a + b)).collect();
+        let mut step: Vec<f64> = pass.rhs.iter().zip(&rp).map(|(a, b)| -(a + b)).collect();
         if opts.displacement_only {
-            for (i, v) in rhs.iter_mut().enumerate() {
+            for (i, v) in step.iter_mut().enumerate() {
                 if i % DOFS_PER_NODE >= 3 {
                     *v = 0.0;
                 }
             }
         }
-        llt.solve_in_place(ColMut::from_slice_mut(&mut rhs));
-        let norm = System::displacement_rms(&rhs);
-        for (a, d) in p.iter_mut().zip(&rhs) {
-            *a += d;
-        }
-        log.push(IterationRecord { stage, length, iteration: it, update_norm: Some(norm), residual_rms: rms });
+        llt.solve_in_place(ColMut::from_slice_mut(&mut step));
+        let norm = System::displacement_rms(&step) * scale;
+        let r = record(Some(norm));
+        log.push(r);
+        progress(&r);
         if norm < opts.tolerance {
             converged = true;
         }
+        // Take the step, halving it while it raises the residual (see the module documentation).
+        let mut trial: Vec<f64> = p.iter().zip(&step).map(|(a, d)| a + d).collect();
+        let mut next = assemble_rhs(images, &sys.mesh, &sys.cells, &trial, &mut ws);
+        let mut t = 1.0;
+        for _ in 0..opts.backtracks {
+            if !(next.rms() > rms) || System::displacement_rms(&step) * t < 0.1 * tolerance {
+                break;
+            }
+            t *= 0.5;
+            trial = p.iter().zip(&step).map(|(a, d)| a + t * d).collect();
+            next = assemble_rhs(images, &sys.mesh, &sys.cells, &trial, &mut ws);
+        }
+        if t < 1.0 {
+            log::debug!("{}: step halved to {t}", where_(it));
+        }
+        p = trial;
+        pass = next;
+        it += 1;
     }
     let (best, best_pass) = match best {
         Some(b) => b,
@@ -255,7 +411,7 @@ pub fn run_stage(
             ))
         }
     };
-    Ok(StageResult { best, best_pass, converged, stopped })
+    Ok(StageResult { best, best_pass, converged, stalled, stopped })
 }
 
 /// The first node whose displaced position `x + u` left the real volume by more than one element

@@ -9,6 +9,7 @@ pub mod cubic_sampler;
 pub mod equilibrium_gap;
 pub mod functional;
 pub mod gauss_newton;
+pub mod image_pyramid;
 pub mod laplacian;
 pub mod outputs;
 pub mod rhs_kernel;
@@ -18,4 +19,4 @@ pub mod sparse_pattern;
 
 pub use functional::DvcImages;
 pub use rigid_init::rigid_translation;
-pub use schedule::{register, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS};
+pub use schedule::{register, register_with_progress, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS};

@@ -5,8 +5,10 @@
 //! - `residual.tif`: `R(x) = f(x)(1 + c(x)) + b(x) − g(x + u(x))` after registration;
 //! - `initial_difference.tif`: `f(x) − g(x)` before it;
 //! - `corrected.tif`: the corrected real volume `g(x + u(x))` on the reference grid;
-//! - `convergence.csv` (`stage,length,iteration,update_norm,residual_rms`) and
-//!   `convergence.png`, the residual against the iteration coloured by stage.
+//! - `convergence.csv` (`stage,length,iteration,update_norm,residual_rms,factor`: update norms
+//!   in voxels of the full-resolution volume, the residual on the stage's images, `factor` the
+//!   stage's image-pyramid factor) and `convergence.png`, the residual against the iteration
+//!   coloured by stage.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -86,10 +88,11 @@ pub fn field_volume(
 pub fn write_convergence_csv(path: &Path, log: &[IterationRecord]) -> Result<()> {
     write_atomic(path, |w| {
         let io = |e| Error::io(path, e);
-        writeln!(w, "stage,length,iteration,update_norm,residual_rms").map_err(io)?;
+        writeln!(w, "stage,length,iteration,update_norm,residual_rms,factor").map_err(io)?;
         for r in log {
             let un = r.update_norm.map_or(String::new(), |v| format!("{v:.6e}"));
-            writeln!(w, "{},{},{},{},{:.6e}", r.stage, r.length, r.iteration, un, r.residual_rms).map_err(io)?;
+            writeln!(w, "{},{},{},{},{:.6e},{}", r.stage, r.length, r.iteration, un, r.residual_rms, r.factor)
+                .map_err(io)?;
         }
         Ok(())
     })
@@ -99,7 +102,10 @@ pub fn write_convergence_csv(path: &Path, log: &[IterationRecord]) -> Result<()>
 pub fn write_convergence_plot(path: &Path, log: &[IterationRecord]) -> Result<()> {
     let mut series: Vec<Series> = Vec::new();
     for (n, r) in log.iter().enumerate() {
-        let label = format!("l = {}", r.length);
+        let label = match r.factor {
+            1 => format!("l = {}", r.length),
+            s => format!("l = {} (images 1/{s})", r.length),
+        };
         match series.last_mut() {
             Some(s) if s.label == label => s.points.push((n as f64, r.residual_rms)),
             _ => series.push(Series { label, points: vec![(n as f64, r.residual_rms)] }),

@@ -7,9 +7,17 @@
 //! and still ends at the requested fine lengths. Each stage starts from the best (lowest
 //! residual) field of the previous one. On divergence the registration stops with the reason
 //! and the best field so far.
+//!
+//! Image pyramid: a stage of length `l` runs on images block-averaged by the largest power of two
+//! `s ≤ pyramid_max_factor` with `l / s ≥ pyramid_min_length` and elements of at least
+//! [`MIN_LEVEL_ELEMENT`] level voxels (see [`super::image_pyramid`]); with the defaults (4, 50)
+//! and 16-voxel elements, lengths of 200 and more run at `s = 4`, 100 at `s = 2`, and 50 at full
+//! resolution. Each level's system reuses the full-resolution symbolic analysis.
 
+use super::assemble::{assemble_rhs, RhsWorkspace};
 use super::functional::DvcImages;
 use super::gauss_newton::{run_stage, IterationRecord, StageOptions, System};
+use super::image_pyramid::{downsample, from_level, level_mesh, stage_factor, to_level, MIN_LEVEL_ELEMENT};
 use super::sparse_pattern::DOFS_PER_NODE;
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
@@ -31,6 +39,12 @@ pub struct RegisterOptions {
     pub tolerance: f64,
     /// Consecutive residual increases that count as divergence.
     pub divergence_window: usize,
+    /// Iterations without a new lowest residual after which a stage counts as stalled.
+    pub patience: usize,
+    /// Largest downsampling factor of the image pyramid (1: every stage at full resolution).
+    pub pyramid_max_factor: usize,
+    /// Shortest length, in voxels of a level, that a level may run.
+    pub pyramid_min_length: f64,
 }
 
 impl Default for RegisterOptions {
@@ -42,6 +56,9 @@ impl Default for RegisterOptions {
             max_iterations: 100,
             tolerance: 0.01,
             divergence_window: 5,
+            patience: 10,
+            pyramid_max_factor: 4,
+            pyramid_min_length: 50.0,
         }
     }
 }
@@ -91,6 +108,8 @@ pub struct Registration {
     pub log: Vec<IterationRecord>,
     /// The lengths actually run.
     pub lengths: Vec<f64>,
+    /// The pyramid factor of each stage run.
+    pub factors: Vec<usize>,
     /// Why the registration stopped early (divergence), if it did.
     pub stopped: Option<String>,
     /// RMS residual per element at the final field.
@@ -119,6 +138,17 @@ pub fn register(
     initial: &NodalFields,
     opts: &RegisterOptions,
 ) -> Result<Registration> {
+    register_with_progress(images, mesh, initial, opts, &mut |_| {})
+}
+
+/// [`register`], calling `progress` after each iterate.
+pub fn register_with_progress(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    initial: &NodalFields,
+    opts: &RegisterOptions,
+    progress: &mut dyn FnMut(&IterationRecord),
+) -> Result<Registration> {
     if initial.u.len() != mesh.n_nodes() {
         return Err(Error::InvalidInput(format!(
             "initial field has {} nodes, the mesh {}",
@@ -129,8 +159,26 @@ pub fn register(
     if opts.lengths.is_empty() || opts.lengths.iter().any(|&l| !(l.is_finite() && l > 0.0)) {
         return Err(Error::InvalidInput(format!("regularisation lengths {:?} must be positive", opts.lengths)));
     }
+    if !(opts.tolerance.is_finite() && opts.tolerance > 0.0) {
+        return Err(Error::InvalidInput(format!(
+            "stage tolerance {} must be a positive number of voxels",
+            opts.tolerance
+        )));
+    }
     let extent = (0..3).map(|a| mesh.cells[a] as f64 * mesh.spacing[a]).fold(0.0, f64::max);
     let lengths = effective_lengths(&opts.lengths, extent);
+    let h_min = mesh.spacing.iter().copied().fold(f64::INFINITY, f64::min);
+    let shape = images.shape();
+    let factors: Vec<usize> = lengths
+        .iter()
+        .map(|&l| {
+            let mut s = stage_factor(l, h_min, opts.pyramid_max_factor, opts.pyramid_min_length);
+            while s > 1 && shape.iter().chain(&images.g.shape()).any(|&n| n / s < 2 * MIN_LEVEL_ELEMENT as usize) {
+                s /= 2;
+            }
+            s
+        })
+        .collect();
     let t0 = std::time::Instant::now();
     let sys = System::new(images, mesh)?;
     log::info!(
@@ -140,40 +188,66 @@ pub fn register(
         sys.pattern.nnz(),
         t0.elapsed().as_secs_f64()
     );
-    let stage_opts = StageOptions {
-        max_iterations: opts.max_iterations,
-        tolerance: opts.tolerance,
-        divergence_window: opts.divergence_window,
-        displacement_only: !opts.grey_level_correction,
-    };
+    // One level per factor in use: its images, mesh and system.
+    let mut levels: Vec<(usize, DvcImages, System)> = Vec::new();
+    for &s in &factors {
+        if s > 1 && !levels.iter().any(|(f, _, _)| *f == s) {
+            let t = std::time::Instant::now();
+            let level_images = downsample(images, s)?;
+            let level_sys = sys.for_level(&level_images, &level_mesh(mesh, s))?;
+            log::info!(
+                "pyramid level {s}: {:?} voxels, built in {:.2} s",
+                level_images.shape(),
+                t.elapsed().as_secs_f64()
+            );
+            levels.push((s, level_images, level_sys));
+        }
+    }
     let setup = t0.elapsed().as_secs_f64();
     let t_iter = std::time::Instant::now();
     let mut p = initial.to_unknowns();
     let mut log = Vec::new();
     let mut stopped = None;
     let mut last = None;
-    let pb = crate::progress::bar(lengths.len() as u64, "register");
-    for (s, &l) in lengths.iter().enumerate() {
+    for (stage, (&l, &s)) in lengths.iter().zip(&factors).enumerate() {
+        let (level_images, level_sys) = match levels.iter().find(|(f, _, _)| *f == s) {
+            Some((_, i, y)) => (i, y),
+            None => (images, &sys),
+        };
+        let sf = s as f64;
         let l_bc = opts.bc_length.unwrap_or(l);
-        let w = sys.weights(l, l_bc);
-        log::debug!("stage {s}: l = {l}, weights {w:?}");
-        let r = run_stage(images, &sys, &w, &p, s, l, &stage_opts, &mut log)?;
+        let w = level_sys.weights(l / sf, l_bc / sf);
+        log::debug!("stage {stage}: l = {l}, pyramid factor {s}, weights {w:?}");
+        let stage_opts = StageOptions {
+            max_iterations: opts.max_iterations,
+            tolerance: opts.tolerance,
+            divergence_window: opts.divergence_window,
+            displacement_only: !opts.grey_level_correction,
+            patience: opts.patience,
+            factor: s,
+            ..Default::default()
+        };
+        let r = run_stage(level_images, level_sys, &w, &to_level(&p, s), stage, l, &stage_opts, &mut log, progress)?;
         log::info!(
-            "stage {s} (l = {l}): residual RMS {:.5}{}",
+            "stage {stage} (l = {l}, pyramid factor {s}): residual RMS {:.5}{}",
             r.best_pass.rms(),
-            if r.converged { "" } else { ", not converged" }
+            if r.converged {
+                ""
+            } else if r.stalled {
+                ", stalled"
+            } else {
+                ", not converged"
+            }
         );
-        p = r.best.clone();
+        p = from_level(&r.best, s);
         let stop = r.stopped.clone();
-        last = Some(r);
-        pb.inc(1);
+        last = Some((r, s));
         if let Some(why) = stop {
             log::warn!("registration stopped: {why}; keeping the best field so far");
             stopped = Some(why);
             break;
         }
     }
-    pb.finish_and_clear();
     let iterations = log.iter().filter(|r: &&IterationRecord| r.update_norm.is_some()).count();
     let t_all = t_iter.elapsed().as_secs_f64();
     log::info!(
@@ -183,7 +257,9 @@ pub fn register(
         t_all / iterations.max(1) as f64
     );
     let pass = match last {
-        Some(r) => r.best_pass,
+        Some((r, 1)) => r.best_pass,
+        // The residual of the result is reported at full resolution.
+        Some(_) => assemble_rhs(images, mesh, &sys.cells, &p, &mut RhsWorkspace::default()),
         None => return Err(Error::Numerical("no registration stage ran".into())),
     };
     let element_residual = pass
@@ -192,11 +268,13 @@ pub fn register(
         .zip(&pass.element_count)
         .map(|(r2, &n)| if n > 0 { (r2 / n as f64).sqrt() } else { 0.0 })
         .collect();
+    let n_run = factors.len().min(lengths.len());
     Ok(Registration {
         mesh: mesh.clone(),
         fields: NodalFields::from_unknowns(&p),
         log,
         lengths,
+        factors: factors[..n_run].to_vec(),
         stopped,
         element_residual,
         residual_rms: pass.rms(),
