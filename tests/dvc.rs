@@ -175,7 +175,15 @@ fn register_command_writes_every_output_inside_its_folder() {
     names.sort();
     assert_eq!(
         names,
-        ["convergence.csv", "convergence.png", "corrected.tif", "initial_difference.tif", "mesh.vtu", "residual.tif"]
+        [
+            "convergence.csv",
+            "convergence.png",
+            "corrected.tif",
+            "initial_difference.tif",
+            "mesh.vtu",
+            "register.log",
+            "residual.tif"
+        ]
     );
     let mut top: Vec<String> =
         std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
@@ -209,8 +217,11 @@ fn register_command_writes_every_output_inside_its_folder() {
     // Noise 0.5 in each volume: √2 · 0.5 ≈ 0.71 is the floor.
     assert!(res < 0.8 && diff > 5.0, "residual {res:.3}, initial difference {diff:.3}");
     let csv = std::fs::read_to_string(out.join("convergence.csv")).unwrap();
-    assert!(csv.starts_with("stage,length,iteration,update_norm,residual_rms\n"));
+    assert!(csv.starts_with("stage,length,iteration,update_norm,residual_rms,factor\n"));
     assert!(csv.lines().count() > 3);
+    let log = std::fs::read_to_string(out.join("register.log")).unwrap();
+    // Both lengths exceed the 39-voxel region: one stage at 39.
+    assert!(log.contains("stage 0: l = 39, images 1/1") && log.contains("ended normally"), "{log}");
 }
 
 #[test]
@@ -261,4 +272,173 @@ fn woven_clean_reference_against_the_real_volume() {
             assert!(w[1].residual_rms <= w[0].residual_rms * (1.0 + 1e-6), "residual grew: {:?} → {:?}", w[0], w[1]);
         }
     }
+}
+
+/// Checks that the residual never rises within a stage (beyond a relative `slack`).
+fn assert_monotone_within_stages(log: &[weavemap::dvc::gauss_newton::IterationRecord], slack: f64) {
+    for w in log.windows(2) {
+        if w[0].stage == w[1].stage {
+            assert!(w[1].residual_rms <= w[0].residual_rms * (1.0 + slack), "residual grew: {:?} → {:?}", w[0], w[1]);
+        }
+    }
+}
+
+/// A block of the real volume that the reference does not show (another texture) pulls an
+/// unmasked registration off; with the mask the sums leave it out and the translation is found.
+#[test]
+fn mask_leaves_out_what_the_reference_does_not_show() {
+    let shape = [48, 40, 44];
+    let tex = Texture::new(7, 60, 5.0, 16.0, 100.0, 20.0);
+    let t = [1.3, -0.7, 0.4];
+    let mut pair = make_pair(shape, &tex, &move |_| t, &|_| 0.0, &|_| 0.0, 1.0, 3);
+    let other = Texture::new(99, 60, 5.0, 16.0, 100.0, 20.0);
+    for ((k, j, i), v) in pair.g.indexed_iter_mut() {
+        if i >= 30 {
+            *v = other.at([i as f64, j as f64, k as f64]) as f32;
+        }
+    }
+    // The reference's x < 28 maps to g's x < 29.3: inside the mask nothing sees the foreign block.
+    let mask = ndarray::Array3::from_shape_fn((shape[2], shape[1], shape[0]), |(_, _, i)| (i < 28) as u8);
+    let mesh = StructuredTetMesh::over_box([5.0; 3], shape.map(|n| (n - 6) as f64), [10.0; 3]).unwrap();
+    let opts = RegisterOptions { lengths: vec![40.0], tolerance: 1e-3, ..Default::default() };
+    let init = NodalFields::translation(mesh.n_nodes(), [0.0; 3]);
+    let inside = |n: usize| mesh.node_position(n)[0] <= 25.0;
+    let mut errors = Vec::new();
+    for m in [Some(mask.clone()), None] {
+        let images = DvcImages::new(pair.f.view(), pair.g.view(), m).unwrap();
+        let reg = register(&images, &mesh, &init, &opts).unwrap();
+        errors.push(nodal_error(&mesh, &reg.fields.u, &|_| t, &inside));
+    }
+    eprintln!("mask: with {:?}, without {:?}", errors[0], errors[1]);
+    // With the mask the pair is clean where it counts: RMS within 0.02 voxel (noise of 1 grey
+    // level on a texture of 20; the nodes next to the mask's edge see half their voxels).
+    assert!(errors[0].0 < 0.02 && errors[0].1 < 0.05, "with the mask: {:?}", errors[0]);
+    assert!(errors[1].0 > 5.0 * errors[0].0, "the foreign block should spoil the unmasked registration: {errors:?}");
+}
+
+#[test]
+fn register_command_reads_a_mask_and_names_a_mismatched_one() {
+    use std::process::Command;
+    use weavemap::volume::io::write_volume;
+    use weavemap::volume::Volume;
+    let shape = [40, 32, 36];
+    let tex = Texture::new(3, 60, 6.0, 20.0, 100.0, 20.0);
+    let pair = make_pair(shape, &tex, &|_| [0.5, 0.2, -0.3], &|_| 0.0, &|_| 0.0, 0.5, 9);
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    write_volume(&p("f.tif"), &Volume::new(pair.f.clone())).unwrap();
+    write_volume(&p("g.tif"), &Volume::new(pair.g.clone())).unwrap();
+    let mask = ndarray::Array3::from_shape_fn((36, 32, 40), |(_, _, i)| (i < 30) as u8 * 255);
+    write_volume(&p("mask.tif"), &Volume::new(mask)).unwrap();
+    write_volume(&p("small.tif"), &Volume::new(ndarray::Array3::<u8>::ones((30, 32, 40)))).unwrap();
+    let run = |mask: &str, out: &str| {
+        Command::new(env!("CARGO_BIN_EXE_weavemap"))
+            .args(["register", p("f.tif").to_str().unwrap(), p("g.tif").to_str().unwrap()])
+            .args(["--out", p(out).to_str().unwrap(), "--element-size", "10", "--lengths", "40"])
+            .args(["--mask", p(mask).to_str().unwrap()])
+            .output()
+            .unwrap()
+    };
+    let ok = run("mask.tif", "out");
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    let log = std::fs::read_to_string(p("out").join("register.log")).unwrap();
+    assert!(log.contains("mask.tif"), "{log}");
+    let bad = run("small.tif", "bad");
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("small.tif") && err.contains("[40, 32, 30]"), "{err}");
+    assert!(!p("bad").exists(), "nothing written for a refused mask");
+}
+
+/// Divergence: a non-finite field, and nodes pushed outside the real volume, stop the
+/// registration with a message naming the cause; the best field reached is kept.
+#[test]
+fn divergence_stops_with_a_clear_message_and_keeps_the_best_field() {
+    let shape = [30, 24, 26];
+    let tex = Texture::new(5, 60, 4.0, 12.0, 100.0, 20.0);
+    let t = [4.0, 0.0, 0.0];
+    let pair = make_pair(shape, &tex, &move |_| t, &|_| 0.0, &|_| 0.0, 0.5, 2);
+    let images = DvcImages::new(pair.f.view(), pair.g.view(), None).unwrap();
+    // Elements of 3 voxels over the whole volume: a node may leave the real volume by 3 voxels,
+    // so following the true 4-voxel translation pushes the x = 29 face out.
+    let mesh = StructuredTetMesh::over_volume(shape, [3.0; 3]).unwrap();
+    let opts = RegisterOptions { lengths: vec![30.0], ..Default::default() };
+    let reg = register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), [0.0; 3]), &opts).unwrap();
+    let why = reg.stopped.clone().expect("the registration should stop");
+    eprintln!("stopped: {why}; log {:?}", reg.log);
+    assert!(why.contains("displaced outside the real volume") && why.contains("node"), "{why}");
+    // The field kept is the valid iterate of lowest residual.
+    let lowest = reg.log.iter().map(|r| r.residual_rms).fold(f64::INFINITY, f64::min);
+    assert!((reg.residual_rms - lowest).abs() <= 1e-9 * lowest, "kept {} not the lowest {lowest}", reg.residual_rms);
+    for n in 0..mesh.n_nodes() {
+        let x = mesh.node_position(n);
+        assert!((0..3).all(|a| x[a] + reg.fields.u[n][a] <= shape[a] as f64 - 1.0 + 3.0));
+    }
+    // A field that is not finite, or already outside, cannot start: the error says why.
+    let mut nan = NodalFields::translation(mesh.n_nodes(), [0.0; 3]);
+    nan.b[3] = f64::NAN;
+    let e = register(&images, &mesh, &nan, &opts).unwrap_err().to_string();
+    assert!(e.contains("not finite (NaN)"), "{e}");
+    let far = NodalFields::translation(mesh.n_nodes(), [40.0, 0.0, 0.0]);
+    let e = register(&images, &mesh, &far, &opts).unwrap_err().to_string();
+    assert!(e.contains("displaced outside the real volume"), "{e}");
+}
+
+/// The `demo` preset's pair with the material's texture in the reference, rendered without noise
+/// and without the scanner's cupping (so the real volume's b, c are the known scanner fields),
+/// with the schedule documented for it: 12-voxel elements, the default lengths and a final 25,
+/// b and c smoothed over 100 voxels.
+#[test]
+fn woven_demo_with_a_noiseless_reference_is_registered_to_five_hundredths() {
+    use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig, Truth};
+    let cfg = SynthConfig::preset(Preset::Demo);
+    let model = Model::new(&cfg).unwrap();
+    let real = model.render(&RenderOptions::real()).unwrap().image;
+    let reference = model.render(&RenderOptions { noise: None, ..RenderOptions::independent_reference(0) }).unwrap().image;
+    let truth = Truth::new(&model);
+    let shape = reference.shape_xyz();
+    let t0 = weavemap::dvc::rigid_translation(reference.data.view(), real.data.view(), None).unwrap();
+    let images = DvcImages::from_volumes(reference.data, real.data, None).unwrap();
+    let mean_f = images.reference.iter().map(|r| r[0] as f64).sum::<f64>() / images.reference.len() as f64;
+    let mesh = StructuredTetMesh::over_volume(shape, [12.0; 3]).unwrap();
+    let mut lengths = weavemap::dvc::DEFAULT_LENGTHS.to_vec();
+    lengths.push(25.0);
+    let opts = RegisterOptions { lengths, bc_length: None, ..Default::default() };
+    let t = std::time::Instant::now();
+    let reg = register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), t0), &opts).unwrap();
+    assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
+    let truth_u = |x: [f64; 3]| {
+        let u = truth.u(&nalgebra::Vector3::from(x));
+        [u[0], u[1], u[2]]
+    };
+    let interior = |n: usize| !mesh.is_boundary_node(n);
+    let (rms, max) = nodal_error(&mesh, &reg.fields.u, &truth_u, &interior);
+    // b and c against the scanner's fields at y = x + u(x); b and c trade against each other
+    // through the mean grey level, so their joint correction b + f̄ c is checked as well.
+    let (mut eb, mut ec, mut ebc, mut n) = (0.0f64, 0.0f64, 0.0f64, 0);
+    for a in (0..mesh.n_nodes()).filter(|&a| interior(a)) {
+        let x = nalgebra::Vector3::from(mesh.node_position(a));
+        let y = x + truth.u(&x);
+        let (db, dc) = (reg.fields.b[a] - model.brightness(&y), reg.fields.c[a] - model.contrast(&y));
+        eb += db * db;
+        ec += dc * dc;
+        ebc = ebc.max((db + mean_f * dc).abs());
+        n += 1;
+    }
+    let (eb, ec) = ((eb / n as f64).sqrt(), (ec / n as f64).sqrt());
+    let sigma = cfg.imaging.noise_sigma;
+    let initial = reg.log[0].residual_rms;
+    eprintln!(
+        "woven demo, noiseless reference: interior RMS {rms:.4}, max {max:.3}; RMS b error {eb:.4}, RMS c error \
+         {ec:.4}, max |b + f̄ c error| {ebc:.4}; residual {:.4} from {initial:.4} (noise of g {sigma}); {:.1} s",
+        reg.residual_rms,
+        t.elapsed().as_secs_f64()
+    );
+    assert!(rms <= 0.05, "interior nodal RMS error {rms:.4} > 0.05 voxel");
+    // b spans ±0.06 and c −0.10..0 over the region: each recovered to a fifth of its range.
+    assert!(eb < 0.012 && ec < 0.02 && ebc < 0.01, "b, c not recovered: {eb:.4}, {ec:.4}, {ebc:.4}");
+    // The residual comes down to the noise of g (cubic interpolation of g between its voxels
+    // smooths its noise a little, hence the lower bound), from far above it.
+    assert!(reg.residual_rms < 1.05 * sigma && reg.residual_rms > 0.75 * sigma, "residual {:.4}", reg.residual_rms);
+    assert!(initial > 1.5 * sigma, "initial residual {initial:.4}");
+    assert_monotone_within_stages(&reg.log, 1e-6);
 }

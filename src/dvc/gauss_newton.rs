@@ -14,10 +14,11 @@
 //!
 //! Step control: the reference gradient makes `δp` an approximate Newton step, which may
 //! overshoot where the real volume's contrast differs from the reference's (a strong gain `c`)
-//! or where the linearisation is poor. A step whose residual is above the previous iterate's is
-//! halved, up to [`StageOptions::backtracks`] times, before it is accepted anyway (and counted as
-//! a residual increase): within a stage the residual then decreases monotonically unless the
-//! iteration is diverging, and [`StageMonitor`] decides when it is.
+//! or where the linearisation is poor. A step that raises the stage's functional
+//! `Σ r² + pᵀ R p` is halved, up to [`StageOptions::backtracks`] times; if it still raises it,
+//! the stage ends there (no descent left along the Gauss–Newton direction). The functional then
+//! decreases at every iteration; [`StageMonitor`] watches for divergence (with
+//! `backtracks = 0`, the plain iteration) and stalls.
 
 use faer::prelude::*;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
@@ -224,8 +225,9 @@ pub enum Observation {
 }
 
 /// Divergence and stall bookkeeping of one stage: a non-finite residual or field, a node moved
-/// outside the real volume, or a residual that grew for `window` accepted iterates in a row is
-/// divergence; `patience` iterates without a new lowest residual is a stall.
+/// outside the real volume, or a residual that grew (by more than a relative 10⁻⁴) for `window`
+/// accepted iterates in a row is divergence; `patience` iterates without a new lowest residual
+/// is a stall.
 #[derive(Debug, Clone)]
 pub struct StageMonitor {
     window: usize,
@@ -257,7 +259,8 @@ impl StageMonitor {
         if let Some(node) = outside {
             return Observation::Diverged(format!("{node} was displaced outside the real volume"));
         }
-        self.increases = if rms > self.prev { self.increases + 1 } else { 0 };
+        // A rise counts when it is more than rounding: a relative 1e-4.
+        self.increases = if rms > self.prev * (1.0 + 1e-4) { self.increases + 1 } else { 0 };
         self.prev = rms;
         let best = rms < self.best;
         if best {
@@ -331,7 +334,6 @@ pub fn run_stage(
     let (mut converged, mut stalled, mut stopped) = (false, false, None);
     let shape = images.g.shape();
     let scale = opts.factor as f64;
-    let tolerance = opts.tolerance / scale;
     let where_ = |it: usize| format!("stage {stage} (l = {length}), iteration {it}");
     let mut pass = assemble_rhs(images, &sys.mesh, &sys.cells, &p, &mut ws);
     let mut it = 0;
@@ -384,17 +386,30 @@ pub fn run_stage(
         if norm < opts.tolerance {
             converged = true;
         }
-        // Take the step, halving it while it raises the residual (see the module documentation).
+        // Take the step, halving it while it raises the functional Σ r² + pᵀ R p (see the
+        // module documentation); a step that raises it even when halved ends the stage.
+        let phi = |pass: &RhsPass, p: &[f64], rp: &mut Vec<f64>| {
+            sys.pattern.sym_matvec(&reg, p, rp);
+            pass.r2 + p.iter().zip(rp.iter()).map(|(a, b)| a * b).sum::<f64>()
+        };
+        let phi0 = phi(&pass, &p, &mut rp);
         let mut trial: Vec<f64> = p.iter().zip(&step).map(|(a, d)| a + d).collect();
         let mut next = assemble_rhs(images, &sys.mesh, &sys.cells, &trial, &mut ws);
         let mut t = 1.0;
-        for _ in 0..opts.backtracks {
-            if !(next.rms() > rms) || System::displacement_rms(&step) * t < 0.1 * tolerance {
-                break;
-            }
+        let mut halvings = 0;
+        while next.rms().is_finite() && phi(&next, &trial, &mut rp) > phi0 && halvings < opts.backtracks {
             t *= 0.5;
+            halvings += 1;
             trial = p.iter().zip(&step).map(|(a, d)| a + t * d).collect();
             next = assemble_rhs(images, &sys.mesh, &sys.cells, &trial, &mut ws);
+        }
+        if next.rms().is_finite() && phi(&next, &trial, &mut rp) > phi0 && opts.backtracks > 0 {
+            log::debug!("{}: no descent along the Gauss-Newton step; the stage ends", where_(it));
+            stalled = !converged;
+            let r = record(None);
+            log.push(r);
+            progress(&r);
+            break;
         }
         if t < 1.0 {
             log::debug!("{}: step halved to {t}", where_(it));
@@ -425,4 +440,47 @@ fn node_outside(mesh: &StructuredTetMesh, p: &[f64], shape: [usize; 3]) -> Optio
             !(y >= -margin && y <= shape[a] as f64 - 1.0 + margin)
         })
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monitor_flags_a_residual_that_keeps_growing() {
+        let mut m = StageMonitor::new(3, 10);
+        assert_eq!(m.observe(1.0, true, None), Observation::Valid { best: true });
+        assert_eq!(m.observe(0.9, true, None), Observation::Valid { best: true });
+        // Rises of rounding size are not growth.
+        assert_eq!(m.observe(0.9 * (1.0 + 1e-6), true, None), Observation::Valid { best: false });
+        assert_eq!(m.observe(0.95, true, None), Observation::Valid { best: false });
+        assert_eq!(m.observe(1.0, true, None), Observation::Valid { best: false });
+        match m.observe(1.1, true, None) {
+            Observation::Diverged(why) => assert!(why.contains("grew for 3 iterations"), "{why}"),
+            o => panic!("not flagged: {o:?}"),
+        }
+    }
+
+    #[test]
+    fn monitor_flags_nan_and_nodes_outside() {
+        let mut m = StageMonitor::new(5, 10);
+        assert!(matches!(m.observe(f64::NAN, true, None), Observation::Diverged(w) if w.contains("NaN")));
+        assert!(matches!(m.observe(0.5, false, None), Observation::Diverged(w) if w.contains("NaN")));
+        let o = m.observe(0.5, true, Some("node 7".into()));
+        assert!(matches!(o, Observation::Diverged(w) if w.contains("node 7 was displaced outside")));
+    }
+
+    #[test]
+    fn monitor_counts_a_stall_after_its_patience() {
+        let mut m = StageMonitor::new(5, 3);
+        m.observe(1.0, true, None);
+        for _ in 0..2 {
+            m.observe(1.0, true, None);
+            assert!(!m.stalled());
+        }
+        m.observe(1.0, true, None);
+        assert!(m.stalled());
+        m.observe(0.5, true, None);
+        assert!(!m.stalled(), "a new lowest residual resets the count");
+    }
 }

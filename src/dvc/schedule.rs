@@ -227,7 +227,18 @@ pub fn register_with_progress(
             factor: s,
             ..Default::default()
         };
-        let r = run_stage(level_images, level_sys, &w, &to_level(&p, s), stage, l, &stage_opts, &mut log, progress)?;
+        let r = match run_stage(level_images, level_sys, &w, &to_level(&p, s), stage, l, &stage_opts, &mut log, progress)
+        {
+            Ok(r) => r,
+            // A later stage that fails at once keeps the previous stage's field.
+            Err(e) if last.is_some() => {
+                let why = e.to_string();
+                log::warn!("registration stopped: {why}; keeping the best field so far");
+                stopped = Some(why);
+                break;
+            }
+            Err(e) => return Err(e),
+        };
         log::info!(
             "stage {stage} (l = {l}, pyramid factor {s}): residual RMS {:.5}{}",
             r.best_pass.rms(),

@@ -1,12 +1,25 @@
 //! `weavemap register REFERENCE REAL --out DIR`: finite-element DVC of the reference (ideal
 //! periodic) volume onto the real one.
+//!
+//! Quiet by default: nothing on standard output, a progress bar on a terminal's standard error
+//! (stage, iteration, residual), warnings only; `-v` logs each stage. Everything is written inside
+//! `DIR`: the outputs of [`weavemap::dvc::outputs`] and `register.log`, the record of the run
+//! (inputs, mesh, options, each stage's iterations and residuals, times, how it ended). On
+//! divergence the outputs hold the best field reached and the command fails with the reason.
 
-use std::path::PathBuf;
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args as ClapArgs;
 use weavemap::dvc::outputs::write_outputs;
-use weavemap::dvc::{register, rigid_translation, DvcImages, NodalFields, RegisterOptions, DEFAULT_LENGTHS};
+use weavemap::atomic::write_atomic;
+use weavemap::dvc::gauss_newton::IterationRecord;
+use weavemap::dvc::{
+    register_with_progress, rigid_translation, DvcImages, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS,
+};
 use weavemap::mesh::StructuredTetMesh;
 
 use crate::input::VolumeArgs;
@@ -35,14 +48,30 @@ pub struct Args {
     /// Iteration limit per stage.
     #[arg(long, default_value_t = 100)]
     pub max_iterations: usize,
-    /// Stage convergence: RMS nodal displacement update below this, voxels.
+    /// Stage convergence: RMS nodal displacement update below this, in voxels (absolute, not
+    /// relative to the displacement).
     #[arg(long, default_value_t = 0.01)]
     pub tolerance: f64,
+    /// Restrict the correlation sums to the non-zero voxels of this volume (same shape as the
+    /// reference, any format the reader knows).
+    #[arg(long, value_name = "FILE")]
+    pub mask: Option<PathBuf>,
+    /// Largest downsampling factor of the image pyramid for the long-length stages (1, 2 or 4;
+    /// 1 runs every stage at full resolution).
+    #[arg(long, default_value_t = 4, value_parser = parse_factor)]
+    pub pyramid: usize,
     /// Initial translation x,y,z in voxels (default: from the FFT cross-correlation of the two).
     #[arg(long, value_name = "TX,TY,TZ", value_parser = parse_triple)]
     pub translation: Option<[f64; 3]>,
     #[command(flatten)]
     pub input: VolumeArgs,
+}
+
+fn parse_factor(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(v @ (1 | 2 | 4)) => Ok(v),
+        _ => Err(format!("`{s}` must be 1, 2 or 4")),
+    }
 }
 
 fn parse_triple(s: &str) -> Result<[f64; 3], String> {
@@ -57,48 +86,151 @@ fn parse_triple(s: &str) -> Result<[f64; 3], String> {
     }
 }
 
+/// Reads the mask volume: non-zero voxels are inside; its shape must be the reference's.
+fn read_mask(args: &Args, path: &Path, shape: [usize; 3]) -> Result<ndarray::Array3<u8>> {
+    let m = args.input.read(path).with_context(|| format!("cannot read the mask {}", path.display()))?.into_f32();
+    if m.shape_xyz() != shape {
+        anyhow::bail!(
+            "the mask {} has {:?} voxels (x, y, z), the reference {}: {shape:?}",
+            path.display(),
+            m.shape_xyz(),
+            args.reference.display()
+        );
+    }
+    let mask = m.data.mapv(|v| (v != 0.0) as u8);
+    if mask.iter().all(|&v| v == 0) {
+        anyhow::bail!("the mask {} has no non-zero voxel", path.display());
+    }
+    Ok(mask)
+}
+
 pub fn run(args: Args) -> Result<()> {
+    let t0 = Instant::now();
     let f = args.input.read(&args.reference)?.into_f32();
     let g = args.input.read(&args.real)?.into_f32();
     let meta = f.meta.clone();
+    let (f_shape, g_shape) = (f.shape_xyz(), g.shape_xyz());
+    let mask = match &args.mask {
+        Some(p) => Some(read_mask(&args, p, f_shape)?),
+        None => None,
+    };
     let translation = match args.translation {
         Some(t) => t,
         None => rigid_translation(f.data.view(), g.data.view(), None)
             .context("cannot estimate the initial rigid translation")?,
     };
-    let images = DvcImages::from_volumes(f.data, g.data, None)
+    let images = DvcImages::from_volumes(f.data, g.data, mask)
         .with_context(|| format!("cannot register {} onto {}", args.reference.display(), args.real.display()))?;
     let mesh = StructuredTetMesh::over_volume(images.shape(), args.element_size)?;
     let quality = mesh.quality();
-    log::info!(
-        "mesh: {:?} hexahedra of {:.2?} voxels, {} nodes, {} tetrahedra (radius ratio ≥ {:.3})",
+    let mesh_line = format!(
+        "mesh: {:?} hexahedra of {:.2?} voxels, {} nodes, {} tetrahedra (radius ratio >= {:.3})",
         mesh.cells,
         mesh.spacing,
         mesh.n_nodes(),
         mesh.n_elements(),
         quality.min_radius_ratio
     );
+    log::info!("{mesh_line}");
     let opts = RegisterOptions {
         lengths: args.lengths.clone(),
         bc_length: args.bc_length,
         grey_level_correction: !args.no_grey_correction,
         max_iterations: args.max_iterations,
         tolerance: args.tolerance,
+        pyramid_max_factor: args.pyramid,
         ..Default::default()
     };
     let initial = NodalFields::translation(mesh.n_nodes(), translation);
-    let reg = register(&images, &mesh, &initial, &opts)?;
+    let extent = (0..3).map(|a| mesh.cells[a] as f64 * mesh.spacing[a]).fold(0.0, f64::max);
+    let n_stages = weavemap::dvc::schedule::effective_lengths(&opts.lengths, extent).len();
+    let pb = weavemap::progress::bar(n_stages as u64, "register");
+    let mut stage = None;
+    let reg = register_with_progress(&images, &mesh, &initial, &opts, &mut |r: &IterationRecord| {
+        if stage != Some(r.stage) {
+            if stage.is_some() {
+                pb.inc(1);
+            }
+            stage = Some(r.stage);
+        }
+        pb.set_message(format!("l = {} it {} residual {:.4}", r.length, r.iteration, r.residual_rms));
+    })?;
+    pb.finish_and_clear();
+    let t_reg = t0.elapsed().as_secs_f64();
     let written = write_outputs(&args.out, &images, &reg, &meta)?;
-    if let Some(why) = &reg.stopped {
-        eprintln!("warning: registration stopped early: {why}; the outputs hold the best field reached");
-    }
+    let log_path = args.out.join("register.log");
+    let text = run_log(&args, f_shape, g_shape, translation, &mesh_line, &reg, t_reg, &written);
+    write_atomic(&log_path, |w| w.write_all(text.as_bytes()).map_err(|e| weavemap::error::Error::io(&log_path, e)))?;
     log::info!(
-        "registered over lengths {:?} in {} iterations: residual RMS {:.4} (initial {:.4}); wrote {}",
+        "registered over lengths {:?} in {} iterations: residual RMS {:.4} (initial {:.4}); wrote {} and {}",
         reg.lengths,
-        reg.log.len(),
+        reg.log.iter().filter(|r| r.update_norm.is_some()).count(),
         reg.residual_rms,
         reg.log.first().map_or(f64::NAN, |r| r.residual_rms),
-        written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+        written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "),
+        log_path.display()
     );
+    if let Some(why) = &reg.stopped {
+        anyhow::bail!(
+            "the registration diverged: {why}; the outputs in {} hold the best field reached",
+            args.out.display()
+        );
+    }
     Ok(())
+}
+
+/// The text of `register.log`.
+#[allow(clippy::too_many_arguments)]
+fn run_log(
+    args: &Args,
+    f_shape: [usize; 3],
+    g_shape: [usize; 3],
+    translation: [f64; 3],
+    mesh_line: &str,
+    reg: &Registration,
+    seconds: f64,
+    written: &[PathBuf],
+) -> String {
+    let mut t = String::new();
+    let _ = writeln!(t, "weavemap {} register", env!("CARGO_PKG_VERSION"));
+    let _ = writeln!(t, "reference: {} ({f_shape:?} voxels, x, y, z)", args.reference.display());
+    let _ = writeln!(t, "real: {} ({g_shape:?} voxels)", args.real.display());
+    if let Some(m) = &args.mask {
+        let _ = writeln!(t, "mask: {}", m.display());
+    }
+    let _ = writeln!(t, "{mesh_line}");
+    let _ = writeln!(
+        t,
+        "options: lengths {:?} (run: {:?}), b/c length {}, grey-level correction {}, tolerance {} voxel, \
+         at most {} iterations per stage, pyramid factor up to {}",
+        args.lengths,
+        reg.lengths,
+        args.bc_length.map_or("as each stage".to_string(), |v| v.to_string()),
+        !args.no_grey_correction,
+        args.tolerance,
+        args.max_iterations,
+        args.pyramid
+    );
+    let _ = writeln!(t, "initial translation: {translation:.3?} voxels");
+    for (s, (&l, &f)) in reg.lengths.iter().zip(&reg.factors).enumerate() {
+        let rows: Vec<&IterationRecord> = reg.log.iter().filter(|r| r.stage == s).collect();
+        let (Some(first), Some(last)) = (rows.first(), rows.last()) else { continue };
+        let best = rows.iter().map(|r| r.residual_rms).fold(f64::INFINITY, f64::min);
+        let iterations = rows.iter().filter(|r| r.update_norm.is_some()).count();
+        let _ = writeln!(
+            t,
+            "stage {s}: l = {l}, images 1/{f}, {iterations} iterations, residual RMS {:.5} -> {:.5} (lowest {best:.5}), \
+             last update {}",
+            first.residual_rms,
+            last.residual_rms,
+            rows.iter().rev().find_map(|r| r.update_norm).map_or("-".to_string(), |u| format!("{u:.4} voxel"))
+        );
+    }
+    let _ = writeln!(t, "final residual RMS {:.5} at full resolution", reg.residual_rms);
+    let _ = writeln!(t, "{}", reg.stopped.as_ref().map_or("ended normally".to_string(), |w| format!("DIVERGED: {w}")));
+    let _ = writeln!(t, "time {seconds:.1} s (reading and registration)");
+    for p in written {
+        let _ = writeln!(t, "wrote {}", p.display());
+    }
+    t
 }
