@@ -13,7 +13,10 @@
 //! tolerance (default 0.01 voxel), BC_LENGTH the smoothing length of b and c (default or `-`: each
 //! stage's length), PYRAMID the largest image-pyramid factor (default 4; 1 runs every stage at
 //! full resolution). The start is the rigid translation from the FFT cross-correlation. Prints the
-//! error, the residuals, the time and peak memory; `DVC_LOG=1` also prints the convergence log.
+//! error, the residuals, the time and peak memory; `DVC_LOG=1` also prints the convergence log,
+//! `DVC_ERRMAP=1` the error per node layer and its mean. Diagnostics: `DVC_NOISE`, `DVC_TEXTURE`
+//! and `DVC_CUPPING` override the imaging figures, `DVC_BACKTRACKS` and `DVC_PATIENCE` the stage
+//! options.
 
 use std::time::Instant;
 
@@ -77,6 +80,8 @@ fn main() -> anyhow::Result<()> {
         tolerance,
         bc_length,
         pyramid_max_factor,
+        backtracks: env("DVC_BACKTRACKS").map_or(3, |v| v as usize),
+        patience: env("DVC_PATIENCE").map_or(10, |v| v as usize),
         ..Default::default()
     };
     let init = NodalFields::translation(mesh.n_nodes(), t0);
@@ -114,8 +119,8 @@ fn main() -> anyhow::Result<()> {
     if std::env::var_os("DVC_ERRMAP").is_some() {
         // RMS error (x, y, z) of the interior nodes per node layer along each axis.
         let dims = mesh.node_dims();
-        for axis in 0..3 {
-            for layer in 1..dims[axis] - 1 {
+        for (axis, &dim) in dims.iter().enumerate() {
+            for layer in 1..dim - 1 {
                 let (mut s, mut n) = ([0.0; 3], 0);
                 for a in (0..mesh.n_nodes()).filter(|&a| !mesh.is_boundary_node(a) && mesh.node_ijk(a)[axis] == layer) {
                     let u = truth.u(&nalgebra::Vector3::from(mesh.node_position(a)));

@@ -393,7 +393,8 @@ fn woven_demo_with_a_noiseless_reference_is_registered_to_five_hundredths() {
     let cfg = SynthConfig::preset(Preset::Demo);
     let model = Model::new(&cfg).unwrap();
     let real = model.render(&RenderOptions::real()).unwrap().image;
-    let reference = model.render(&RenderOptions { noise: None, ..RenderOptions::independent_reference(0) }).unwrap().image;
+    let reference =
+        model.render(&RenderOptions { noise: None, ..RenderOptions::independent_reference(0) }).unwrap().image;
     let truth = Truth::new(&model);
     let shape = reference.shape_xyz();
     let t0 = weavemap::dvc::rigid_translation(reference.data.view(), real.data.view(), None).unwrap();

@@ -22,7 +22,7 @@ use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
 
 /// Fewest voxels of a level's element edge: coarser levels are not used below it.
-pub const MIN_LEVEL_ELEMENT: f64 = 4.0;
+pub const MIN_LEVEL_ELEMENT: f64 = 3.5;
 
 /// The downsampling factor of a stage of length `l` on a mesh of smallest element edge `h`: the
 /// largest power of two `s ≤ max_factor` with `l / s ≥ min_length` and `h / s ≥`
@@ -111,6 +111,7 @@ mod tests {
         assert_eq!(stage_factor(150.0, 16.0, 4, 50.0), 2);
         assert_eq!(stage_factor(50.0, 16.0, 4, 50.0), 1);
         assert_eq!(stage_factor(1600.0, 12.0, 4, 50.0), 2, "elements of 6 level voxels at most");
+        assert_eq!(stage_factor(1600.0, 15.8, 4, 50.0), 4);
         assert_eq!(stage_factor(1600.0, 16.0, 1, 50.0), 1, "pyramid off");
     }
 

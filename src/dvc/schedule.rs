@@ -41,6 +41,9 @@ pub struct RegisterOptions {
     pub divergence_window: usize,
     /// Iterations without a new lowest residual after which a stage counts as stalled.
     pub patience: usize,
+    /// Step halvings tried when a step raises the stage's functional; 0 takes every full step
+    /// (the plain modified Gauss–Newton iteration).
+    pub backtracks: usize,
     /// Largest downsampling factor of the image pyramid (1: every stage at full resolution).
     pub pyramid_max_factor: usize,
     /// Shortest length, in voxels of a level, that a level may run.
@@ -57,6 +60,7 @@ impl Default for RegisterOptions {
             tolerance: 0.01,
             divergence_window: 5,
             patience: 10,
+            backtracks: 3,
             pyramid_max_factor: 4,
             pyramid_min_length: 50.0,
         }
@@ -224,21 +228,21 @@ pub fn register_with_progress(
             divergence_window: opts.divergence_window,
             displacement_only: !opts.grey_level_correction,
             patience: opts.patience,
+            backtracks: opts.backtracks,
             factor: s,
-            ..Default::default()
         };
-        let r = match run_stage(level_images, level_sys, &w, &to_level(&p, s), stage, l, &stage_opts, &mut log, progress)
-        {
-            Ok(r) => r,
-            // A later stage that fails at once keeps the previous stage's field.
-            Err(e) if last.is_some() => {
-                let why = e.to_string();
-                log::warn!("registration stopped: {why}; keeping the best field so far");
-                stopped = Some(why);
-                break;
-            }
-            Err(e) => return Err(e),
-        };
+        let r =
+            match run_stage(level_images, level_sys, &w, &to_level(&p, s), stage, l, &stage_opts, &mut log, progress) {
+                Ok(r) => r,
+                // A later stage that fails at once keeps the previous stage's field.
+                Err(e) if last.is_some() => {
+                    let why = e.to_string();
+                    log::warn!("registration stopped: {why}; keeping the best field so far");
+                    stopped = Some(why);
+                    break;
+                }
+                Err(e) => return Err(e),
+            };
         log::info!(
             "stage {stage} (l = {l}, pyramid factor {s}): residual RMS {:.5}{}",
             r.best_pass.rms(),
@@ -253,6 +257,8 @@ pub fn register_with_progress(
         p = from_level(&r.best, s);
         let stop = r.stopped.clone();
         last = Some((r, s));
+        // A level no later stage uses is released.
+        levels.retain(|(f, _, _)| factors[stage + 1..].contains(f));
         if let Some(why) = stop {
             log::warn!("registration stopped: {why}; keeping the best field so far");
             stopped = Some(why);

@@ -14,9 +14,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args as ClapArgs;
-use weavemap::dvc::outputs::write_outputs;
 use weavemap::atomic::write_atomic;
 use weavemap::dvc::gauss_newton::IterationRecord;
+use weavemap::dvc::outputs::write_outputs;
 use weavemap::dvc::{
     register_with_progress, rigid_translation, DvcImages, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS,
 };
