@@ -178,7 +178,7 @@ fn main() -> anyhow::Result<()> {
     let iters = reg.log.iter().filter(|r| r.update_norm.is_some()).count();
     println!(
         "{preset} {kind}: {}x{}x{}, h = {h}, lengths {:?}: interior nodal RMS error {rms:.4} voxel \
-         (x {:.4}, y {:.4}, z {:.4}; max {max:.3}) over {n} nodes; residual RMS {:.4} (initial {:.4}); \
+         (x {:.4}, y {:.4}, z {:.4}; max {max:.3}) over {n} nodes; residual RMS {:.4} (initial {:.4} at full resolution); \
          {iters} iterations (pyramid factors {:?}); generation {t_gen:.1} s, registration {t_reg:.1} s; peak RSS {:.0} MiB ({:.1} B/voxel){}",
         shape[0],
         shape[1],
@@ -188,7 +188,7 @@ fn main() -> anyhow::Result<()> {
         per_axis[1],
         per_axis[2],
         reg.residual_rms,
-        reg.log.first().map_or(f64::NAN, |r| r.residual_rms),
+        reg.initial_residual_rms,
         reg.factors,
         peak_rss_mib(),
         peak_rss_mib() * 1048576.0 / shape.iter().product::<usize>() as f64,

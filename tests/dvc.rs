@@ -140,7 +140,7 @@ fn noisy_pair_with_grey_level_drift_recovers_displacement_gain_and_offset() {
     assert!(b_err < 0.5 && c_err < 0.03, "b, c not recovered: {b_err:.3}, {c_err:.4}");
     // The residual comes down to the noise of the two volumes, √2 σ, from far above it.
     assert!(reg.residual_rms < 1.1 * sigma * 2f64.sqrt(), "residual {:.3}", reg.residual_rms);
-    let initial = reg.log[0].residual_rms;
+    let initial = reg.initial_residual_rms;
     assert!(initial > 3.0 * sigma * 2f64.sqrt(), "initial residual {initial:.3} should be far above the noise");
     // Monotone decrease within each stage.
     for w in reg.log.windows(2) {
@@ -263,10 +263,12 @@ fn woven_clean_reference_against_the_real_volume() {
         [u[0], u[1], u[2]]
     };
     let (rms, max) = nodal_error(&mesh, &reg.fields.u, &truth_u, &|n| !mesh.is_boundary_node(n));
-    let initial = reg.log[0].residual_rms;
+    let initial = reg.initial_residual_rms;
     eprintln!("woven demo: interior RMS {rms:.4}, max {max:.3}; residual {:.4} from {initial:.4}", reg.residual_rms);
     assert!(rms <= 0.10, "interior nodal RMS error {rms:.4} > 0.10 voxel");
-    assert!(reg.residual_rms < 0.6 * initial);
+    // The uniform reference cannot show the real volume's texture and noise: the residual falls
+    // to about 0.054 (of which the noise is 0.05) from 0.094.
+    assert!(reg.residual_rms < 0.65 * initial, "residual {:.4} from {initial:.4}", reg.residual_rms);
     for w in reg.log.windows(2) {
         if w[0].stage == w[1].stage {
             assert!(w[1].residual_rms <= w[0].residual_rms * (1.0 + 1e-6), "residual grew: {:?} → {:?}", w[0], w[1]);
@@ -427,7 +429,7 @@ fn woven_demo_with_a_noiseless_reference_is_registered_to_five_hundredths() {
     }
     let (eb, ec) = ((eb / n as f64).sqrt(), (ec / n as f64).sqrt());
     let sigma = cfg.imaging.noise_sigma;
-    let initial = reg.log[0].residual_rms;
+    let initial = reg.initial_residual_rms;
     eprintln!(
         "woven demo, noiseless reference: interior RMS {rms:.4}, max {max:.3}; RMS b error {eb:.4}, RMS c error \
          {ec:.4}, max |b + f̄ c error| {ebc:.4}; residual {:.4} from {initial:.4} (noise of g {sigma}); {:.1} s",

@@ -120,6 +120,9 @@ pub struct Registration {
     pub element_residual: Vec<f64>,
     /// RMS residual over all voxels at the final field.
     pub residual_rms: f64,
+    /// RMS residual over all voxels at the initial field, at full resolution (the convergence
+    /// log's first rows may be on a pyramid level).
+    pub initial_residual_rms: f64,
 }
 
 /// The lengths to run on a region whose largest extent is `extent` voxels: lengths above it are
@@ -210,6 +213,7 @@ pub fn register_with_progress(
     let setup = t0.elapsed().as_secs_f64();
     let t_iter = std::time::Instant::now();
     let mut p = initial.to_unknowns();
+    let initial_residual_rms = assemble_rhs(images, mesh, &sys.cells, &p, &mut RhsWorkspace::default()).rms();
     let mut log = Vec::new();
     let mut stopped = None;
     let mut last = None;
@@ -295,5 +299,6 @@ pub fn register_with_progress(
         stopped,
         element_residual,
         residual_rms: pass.rms(),
+        initial_residual_rms,
     })
 }

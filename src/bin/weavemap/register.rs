@@ -166,7 +166,7 @@ pub fn run(args: Args) -> Result<()> {
         reg.lengths,
         reg.log.iter().filter(|r| r.update_norm.is_some()).count(),
         reg.residual_rms,
-        reg.log.first().map_or(f64::NAN, |r| r.residual_rms),
+        reg.initial_residual_rms,
         written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "),
         log_path.display()
     );
@@ -226,7 +226,11 @@ fn run_log(
             rows.iter().rev().find_map(|r| r.update_norm).map_or("-".to_string(), |u| format!("{u:.4} voxel"))
         );
     }
-    let _ = writeln!(t, "final residual RMS {:.5} at full resolution", reg.residual_rms);
+    let _ = writeln!(
+        t,
+        "residual RMS at full resolution: {:.5} at the start, {:.5} at the end",
+        reg.initial_residual_rms, reg.residual_rms
+    );
     let _ = writeln!(t, "{}", reg.stopped.as_ref().map_or("ended normally".to_string(), |w| format!("DIVERGED: {w}")));
     let _ = writeln!(t, "time {seconds:.1} s (reading and registration)");
     for p in written {

@@ -104,8 +104,14 @@ fn write_overview(
 /// "residual RMS A → B in N iterations", from the registration's convergence log.
 fn convergence_summary(csv: &Path) -> Option<String> {
     let text = std::fs::read_to_string(csv).ok()?;
-    // Columns: stage, length, iteration, update_norm (empty on a stage's closing row), residual_rms.
-    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    // Columns: stage, length, iteration, update_norm (empty on a stage's closing row), residual_rms,
+    // factor (the image-pyramid level: residuals compare at full resolution only, factor 1).
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|r| r.get(5).is_none_or(|f| *f == "1"))
+        .collect();
     let rms: Vec<f64> = rows.iter().filter_map(|r| r.get(4)?.parse().ok()).collect();
     let iterations = rows.iter().filter(|r| r.get(3).is_some_and(|u| !u.is_empty())).count();
     let (first, best) = (rms.first()?, rms.iter().copied().fold(f64::INFINITY, f64::min));
