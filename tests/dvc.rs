@@ -269,11 +269,8 @@ fn woven_clean_reference_against_the_real_volume() {
     // The uniform reference cannot show the real volume's texture and noise: the residual falls
     // to about 0.054 (of which the noise is 0.05) from 0.094.
     assert!(reg.residual_rms < 0.65 * initial, "residual {:.4} from {initial:.4}", reg.residual_rms);
-    for w in reg.log.windows(2) {
-        if w[0].stage == w[1].stage {
-            assert!(w[1].residual_rms <= w[0].residual_rms * (1.0 + 1e-6), "residual grew: {:?} → {:?}", w[0], w[1]);
-        }
-    }
+    // Steps that would raise the residual are halved or end the stage: never a rise.
+    assert_monotone_within_stages(&reg.log, 0.0);
 }
 
 /// Checks that the residual never rises within a stage (beyond a relative `slack`).
@@ -443,5 +440,5 @@ fn woven_demo_with_a_noiseless_reference_is_registered_to_five_hundredths() {
     // smooths its noise a little, hence the lower bound), from far above it.
     assert!(reg.residual_rms < 1.05 * sigma && reg.residual_rms > 0.75 * sigma, "residual {:.4}", reg.residual_rms);
     assert!(initial > 1.5 * sigma, "initial residual {initial:.4}");
-    assert_monotone_within_stages(&reg.log, 1e-6);
+    assert_monotone_within_stages(&reg.log, 0.0);
 }

@@ -14,10 +14,11 @@
 //!
 //! Step control: the reference gradient makes `δp` an approximate Newton step, which may
 //! overshoot where the real volume's contrast differs from the reference's (a strong gain `c`)
-//! or where the linearisation is poor. A step that raises the stage's functional
-//! `Σ r² + pᵀ R p` is halved, up to [`StageOptions::backtracks`] times; if it still raises it,
-//! the stage ends there (no descent left along the Gauss–Newton direction). The functional then
-//! decreases at every iteration; [`StageMonitor`] watches for divergence (with
+//! or where the linearisation is poor. A step that raises the residual `Σ r²` is halved, up to
+//! [`StageOptions::backtracks`] times; if it still raises it, the stage ends there (no descent
+//! left along the Gauss–Newton direction; near the stage's solution that is where the
+//! regulariser starts trading residual for smoothness). The residual, whose lowest iterate the
+//! stage keeps, then decreases at every iteration; [`StageMonitor`] watches for divergence (with
 //! `backtracks = 0`, the plain iteration) and stalls.
 
 use faer::prelude::*;
@@ -386,24 +387,19 @@ pub fn run_stage(
         if norm < opts.tolerance {
             converged = true;
         }
-        // Take the step, halving it while it raises the functional Σ r² + pᵀ R p (see the
-        // module documentation); a step that raises it even when halved ends the stage.
-        let phi = |pass: &RhsPass, p: &[f64], rp: &mut Vec<f64>| {
-            sys.pattern.sym_matvec(&reg, p, rp);
-            pass.r2 + p.iter().zip(rp.iter()).map(|(a, b)| a * b).sum::<f64>()
-        };
-        let phi0 = phi(&pass, &p, &mut rp);
+        // Take the step, halving it while it raises the RMS residual (see the module
+        // documentation); a step that raises it even when halved ends the stage.
         let mut trial: Vec<f64> = p.iter().zip(&step).map(|(a, d)| a + d).collect();
         let mut next = assemble_rhs(images, &sys.mesh, &sys.cells, &trial, &mut ws);
         let mut t = 1.0;
         let mut halvings = 0;
-        while next.rms().is_finite() && phi(&next, &trial, &mut rp) > phi0 && halvings < opts.backtracks {
+        while next.rms().is_finite() && next.rms() > pass.rms() && halvings < opts.backtracks {
             t *= 0.5;
             halvings += 1;
             trial = p.iter().zip(&step).map(|(a, d)| a + t * d).collect();
             next = assemble_rhs(images, &sys.mesh, &sys.cells, &trial, &mut ws);
         }
-        if next.rms().is_finite() && phi(&next, &trial, &mut rp) > phi0 && opts.backtracks > 0 {
+        if next.rms().is_finite() && next.rms() > pass.rms() && opts.backtracks > 0 {
             log::debug!("{}: no descent along the Gauss-Newton step; the stage ends", where_(it));
             stalled = !converged;
             let r = record(None);

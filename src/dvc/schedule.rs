@@ -41,7 +41,7 @@ pub struct RegisterOptions {
     pub divergence_window: usize,
     /// Iterations without a new lowest residual after which a stage counts as stalled.
     pub patience: usize,
-    /// Step halvings tried when a step raises the stage's functional; 0 takes every full step
+    /// Step halvings tried when a step raises the RMS residual; 0 takes every full step
     /// (the plain modified Gauss–Newton iteration).
     pub backtracks: usize,
     /// Largest downsampling factor of the image pyramid (1: every stage at full resolution).
