@@ -8,20 +8,41 @@
 //!    on the slice through the cell's centre ([`template_match`]), slice-to-slice tracking until
 //!    the path closes on a lattice image of its start, which gives the period vector
 //!    ([`warp_tracking`]), the periodic Fourier fit ([`fourier_fit`]) and the measured section
-//!    ([`section_size`]);
-//! 2. weft yarns (along `weft_direction`, x by default): the same on the cell with the warps
-//!    erased by their wrapped ellipses ([`weft_heatmap`]);
-//! 3. the [`yarn_model::CellModel`], the JSON contract of the later stages.
+//!    ([`section_size`]). A warp candidate whose slice-to-slice track loses the peak is followed instead by the
+//!    least-cost closed path of [`periodic_dijkstra`] (see [`segment_family`] for why);
+//! 2. weft yarns (along `weft_direction`, x by default): the warps erased by their wrapped
+//!    ellipses ([`weft_heatmap`]), then the 3D correlation heatmap of the weft mode on the planes
+//!    normal to the weft direction and the closed path of least cost through them, by Dijkstra
+//!    with periodic boundaries, whose closure gives the period vector ([`periodic_dijkstra`]);
+//!    the periodic fit and the measured section as for the warps;
+//! 3. the [`yarn_model::CellModel`], the JSON contract of the later stages, with the parameters
+//!    used and whether each was given or estimated ([`yarn_model::SegmentationParameters`]).
 //!
+//! Yarns given by [`SegmentOptions::annotations`] are joined through the cell's faces and fitted
+//! the same way ([`annotations`]) and take the place of tracking for those yarns: a candidate on
+//! one of them is not tracked again. With [`SegmentOptions::auto_directions`] the two families'
+//! directions are first estimated by the structure tensor ([`structure_tensor`]) and refined by
+//! the period vectors of the yarns found ([`direction_estimate`]).
+//!
+//! With [`SegmentOptions::first`] set to the wefts, the order of 1 and 2 is swapped: the wefts
+//! are followed on the cell as it is, erased, and the warps searched on the masked cell.
+//!
+//! Candidates inside the section of a lattice image of a yarn already found are skipped.
 //! Candidates are taken best correlation first; one that lies on a lattice image of a yarn already
 //! found is the same yarn. A candidate that cannot be tracked is reported with where and why
 //! ([`Segmentation::rejected`]); when the number of yarns of a kind is given and fewer are found,
 //! that is an error listing the reasons. No partial track is ever fitted as a whole yarn.
 
+pub mod annotations;
+pub mod direction_estimate;
 pub mod elliptical_mode;
 pub mod figures;
+pub mod figures_3d;
 pub mod fourier_fit;
+pub mod heatmap_figure;
+pub mod periodic_dijkstra;
 pub mod section_size;
+pub mod structure_tensor;
 pub mod template_match;
 pub mod warp_tracking;
 pub mod weft_heatmap;
@@ -32,12 +53,16 @@ use ndarray::{Array3, ArrayView3};
 
 use crate::cell::{CellGrid, CellIndex, PeriodicCell};
 use crate::error::{Error, Result};
-use crate::yarns::YarnKind;
+use crate::yarns::{Polyline, YarnKind};
+use annotations::JoinedYarn;
 use elliptical_mode::{slice_frame, EllipticalMode};
 use fourier_fit::fit_periodic;
+use periodic_dijkstra::{CorridorHeatmap, PathOptions, PathTracker};
 use template_match::Field;
-use warp_tracking::{near_lattice_image, SliceTracker, Track, TrackOptions};
-use yarn_model::{CellModel, YarnModel, YarnSource, FRAME, MODEL_VERSION};
+use warp_tracking::{inside_lattice_image_section, near_lattice_image, SliceTracker, Track, TrackOptions};
+use yarn_model::{
+    CellModel, FamilyParameters, ParameterSource, SegmentationParameters, YarnModel, YarnSource, FRAME, MODEL_VERSION,
+};
 
 /// What to look for, per yarn family.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,6 +89,17 @@ pub struct SegmentOptions {
     /// Enlargement of each warp semi-axis when erasing the warps, voxels.
     pub mask_margin: f64,
     pub track: TrackOptions,
+    /// The closed-path search of the wefts (and of warps the slice tracking loses).
+    pub path: PathOptions,
+    /// The family segmented first, on the cell as it is; its yarns are erased before the other
+    /// family is searched. Warps by default, as in the paper (the wefts are the denser family);
+    /// wefts when they are the clearer one (their sections correlate better with their mode and
+    /// the warps are thin and in contact with them, as in the `hard` preset).
+    pub first: YarnKind,
+    /// Annotated yarns, region coordinates ([`annotations::read_annotations`]).
+    pub annotations: Vec<Polyline>,
+    /// Estimate both families' directions by the structure tensor, the given ones naming them.
+    pub auto_directions: bool,
 }
 
 impl Default for SegmentOptions {
@@ -76,6 +112,10 @@ impl Default for SegmentOptions {
             mode_margin: 2.0,
             mask_margin: 0.75,
             track: TrackOptions::default(),
+            path: PathOptions::default(),
+            first: YarnKind::Warp,
+            annotations: Vec::new(),
+            auto_directions: false,
         }
     }
 }
@@ -90,6 +130,8 @@ pub struct FamilyResult {
     pub tracks: Vec<Track>,
     /// Where the candidates were looked for: the slice through the cell's centre.
     pub seed_plane: template_match::SlicePlane,
+    /// Per track, the correlation heatmap its closed path was found on (`None`: slice-tracked).
+    pub heatmaps: Vec<Option<CorridorHeatmap>>,
 }
 
 /// Everything [`segment_cell`] finds.
@@ -98,12 +140,19 @@ pub struct Segmentation {
     pub model: CellModel,
     pub warp: FamilyResult,
     pub weft: FamilyResult,
-    /// The cell with the warps erased (`[c₃][c₂][c₁]`).
+    /// The family segmented first (on the cell as it is).
+    pub first: YarnKind,
+    /// The cell with the first family's yarns erased (`[c₃][c₂][c₁]`), where the other family
+    /// was searched.
     pub masked: Array3<f32>,
     /// Background level (median of the dark class of the cell).
     pub background: f32,
     /// Candidates that were not yarns, with why.
     pub rejected: Vec<String>,
+    /// The directions found by the structure tensor, when asked for.
+    pub directions: Option<structure_tensor::DominantDirections>,
+    /// The annotated yarns as joined, warps then wefts, in the order of their models.
+    pub annotated: Vec<JoinedYarn>,
 }
 
 /// Segments the unit cell `cell` (`[c₃][c₂][c₁]` on `grid`, counted from cell `anchor`).
@@ -113,39 +162,82 @@ pub fn segment_cell(
     cell: ArrayView3<f32>,
     options: &SegmentOptions,
 ) -> Result<Segmentation> {
+    if options.auto_directions {
+        return direction_estimate::segment_with_estimated_directions(grid, anchor, cell, options);
+    }
     let data = cell.to_owned();
+    let joined = annotations::join_all(
+        &grid.lattice,
+        &options.annotations,
+        &unit(options.warp.direction)?,
+        &unit(options.weft.direction)?,
+    )?;
+    let (warp_given, weft_given): (Vec<JoinedYarn>, Vec<JoinedYarn>) =
+        joined.into_iter().partition(|j| j.kind == YarnKind::Warp);
     let periodic = PeriodicCell::new(grid, anchor, cell)?;
     let (background, plateau) = two_levels(&data);
     let mut rejected = Vec::new();
 
-    let (warp_models, warp) = segment_family(
+    let first = options.first;
+    let second = if first == YarnKind::Warp { YarnKind::Weft } else { YarnKind::Warp };
+    let fam_of = |k: YarnKind| if k == YarnKind::Warp { &options.warp } else { &options.weft };
+    let given_of = |k: YarnKind| if k == YarnKind::Warp { &warp_given } else { &weft_given };
+    let (first_models, first_result) = segment_family(
         &periodic,
         grid,
         anchor,
-        YarnKind::Warp,
-        &options.warp,
+        first,
+        fam_of(first),
         options,
         background,
         plateau,
         0,
+        given_of(first),
         &mut rejected,
     )?;
     let (masked, erased) =
-        weft_heatmap::mask_yarns(grid, anchor, &data, &warp_models, options.mask_margin, background as f32);
-    log::info!("warp mask: {erased} of {} cell samples erased", data.len());
+        weft_heatmap::mask_yarns(grid, anchor, &data, &first_models, options.mask_margin, background as f32);
+    log::info!("{first} mask: {erased} of {} cell samples erased", data.len());
     let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
-    let (weft_models, weft) = segment_family(
+    let (second_models, second_result) = segment_family(
         &masked_cell,
         grid,
         anchor,
-        YarnKind::Weft,
-        &options.weft,
+        second,
+        fam_of(second),
         options,
         background,
         plateau,
-        warp_models.len() as u32,
+        0,
+        given_of(second),
         &mut rejected,
     )?;
+    let (mut warp_models, mut weft_models, warp, weft) = if first == YarnKind::Warp {
+        (first_models, second_models, first_result, second_result)
+    } else {
+        (second_models, first_models, second_result, first_result)
+    };
+    // Warps first, then wefts.
+    for (k, y) in warp_models.iter_mut().chain(weft_models.iter_mut()).enumerate() {
+        y.id = k as u32;
+    }
+    let family = |f: &FamilyOptions, r: &FamilyResult, n: usize, annotated: usize| -> Result<FamilyParameters> {
+        let source = |given: bool| if given { ParameterSource::Given } else { ParameterSource::Estimated };
+        Ok(FamilyParameters {
+            direction: unit(f.direction)?.into(),
+            direction_source: ParameterSource::Given,
+            count: n,
+            count_source: source(f.count.is_some()),
+            mode_semi_axes: r.mode_semi_axes,
+            mode_semi_axes_source: source(f.semi_axes.is_some()),
+            annotated,
+        })
+    };
+    let parameters = SegmentationParameters {
+        warp: family(&options.warp, &warp, warp_models.len(), warp_given.len())?,
+        weft: family(&options.weft, &weft, weft_models.len(), weft_given.len())?,
+        harmonics: options.harmonics,
+    };
     let model = CellModel {
         version: MODEL_VERSION,
         frame: FRAME.into(),
@@ -153,9 +245,30 @@ pub fn segment_cell(
         warp_direction: unit(options.warp.direction)?.into(),
         weft_direction: unit(options.weft.direction)?.into(),
         yarns: warp_models.into_iter().chain(weft_models).collect(),
+        parameters: Some(parameters),
     };
     model.validate()?;
-    Ok(Segmentation { model, warp, weft, masked, background: background as f32, rejected })
+    let annotated = warp_given.into_iter().chain(weft_given).collect();
+    Ok(Segmentation {
+        model,
+        warp,
+        weft,
+        first,
+        masked,
+        background: background as f32,
+        rejected,
+        directions: None,
+        annotated,
+    })
+}
+
+/// Half-sizes of the slice window that holds the cell's section: half the cell's extent along
+/// each of `e_u`, `e_v`, plus two voxels.
+fn slice_half(lattice: &crate::lattice::Lattice, eu: Vector3<f64>, ev: Vector3<f64>) -> [usize; 2] {
+    [eu, ev].map(|e| {
+        let h: f64 = (0..3).map(|i| lattice.a(i).dot(&e).abs()).sum::<f64>() / 2.0;
+        h.ceil() as usize + 2
+    })
 }
 
 fn unit(d: [f64; 3]) -> Result<Vector3<f64>> {
@@ -166,6 +279,18 @@ fn unit(d: [f64; 3]) -> Result<Vector3<f64>> {
     Ok(v.normalize())
 }
 
+/// One yarn family: candidates on the slice through the cell's centre, each followed into a
+/// closed track, fitted and measured.
+///
+/// Wefts are followed by the closed path of least cost ([`periodic_dijkstra`], paper 4.2). Warps
+/// are followed slice to slice (paper 4.1, [`warp_tracking`]): cheap and, on cells where the
+/// binder's crossings are gentle, as accurate. Where the crossings are steep (the binder climbs
+/// more than a voxel per slice next to wefts in contact) the local maximum within the restricted
+/// neighbourhood is ambiguous: a single wrong step takes the track onto a weft's section and no
+/// choice of neighbourhood both follows the climb and excludes the neighbour. A candidate whose
+/// track is lost is then followed by the closed path, which weighs every slice of the period at
+/// once, so that a few ambiguous slices cannot pull it off the yarn, and closes exactly on the
+/// start's lattice image.
 #[allow(clippy::too_many_arguments)]
 fn segment_family<F: Field>(
     field: &F,
@@ -177,15 +302,13 @@ fn segment_family<F: Field>(
     background: f64,
     plateau: f64,
     first_id: u32,
+    annotated: &[JoinedYarn],
     rejected: &mut Vec<String>,
 ) -> Result<(Vec<YarnModel>, FamilyResult)> {
     let lattice = &grid.lattice;
     let (eu, ev, d) = slice_frame(&unit(fam.direction)?);
     let centre = grid.cell_centre(anchor);
-    let half: [usize; 2] = [eu, ev].map(|e| {
-        let h: f64 = (0..3).map(|i| lattice.a(i).dot(&e).abs()).sum::<f64>() / 2.0;
-        h.ceil() as usize + 2
-    });
+    let half = slice_half(lattice, eu, ev);
     let plane = template_match::SlicePlane { centre, eu, ev };
     let semi = match fam.semi_axes {
         Some(s) => {
@@ -199,21 +322,39 @@ fn segment_family<F: Field>(
     log::info!("{kind} mode semi-axes {:.2} x {:.2}", semi[0], semi[1]);
     let mode = EllipticalMode::new(semi, options.mode_margin);
     let tracker = SliceTracker { field, lattice, mode: &mode, eu, ev, d, options: options.track.clone() };
+    let paths =
+        PathTracker { field, lattice, mode: &mode, eu, ev, d, corridor: [half[1]; 2], options: options.path.clone() };
     let candidates = tracker.seeds(centre, half, options.seed_ncc);
     let tol = semi[1].max(1.5);
+    // Annotated yarns come first; a candidate on one of them is that yarn.
+    let known: Vec<Vec<Point3<f64>>> = annotated.iter().map(|a| a.dense_points()).collect();
+    let on_known = |p: &Point3<f64>| known.iter().any(|k| near_lattice_image(lattice, k, p, tol));
     let mut tracks: Vec<Track> = Vec::new();
+    let mut heatmaps: Vec<Option<CorridorHeatmap>> = Vec::new();
     let mut failures = Vec::new();
     for (seed, ncc) in candidates {
-        if fam.count.is_some_and(|n| tracks.len() >= n) {
+        if fam.count.is_some_and(|n| tracks.len() + annotated.len() >= n) {
             break;
         }
         let sp = Point3::from(seed);
-        if tracks.iter().any(|t| near_lattice_image(lattice, &t.points, &sp, tol)) {
+        if on_known(&sp)
+            || tracks.iter().any(|t| {
+                near_lattice_image(lattice, &t.points, &sp, tol)
+                    || inside_lattice_image_section(lattice, &t.points, &sp, (eu, ev, d), semi)
+            })
+        {
             continue;
         }
         let at = format!("{kind} candidate at ({:.1}, {:.1}, {:.1}) (correlation {ncc:.2})", seed.x, seed.y, seed.z);
-        match tracker.track(seed) {
-            Ok(track) => {
+        let followed = match kind {
+            YarnKind::Warp => tracker.track(seed).map(|t| (t, None)).or_else(|lost| {
+                log::info!("{at}: slice tracking {lost}; following the closed path of least cost");
+                paths.track(seed).map(|(t, h)| (t, Some(h))).map_err(|e| format!("{lost}; closed path: {e}"))
+            }),
+            YarnKind::Weft => paths.track(seed).map(|(t, h)| (t, Some(h))).map_err(|e| e.to_string()),
+        };
+        match followed {
+            Ok((track, heatmap)) => {
                 if !is_primitive(track.period) {
                     failures.push(format!("{at}: closed on {:?}, not a primitive lattice vector", track.period));
                     continue;
@@ -221,26 +362,27 @@ fn segment_family<F: Field>(
                 let dup = tracks.iter().any(|t| {
                     let near = track.points.iter().filter(|p| near_lattice_image(lattice, &t.points, p, tol)).count();
                     near * 10 > track.points.len() * 3
-                });
+                }) || track.points.iter().filter(|p| on_known(p)).count() * 10 > track.points.len() * 3;
                 if dup {
                     failures.push(format!("{at}: its track joins a yarn already found"));
                     continue;
                 }
                 tracks.push(track);
+                heatmaps.push(heatmap);
             }
             Err(e) => failures.push(format!("{at}: {e}")),
         }
     }
     if let Some(n) = fam.count {
-        if tracks.len() < n {
+        if tracks.len() + annotated.len() < n {
             return Err(Error::Data(format!(
                 "found {} of the {n} {kind} yarns asked for; {}",
-                tracks.len(),
+                tracks.len() + annotated.len(),
                 if failures.is_empty() { "no further candidate position".to_string() } else { failures.join("; ") }
             )));
         }
     }
-    if tracks.is_empty() {
+    if tracks.is_empty() && annotated.is_empty() {
         return Err(Error::Data(format!(
             "no {kind} yarn could be tracked along ({:.2}, {:.2}, {:.2}) from the slice through the cell's centre; {}",
             d.x,
@@ -254,8 +396,18 @@ fn segment_family<F: Field>(
         )));
     }
     rejected.extend(failures);
+    let given = annotated.iter().map(|a| Track {
+        points: a.points.clone(),
+        ncc: vec![f64::NAN; a.points.len()],
+        period: a.period,
+        crossings: Vec::new(),
+    });
+    let sources: Vec<YarnSource> =
+        annotated.iter().map(|_| YarnSource::Annotated).chain(tracks.iter().map(|_| YarnSource::Tracked)).collect();
+    let tracks: Vec<Track> = given.chain(tracks).collect();
+    let heatmaps: Vec<Option<CorridorHeatmap>> = annotated.iter().map(|_| None).chain(heatmaps).collect();
     let mut models = Vec::new();
-    for (k, track) in tracks.iter().enumerate() {
+    for (k, (track, source)) in tracks.iter().zip(sources).enumerate() {
         let id = first_id + k as u32;
         let pv = lattice.voxel_from_cell()
             * Vector3::new(track.period[0] as f64, track.period[1] as f64, track.period[2] as f64);
@@ -271,7 +423,7 @@ fn segment_family<F: Field>(
             semi_axes: semi,
             fit_rms: fit.rms,
             points: track.points.len(),
-            source: YarnSource::Tracked,
+            source,
         };
         let reach = 4.0 * semi[0].max(semi[1]);
         match section_size::measure_semi_axes(field, &y, plateau, background, reach, 64) {
@@ -280,7 +432,7 @@ fn segment_family<F: Field>(
         }
         models.push(y);
     }
-    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane }))
+    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane, heatmaps }))
 }
 
 /// The mode whose best candidates correlate most: semi-axes scanned over a grid.
@@ -320,6 +472,7 @@ fn choose_mode<F: Field>(
     best.0
 }
 
+/// True when the components of `p` have no common divisor.
 fn is_primitive(p: [i32; 3]) -> bool {
     fn gcd(a: u32, b: u32) -> u32 {
         if b == 0 {
