@@ -21,6 +21,8 @@
 //! stage keeps, then decreases at every iteration; [`StageMonitor`] watches for divergence (with
 //! `backtracks = 0`, the plain iteration) and stalls.
 
+use std::sync::Arc;
+
 use super::assemble::{assemble_matrix, assemble_rhs, RhsPass, RhsWorkspace, VoxelCells};
 use super::equilibrium_gap::{bulk_operator, surface_operator};
 use super::functional::DvcImages;
@@ -43,11 +45,12 @@ pub struct System {
     pub analysis: CholeskyAnalysis,
     /// `M`, lower triangle.
     pub m: Vec<f64>,
-    /// `L_mᵀ P L_m` (bulk), `L_sᵀ P L_s` (surface), Laplacians of `b` and `c`.
-    pub bulk: Vec<f64>,
-    pub surface: Vec<f64>,
-    pub lap_b: Vec<f64>,
-    pub lap_c: Vec<f64>,
+    /// `L_mᵀ P L_m` (bulk), `L_sᵀ P L_s` (surface), Laplacians of `b` and `c`, single precision,
+    /// shared with the pyramid levels.
+    pub bulk: Arc<Vec<f32>>,
+    pub surface: Arc<Vec<f32>>,
+    pub lap_b: Arc<Vec<f32>>,
+    pub lap_c: Arc<Vec<f32>>,
     /// Image energy of unit plane waves on each regulariser's nodes (see [`super::laplacian`]).
     m_bulk: f64,
     m_surface: f64,
@@ -62,6 +65,12 @@ pub struct StageWeights {
     pub surface: f64,
     pub b: f64,
     pub c: f64,
+}
+
+/// A regulariser held in single precision: it only smooths, and `M`, the sums and the
+/// factorisation stay in double precision.
+fn single(v: Vec<f64>) -> Arc<Vec<f32>> {
+    Arc::new(v.into_iter().map(|x| x as f32).collect())
 }
 
 impl System {
@@ -89,10 +98,10 @@ impl System {
             pattern,
             analysis,
             m,
-            bulk,
-            surface,
-            lap_b,
-            lap_c,
+            bulk: single(bulk),
+            surface: single(surface),
+            lap_b: single(lap_b),
+            lap_c: single(lap_c),
             m_bulk,
             m_surface,
             m_b,
@@ -102,7 +111,11 @@ impl System {
 
     /// The system of another mesh of the same topology (a level of the image pyramid: the same
     /// cells at another scale) over `images`, reusing this system's pattern and symbolic
-    /// analysis.
+    /// analysis, and its regularisers: on a mesh scaled by `1/s` every regulariser is this one's
+    /// times a constant (P1 stiffness and Laplacian entries scale as the element size, their
+    /// normal matrices as its square), and [`System::weights`] divides by the energy of the same
+    /// nodal wave on the same matrix, so `w · R` is the level's own; only `M` and the masses are
+    /// assembled anew.
     pub fn for_level(&self, images: &DvcImages, mesh: &StructuredTetMesh) -> Result<Self> {
         if mesh.cells != self.mesh.cells {
             return Err(Error::InvalidInput(format!(
@@ -121,10 +134,10 @@ impl System {
             mesh: mesh.clone(),
             cells,
             analysis: self.analysis.clone(),
-            bulk: bulk_op.normal_matrix(&pattern),
-            surface: surf_op.normal_matrix(&pattern),
-            lap_b: laplacian_matrix(mesh, &pattern, 3),
-            lap_c: laplacian_matrix(mesh, &pattern, 4),
+            bulk: Arc::clone(&self.bulk),
+            surface: Arc::clone(&self.surface),
+            lap_b: Arc::clone(&self.lap_b),
+            lap_c: Arc::clone(&self.lap_c),
             m_bulk: bulk_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
             m_surface: surf_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
             m_b: (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 3]).sum(),
@@ -136,7 +149,10 @@ impl System {
 
     /// The regulariser weights for displacement length `l` and grey-level length `l_bc`.
     pub fn weights(&self, l: f64, l_bc: f64) -> StageWeights {
-        let e = |vals: &[f64], comps: &[usize], len: f64| wave_energy(&self.mesh, &self.pattern, vals, comps, len);
+        let e = |vals: &[f32], comps: &[usize], len: f64| {
+            let vals: Vec<f64> = vals.iter().map(|&v| v as f64).collect();
+            wave_energy(&self.mesh, &self.pattern, &vals, comps, len)
+        };
         StageWeights {
             bulk: wave_weight(self.m_bulk, e(&self.bulk, &[0, 1, 2], l)),
             surface: wave_weight(self.m_surface, e(&self.surface, &[0, 1, 2], l)),
@@ -148,7 +164,12 @@ impl System {
     /// `R`, the weighted sum of the regularisers.
     pub fn regulariser(&self, w: &StageWeights) -> Vec<f64> {
         (0..self.pattern.nnz())
-            .map(|p| w.bulk * self.bulk[p] + w.surface * self.surface[p] + w.b * self.lap_b[p] + w.c * self.lap_c[p])
+            .map(|p| {
+                w.bulk * self.bulk[p] as f64
+                    + w.surface * self.surface[p] as f64
+                    + w.b * self.lap_b[p] as f64
+                    + w.c * self.lap_c[p] as f64
+            })
             .collect()
     }
 
@@ -435,6 +456,33 @@ fn node_outside(mesh: &StructuredTetMesh, p: &[f64], shape: [usize; 3]) -> Optio
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shared_regularisers_weigh_as_the_levels_own() {
+        let full = StructuredTetMesh::over_volume([33, 17, 25], [8.0; 3]).unwrap();
+        let level = crate::dvc::image_pyramid::level_mesh(&full, 2);
+        let pattern = SparsePattern::new(&full).unwrap();
+        let own = [
+            bulk_operator(&level, POISSON_RATIO).normal_matrix(&pattern),
+            surface_operator(&level).normal_matrix(&pattern),
+            laplacian_matrix(&level, &pattern, 3),
+        ];
+        let shared = [
+            bulk_operator(&full, POISSON_RATIO).normal_matrix(&pattern),
+            surface_operator(&full).normal_matrix(&pattern),
+            laplacian_matrix(&full, &pattern, 3),
+        ];
+        let l = 40.0 / 2.0;
+        for ((o, f), comps) in own.iter().zip(&shared).zip([&[0usize, 1, 2][..], &[0, 1, 2], &[3]]) {
+            let wo = wave_weight(1.0, wave_energy(&level, &pattern, o, comps, l));
+            let wf = wave_weight(1.0, wave_energy(&level, &pattern, f, comps, l));
+            let scale = o.iter().map(|v| v.abs()).fold(0.0, f64::max) * wo;
+            assert!(scale > 0.0);
+            for (a, b) in o.iter().zip(f) {
+                assert!((wo * a - wf * b).abs() <= 1e-9 * scale, "{} vs {}", wo * a, wf * b);
+            }
+        }
+    }
 
     #[test]
     fn monitor_flags_a_residual_that_keeps_growing() {

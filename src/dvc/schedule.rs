@@ -195,9 +195,17 @@ pub fn register_with_progress(
         sys.pattern.nnz(),
         t0.elapsed().as_secs_f64()
     );
-    // One level per factor in use: its images, mesh and system.
+    // The pyramid level in use (its factor, images and system), built when a stage first needs it
+    // and released when no later stage does, so that at most one level is held at a time.
     let mut levels: Vec<(usize, DvcImages, System)> = Vec::new();
-    for &s in &factors {
+    let setup = t0.elapsed().as_secs_f64();
+    let t_iter = std::time::Instant::now();
+    let mut p = initial.to_unknowns();
+    let initial_residual_rms = assemble_rhs(images, mesh, &sys.cells, &p, &mut RhsWorkspace::default()).rms();
+    let mut log = Vec::new();
+    let mut stopped = None;
+    let mut last = None;
+    for (stage, (&l, &s)) in lengths.iter().zip(&factors).enumerate() {
         if s > 1 && !levels.iter().any(|(f, _, _)| *f == s) {
             let t = std::time::Instant::now();
             let level_images = downsample(images, s)?;
@@ -209,15 +217,6 @@ pub fn register_with_progress(
             );
             levels.push((s, level_images, level_sys));
         }
-    }
-    let setup = t0.elapsed().as_secs_f64();
-    let t_iter = std::time::Instant::now();
-    let mut p = initial.to_unknowns();
-    let initial_residual_rms = assemble_rhs(images, mesh, &sys.cells, &p, &mut RhsWorkspace::default()).rms();
-    let mut log = Vec::new();
-    let mut stopped = None;
-    let mut last = None;
-    for (stage, (&l, &s)) in lengths.iter().zip(&factors).enumerate() {
         let (level_images, level_sys) = match levels.iter().find(|(f, _, _)| *f == s) {
             Some((_, i, y)) => (i, y),
             None => (images, &sys),
