@@ -101,20 +101,19 @@ fn write_overview(
     Ok(written)
 }
 
-/// "residual RMS A → B in N iterations", from the registration's convergence log.
-fn convergence_summary(csv: &Path) -> Option<String> {
-    let text = std::fs::read_to_string(csv).ok()?;
-    // Columns: stage, length, iteration, update_norm (empty on a stage's closing row), residual_rms,
-    // factor (the image-pyramid level: residuals compare at full resolution only, factor 1).
-    let rows: Vec<Vec<&str>> = text
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').collect::<Vec<_>>())
-        .filter(|r| r.get(5).is_none_or(|f| *f == "1"))
-        .collect();
-    let rms: Vec<f64> = rows.iter().filter_map(|r| r.get(4)?.parse().ok()).collect();
-    let iterations = rows.iter().filter(|r| r.get(3).is_some_and(|u| !u.is_empty())).count();
-    let (first, best) = (rms.first()?, rms.iter().copied().fold(f64::INFINITY, f64::min));
+/// "residual RMS A → B in N iterations": the full-resolution residuals at the start and the end
+/// from `register.log`, the iterations (every pyramid level) from `convergence.csv`.
+fn convergence_summary(register_dir: &Path) -> Option<String> {
+    let csv = register_dir.join("convergence.csv");
+    let text = std::fs::read_to_string(&csv).ok()?;
+    // Columns: stage, length, iteration, update_norm (empty on a stage's closing row), ...
+    let iterations = text.lines().skip(1).filter(|l| l.split(',').nth(3).is_some_and(|u| !u.is_empty())).count();
+    let log = std::fs::read_to_string(register_dir.join("register.log")).ok()?;
+    // "residual RMS at full resolution: A at the start, B at the end"
+    let line = log.lines().find_map(|l| l.split_once("residual RMS at full resolution: ").map(|(_, r)| r))?;
+    let mut words = line.split_whitespace();
+    let first: f64 = words.next()?.parse().ok()?;
+    let best: f64 = words.nth(3)?.trim_end_matches(',').parse().ok()?;
     Some(format!("residual    RMS {first:.4} → {best:.4} in {iterations} Gauss–Newton iterations ({})", csv.display()))
 }
 
@@ -167,7 +166,7 @@ pub fn run(args: Args) -> Result<()> {
     eprintln!("[4/5] register → {}", register_dir.display());
     let real_opts = register_args.input.options()?;
     register::run(register_args)?;
-    if let Some(line) = convergence_summary(&register_dir.join("convergence.csv")) {
+    if let Some(line) = convergence_summary(&register_dir) {
         eprintln!("{line}");
     }
     let pictures = write_overview(&register_dir, &cell_dir.join("ideal.tif"), &volume, &real_opts, out)?;
