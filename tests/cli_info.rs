@@ -63,6 +63,25 @@ fn info_prints_shape_dtype_voxel_size_and_statistics() {
 }
 
 #[test]
+fn a_reader_that_closes_the_pipe_early_ends_it_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("v.tif");
+    write_volume(&path, &volume()).unwrap();
+    // The pipe's reading end is closed before the program writes (it has a volume to read first).
+    let mut child = Command::new(env!("CARGO_BIN_EXE_weavemap"))
+        .args(["info", p(&path)])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = stderr(&o);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(matches!(o.status.code(), Some(0) | Some(141)), "{:?}: {err}", o.status);
+}
+
+#[test]
 fn info_json_roi_raw_and_voxel_size_override() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("v.tif");

@@ -50,7 +50,26 @@ enum Command {
     Register(register::Args),
 }
 
+/// A reader that closes the pipe early (`weavemap info v.tif | head -1`) ends the program quietly
+/// with the status of a broken pipe, as command-line tools do, instead of a panic of `println!`.
+fn quiet_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let msg = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.starts_with("failed printing to stdout") && msg.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        default(info);
+    }));
+}
+
 fn main() {
+    quiet_on_broken_pipe();
     let cli = Cli::parse();
     init_logging(cli.verbose);
     weavemap::progress::set_quiet(cli.quiet);
