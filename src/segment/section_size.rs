@@ -93,22 +93,12 @@ fn crossing<F: Field + ?Sized>(
         let v = field.value([q.x, q.y, q.z]);
         prof.push(v);
         if v < level {
-            let (a, b) = (prof[prof.len() - 2], v);
-            let frac = if a > b { (a - level) / (a - b) } else { 0.5 };
-            return Some((s - step + step * frac, true));
+            return first_below(&prof, level, step).map(|d| (d, true));
         }
         low = low.min(v);
         if low < plateau - 0.25 * (plateau - background) && v > low + rise {
             // Rising into a neighbour before reaching the half level.
-            let local = 0.5 * (plateau + low);
-            for k in 1..prof.len() {
-                if prof[k] < local {
-                    let (a, b) = (prof[k - 1], prof[k]);
-                    let frac = if a > b { (a - local) / (a - b) } else { 0.5 };
-                    return Some((step * ((k - 1) as f64 + frac), false));
-                }
-            }
-            return None;
+            return first_below(&prof, 0.5 * (plateau + low), step).map(|d| (d, false));
         }
         s += step;
     }
@@ -141,15 +131,16 @@ fn crossing_local<F: Field + ?Sized>(
         }
         s += step;
     }
-    let level = 0.5 * (fc + low.max(background));
-    for k in 1..prof.len() {
-        if prof[k] < level {
-            let (a, b) = (prof[k - 1], prof[k]);
-            let frac = if a > b { (a - level) / (a - b) } else { 0.5 };
-            return Some(step * ((k - 1) as f64 + frac));
-        }
-    }
-    None
+    first_below(&prof, 0.5 * (fc + low.max(background)), step)
+}
+
+/// The distance, by linear interpolation, at which the profile `prof` (samples `step` apart,
+/// the first at the centre) first falls below `level` after its first sample.
+fn first_below(prof: &[f64], level: f64, step: f64) -> Option<f64> {
+    let k = (1..prof.len()).find(|&k| prof[k] < level)?;
+    let (a, b) = (prof[k - 1], prof[k]);
+    let frac = if a > b { (a - level) / (a - b) } else { 0.5 };
+    Some(step * ((k - 1) as f64 + frac))
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
