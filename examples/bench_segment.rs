@@ -65,7 +65,6 @@ fn main() -> anyhow::Result<()> {
             model.yarns.yarns.len(),
             seg.rejected.len()
         );
-        let (t, inv) = (lat.voxel_from_cell(), lat.cell_from_voxel());
         for tr in &model.yarns.yarns {
             let best = seg
                 .model
@@ -75,19 +74,7 @@ fn main() -> anyhow::Result<()> {
                 .map(|y| {
                     let n = 4 * y.samples_per_voxel();
                     let dense: Vec<Point3<f64>> = (0..3 * n).map(|k| y.point(k as f64 / n as f64 - 1.0)).collect();
-                    let mut s2 = 0.0;
-                    for k in 0..200 {
-                        let q = Point3::from(tr.point(lat, k as f64 / 200.0));
-                        let d = dense
-                            .iter()
-                            .map(|c| {
-                                let ds = inv * (q - c);
-                                (t * (ds - ds.map(|x| x.round()))).norm()
-                            })
-                            .fold(f64::INFINITY, f64::min);
-                        s2 += d * d;
-                    }
-                    (y, (s2 / 200.0).sqrt())
+                    (y, tr.rms_distance_to(lat, &dense, 200))
                 })
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             match best {

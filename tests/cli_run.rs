@@ -51,9 +51,10 @@ fn run_on_the_synthetic_default_finds_the_lattice_and_registers() {
     let t_true = matrix(&truth["lattice"]["vectors"]);
     let t_found = matrix(&found["vectors"]);
     let m = t_found * t_true.try_inverse().unwrap();
-    let rounded = m.map(f64::round);
-    assert!((m - rounded).abs().max() < 0.1, "found lattice is not the true one: M = {m}");
-    assert!((rounded.determinant().abs() - 1.0).abs() < 1e-9, "found cell is not the true repeat: M = {rounded}");
+    assert!(
+        weavemap::lattice::basis_reduction::unimodular_between(&t_true, &t_found, 0.1).is_some(),
+        "found lattice is not the true one, or its cell not the true repeat: M = {m}"
+    );
 
     // Every yarn the segmentation reports is one of the generator's: its kind and period vector
     // are among the truth's, and both families are found.

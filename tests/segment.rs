@@ -34,22 +34,7 @@ fn run_with(cfg: SynthConfig, cell_options: &CellOptions, options: &SegmentOptio
 fn rms_to_truth(lattice: &Lattice, truth: &CellYarn, y: &YarnModel) -> f64 {
     let n = 4 * y.samples_per_voxel();
     let dense: Vec<Point3<f64>> = (0..3 * n).map(|k| y.point(k as f64 / n as f64 - 1.0)).collect();
-    let t = lattice.voxel_from_cell();
-    let inv = lattice.cell_from_voxel();
-    let m = 200;
-    let mut s2 = 0.0;
-    for k in 0..m {
-        let q = Point3::from(truth.point(lattice, k as f64 / m as f64));
-        let d = dense
-            .iter()
-            .map(|c| {
-                let ds = inv * (q - c);
-                (t * (ds - ds.map(|x| x.round()))).norm()
-            })
-            .fold(f64::INFINITY, f64::min);
-        s2 += d * d;
-    }
-    (s2 / m as f64).sqrt()
+    truth.rms_distance_to(lattice, &dense, 200)
 }
 
 /// Matches every truth yarn to a found yarn of its kind; checks count, period, RMS and semi-axes.

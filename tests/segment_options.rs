@@ -35,22 +35,7 @@ fn segment(s: &Setup, options: &SegmentOptions) -> Segmentation {
 fn rms_to_truth(lattice: &Lattice, truth: &CellYarn, y: &YarnModel) -> f64 {
     let n = 4 * y.samples_per_voxel();
     let dense: Vec<Point3<f64>> = (0..3 * n).map(|k| y.point(k as f64 / n as f64 - 1.0)).collect();
-    let (t, inv) = (lattice.voxel_from_cell(), lattice.cell_from_voxel());
-    let m = 200;
-    let s2: f64 = (0..m)
-        .map(|k| {
-            let q = Point3::from(truth.point(lattice, k as f64 / m as f64));
-            dense
-                .iter()
-                .map(|c| {
-                    let ds = inv * (q - c);
-                    (t * (ds - ds.map(|x| x.round()))).norm()
-                })
-                .fold(f64::INFINITY, f64::min)
-                .powi(2)
-        })
-        .sum();
-    (s2 / m as f64).sqrt()
+    truth.rms_distance_to(lattice, &dense, 200)
 }
 
 /// Every truth yarn matched to one found yarn of its kind: right period (up to sign), centreline

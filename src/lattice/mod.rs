@@ -86,6 +86,13 @@ impl Lattice {
         self.cell_from_voxel() * (p.coords - Vector3::from(self.origin))
     }
 
+    /// The lattice image of the offset `v` nearest the origin, `v − Tᵀ round(T⁻ᵀ v)`: each cell
+    /// coordinate rounded to the nearest whole cell (the nearest image for a reduced basis).
+    pub fn nearest_image(&self, v: &Vector3<f64>) -> Vector3<f64> {
+        let s = self.cell_from_voxel() * v;
+        self.voxel_from_cell() * (s - s.map(f64::round))
+    }
+
     /// The axis-aligned box `(lo, hi)` holding the cell `corner + Σ s_i a_i`, `s ∈ [0, 1]³`: the
     /// bounds of its eight corners.
     pub fn cell_bounds(&self, corner: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {

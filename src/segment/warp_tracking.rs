@@ -217,13 +217,7 @@ impl<F: Field + ?Sized> SliceTracker<'_, F> {
 
 /// True when `p` lies within `tol` voxels of a lattice image of one of `points`.
 pub fn near_lattice_image(lattice: &Lattice, points: &[Point3<f64>], p: &Point3<f64>, tol: f64) -> bool {
-    let t = lattice.voxel_from_cell();
-    let inv = lattice.cell_from_voxel();
-    points.iter().any(|q| {
-        let ds = inv * (p - q);
-        let r = ds - ds.map(|x| x.round());
-        (t * r).norm() < tol
-    })
+    points.iter().any(|q| lattice.nearest_image(&(p - q)).norm() < tol)
 }
 
 /// True when `p` lies inside the section of a lattice image of one of `points`: for the image
@@ -236,11 +230,8 @@ pub fn inside_lattice_image_section(
     (eu, ev, d): (Vector3<f64>, Vector3<f64>, Vector3<f64>),
     semi: [f64; 2],
 ) -> bool {
-    let t = lattice.voxel_from_cell();
-    let inv = lattice.cell_from_voxel();
     points.iter().any(|q| {
-        let ds = inv * (p - q);
-        let r = t * (ds - ds.map(|x| x.round()));
+        let r = lattice.nearest_image(&(p - q));
         r.dot(&d).abs() <= 1.0 && (r.dot(&eu) / semi[0]).powi(2) + (r.dot(&ev) / semi[1]).powi(2) <= 1.0
     })
 }

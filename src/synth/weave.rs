@@ -19,7 +19,7 @@
 //! basis of the lattice. [`YarnSet`] finds, for any point, the few copies that can contain it by
 //! projecting the point on the plane normal to `P`.
 
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Point3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -110,6 +110,19 @@ impl CellYarn {
     /// The centreline point at parameter `t` (any real `t`: `c(t + 1) = c(t) + P`).
     pub fn point(&self, lattice: &Lattice, t: f64) -> Vector3<f64> {
         Vector3::from(self.start) + self.period_vector(lattice) * t + self.offset(t).c
+    }
+
+    /// RMS over `samples` points of one period of this centreline of the distance to the nearest
+    /// lattice image of `points` (a found yarn, densely sampled): the centreline error of a
+    /// segmentation against this truth.
+    pub fn rms_distance_to(&self, lattice: &Lattice, points: &[Point3<f64>], samples: usize) -> f64 {
+        let s2: f64 = (0..samples)
+            .map(|k| {
+                let q = Point3::from(self.point(lattice, k as f64 / samples as f64));
+                points.iter().map(|c| lattice.nearest_image(&(q - c)).norm()).fold(f64::INFINITY, f64::min).powi(2)
+            })
+            .sum();
+        (s2 / samples as f64).sqrt()
     }
 
     /// Fills [`CellYarn::centreline`] with `n + 1` samples over one period.
