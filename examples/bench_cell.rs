@@ -6,6 +6,9 @@
 //! synthetic generator first (timed apart); `-- analytic` uses an exactly periodic analytic pattern
 //! of the same lattice instead (the phases' cost does not depend on the grey levels).
 
+#[path = "common/proc_stats.rs"]
+mod proc_stats;
+use proc_stats::cpu_seconds;
 use std::time::Instant;
 use weavemap::cell::normalised_correlation;
 
@@ -24,15 +27,6 @@ impl Lcg {
         self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
     }
-}
-
-/// CPU seconds used by this process so far (user + system, from /proc; 0 where unavailable):
-/// on a shared machine, CPU time per phase is steadier than wall time.
-fn cpu_seconds() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
-    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-    (ticks(11) + ticks(12)) / 100.0
 }
 
 /// Runs `f`, printing its wall and CPU time.

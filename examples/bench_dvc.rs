@@ -5,6 +5,9 @@
 //! `cargo run --release --example bench_dvc -- [NX NY NZ [H]]` (default 256 128 256, H = 16);
 //! with `scaling` as the only argument, runs three volume sizes and three element sizes.
 
+#[path = "common/proc_stats.rs"]
+mod proc_stats;
+use proc_stats::{cpu_seconds, peak_rss_mib};
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -61,27 +64,6 @@ fn warp(f: &Array3<f32>, amp: f64) -> Array3<f32> {
         *v = c.value([(i as f64 - w[0]) as f32, (j as f64 - w[1]) as f32, (k as f64 - w[2]) as f32]);
     });
     g
-}
-
-/// CPU seconds (user + system) this process has used, from /proc/self/stat: on a shared machine
-/// the wall time of a parallel section depends on the other load, its CPU time much less.
-fn cpu_seconds() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let after = stat.rsplit(')').next().unwrap_or("");
-    // Fields 14 and 15 (utime, stime, in 1/100 s) are the 12th and 13th after the command name.
-    let f: Vec<&str> = after.split_whitespace().collect();
-    match (f.get(11).and_then(|v| v.parse::<f64>().ok()), f.get(12).and_then(|v| v.parse::<f64>().ok())) {
-        (Some(u), Some(s)) => (u + s) / 100.0,
-        _ => f64::NAN,
-    }
-}
-
-fn peak_rss_mib() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM")).map(|l| l.to_string()))
-        .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
-        .map_or(f64::NAN, |kib| kib / 1024.0)
 }
 
 fn bench(shape: [usize; 3], h: f64) {

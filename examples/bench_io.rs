@@ -12,6 +12,9 @@
 //! after writing, so the times are warm-cache times. The files are removed at the end unless DIR
 //! was given.
 
+#[path = "common/proc_stats.rs"]
+mod proc_stats;
+use proc_stats::peak_rss_mib;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -22,15 +25,6 @@ use weavemap::volume::io::{
     read_volume, write_volume, write_volume_with, Compression, RawSpec, ReadOptions, WriteOptions,
 };
 use weavemap::volume::{DType, Roi, Volume};
-
-fn peak_rss_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
-}
 
 /// Child: reads `path` (ROI `roi` or all) and prints seconds, voxels, peak RSS.
 fn child(path: &Path, n: usize, roi: &str) {

@@ -11,6 +11,9 @@
 //! periodic patterns with the paper's lattice a1 = (61, 0, 26), a2 = (-1, 23, 1),
 //! a3 = (-29, 2, 51) plus noise. numpy needs `python3 -m pip install numpy tifffile`.
 
+#[path = "common/proc_stats.rs"]
+mod proc_stats;
+use proc_stats::peak_rss_mib;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -23,17 +26,6 @@ use weavemap::volume::io::write_volume;
 use weavemap::volume::Volume;
 
 const PAPER: [[f64; 3]; 3] = [[61.0, 0.0, 26.0], [-1.0, 23.0, 1.0], [-29.0, 2.0, 51.0]];
-
-/// Peak resident memory of this process so far, bytes.
-fn peak_rss() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
-        })
-        .map(|kb| kb * 1024)
-        .unwrap_or(0)
-}
 
 /// A periodic pattern with lattice `PAPER` (sharpened sum of cosines of reciprocal vectors) plus
 /// uniform noise, scaled to `0..4000` grey levels.
@@ -62,7 +54,7 @@ fn case(args: &[String]) {
         "fft" | "lattice" => {
             let n: usize = args[1].parse().expect("size");
             let f = pattern([n, n, n]);
-            let base = peak_rss();
+            let base = peak_bytes();
             let t0 = Instant::now();
             let detail = if what == "fft" {
                 let plan = RealFft3::new([n, n, n]).expect("plan");
@@ -90,8 +82,8 @@ fn case(args: &[String]) {
             let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
             println!(
                 "| {what} {n}³ | {secs:.2} s | {:.2} GiB | {:.2} GiB | {detail} |",
-                gib(peak_rss()),
-                gib(peak_rss().saturating_sub(base))
+                gib(peak_bytes()),
+                gib(peak_bytes().saturating_sub(base))
             );
         }
         _ => panic!("unknown case {what}"),
@@ -186,4 +178,9 @@ fn main() {
         }
     }
     target_comparison(3);
+}
+
+/// Peak resident memory in bytes (0 where it cannot be read).
+fn peak_bytes() -> u64 {
+    (peak_rss_mib() * 1048576.0) as u64
 }

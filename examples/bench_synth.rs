@@ -7,6 +7,9 @@
 //! yarn volume fraction, and the number of points of a 0.5-voxel grid over a whole unit cell that
 //! lie inside two yarns (0 when the yarns interlace without interpenetrating).
 
+#[path = "common/proc_stats.rs"]
+mod proc_stats;
+use proc_stats::cpu_seconds;
 use std::time::Instant;
 
 use nalgebra::Vector3;
@@ -35,8 +38,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (t1, c1) = (Instant::now(), cpu_seconds());
         let s = generate(&cfg)?;
         let t_gen = t1.elapsed().as_secs_f64();
-        let cpu = match (c1, cpu_seconds()) {
-            (Some(a), Some(b)) => format!("{:.2}", b - a),
+        let cpu = match cpu_seconds() - c1 {
+            c if c.is_finite() => format!("{c:.2}"),
             _ => "-".into(),
         };
         let n = s.real.len() as f64;
@@ -55,15 +58,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     Ok(())
-}
-
-/// User plus system CPU time of this process, from `/proc/self/stat` (Linux only).
-fn cpu_seconds() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    let fields: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
-    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
-    // The kernel reports in USER_HZ, 100 on every common Linux configuration.
-    Some(ticks / 100.0)
 }
 
 /// A box holding a whole unit cell of `model`, centred in the region.

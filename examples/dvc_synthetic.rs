@@ -18,19 +18,14 @@
 //! and `DVC_CUPPING` override the imaging figures, `DVC_BACKTRACKS` and `DVC_PATIENCE` the stage
 //! options.
 
+#[path = "common/proc_stats.rs"]
+mod proc_stats;
+use proc_stats::peak_rss_mib;
 use std::time::Instant;
 
 use weavemap::dvc::{register, rigid_translation, DvcImages, NodalFields, RegisterOptions, DEFAULT_LENGTHS};
 use weavemap::mesh::StructuredTetMesh;
 use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig, Truth};
-
-fn peak_rss_mib() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM")).map(|l| l.to_string()))
-        .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
-        .map_or(f64::NAN, |kib| kib / 1024.0)
-}
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
