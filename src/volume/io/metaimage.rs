@@ -203,12 +203,7 @@ pub(super) fn read(path: &Path, roi: Option<&Roi>) -> Result<(AnyVolume, Vec<Pat
 
 /// The files written for `path`: the header, and the data file beside an `.mhd`.
 pub(super) fn outputs(path: &Path, format: Format) -> Vec<PathBuf> {
-    let mut out = vec![path.to_path_buf()];
-    if format == Format::MetaImage {
-        out.push(data_file(path, Compression::None));
-        out.push(data_file(path, Compression::Deflate));
-    }
-    out
+    raw::header_outputs(path, format == Format::MetaImage, data_file)
 }
 
 fn data_file(path: &Path, c: Compression) -> PathBuf {

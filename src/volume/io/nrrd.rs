@@ -318,12 +318,7 @@ pub(super) fn read(path: &Path, roi: Option<&Roi>) -> Result<(AnyVolume, Vec<Pat
 
 /// The files written for `path`: the header, and the data file of a detached header.
 pub(super) fn outputs(path: &Path, format: Format) -> Vec<PathBuf> {
-    let mut out = vec![path.to_path_buf()];
-    if format == Format::NrrdDetached {
-        out.push(data_file(path, Compression::None));
-        out.push(data_file(path, Compression::Deflate));
-    }
-    out
+    raw::header_outputs(path, format == Format::NrrdDetached, data_file)
 }
 
 /// The data file beside a detached header.

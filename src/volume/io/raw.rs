@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 use ndarray::Array3;
 
-use super::{check_volume_shape, meta_for_roi, region, RawSpec};
+use super::{check_volume_shape, meta_for_roi, region, Compression, RawSpec};
 use crate::error::{Error, Result};
 use crate::volume::{AnyVolume, DType, Roi, Volume, VolumeMeta, Voxel};
 
@@ -327,6 +327,21 @@ pub(super) fn write_stream<T: Voxel>(w: &mut impl Write, path: &Path, vol: &Volu
             z.finish().map(|_| ()).map_err(|e| Error::io(path, e))
         }
     }
+}
+
+/// The files a header-described volume writes at `path`: the header, and with a detached header
+/// both data files `data_file` names (uncompressed and compressed; either may be written).
+pub(super) fn header_outputs(
+    path: &Path,
+    detached: bool,
+    data_file: impl Fn(&Path, Compression) -> PathBuf,
+) -> Vec<PathBuf> {
+    let mut out = vec![path.to_path_buf()];
+    if detached {
+        out.push(data_file(path, Compression::None));
+        out.push(data_file(path, Compression::Deflate));
+    }
+    out
 }
 
 /// Writes a header-described volume: with `data_path`, the voxels there and `header` at `path`

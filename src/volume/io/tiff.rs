@@ -592,19 +592,16 @@ fn write_pages<W: Write + Seek, K: TiffKind, T: Voxel>(
     vol: &Volume<T>,
     compression: Compression,
 ) -> Result<()> {
+    let data = vol.data.as_standard_layout();
+    let stack = Stack::new(path, vol, data.as_slice().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?)?;
     let c = match compression {
-        Compression::None => return write_contiguous(enc, path, vol),
-        Compression::Deflate => return write_deflate(enc, path, vol),
+        Compression::None => return write_contiguous(enc, path, &stack),
+        Compression::Deflate => return write_deflate(enc, path, &stack),
         Compression::Lzw => tiff::encoder::Compression::Lzw,
         Compression::PackBits => tiff::encoder::Compression::Packbits,
     };
     let mut enc = enc.with_compression(c);
-    let (w, h) = page_size(path, vol)?;
-    let [nx, ny, nz] = vol.shape_xyz();
-    let data = vol.data.as_standard_layout();
-    let all = data.as_slice().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
-    let desc = imagej_description(nz, &vol.meta, T::DTYPE);
-    let res = vol.meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1])));
+    let Stack { width: w, height: h, nx, ny, nz, all, ref desc, ref res } = stack;
     let e = |err| tiff_error(path, "writing", err);
     for z in 0..nz {
         let page = &all[z * nx * ny..(z + 1) * nx * ny];
@@ -614,7 +611,7 @@ fn write_pages<W: Write + Seek, K: TiffKind, T: Voxel>(
                 if z == 0 {
                     img.encoder().write_tag(Tag::ImageDescription, desc.as_str()).map_err(e)?;
                 }
-                if let Some((rx, ry)) = &res {
+                if let Some((rx, ry)) = res {
                     img.resolution_unit(ResolutionUnit::None);
                     img.x_resolution(rx.clone());
                     img.y_resolution(ry.clone());
@@ -631,15 +628,39 @@ fn write_pages<W: Write + Seek, K: TiffKind, T: Voxel>(
     Ok(())
 }
 
-/// The page width and height of `vol` as TIFF dimensions.
-fn page_size<T: Voxel>(path: &Path, vol: &Volume<T>) -> Result<(u32, u32)> {
-    let [nx, ny, _] = vol.shape_xyz();
-    let fit = |n: usize, axis: &str| {
-        u32::try_from(n).map_err(|_| {
-            Error::InvalidInput(format!("{}: {n} voxels along {axis} do not fit a TIFF page", path.display()))
+/// What every page writer reads of a volume: the page size as TIFF dimensions, the voxels in
+/// z-major order (page z is `all[z * nx * ny..(z + 1) * nx * ny]`), the ImageJ description of the
+/// first page and the resolution tags.
+struct Stack<'a, T> {
+    width: u32,
+    height: u32,
+    nx: usize,
+    ny: usize,
+    nz: usize,
+    all: &'a [T],
+    desc: String,
+    res: Option<(Rational, Rational)>,
+}
+
+impl<'a, T: Voxel> Stack<'a, T> {
+    fn new(path: &Path, vol: &Volume<T>, all: &'a [T]) -> Result<Self> {
+        let [nx, ny, nz] = vol.shape_xyz();
+        let fit = |n: usize, axis: &str| {
+            u32::try_from(n).map_err(|_| {
+                Error::InvalidInput(format!("{}: {n} voxels along {axis} do not fit a TIFF page", path.display()))
+            })
+        };
+        Ok(Stack {
+            width: fit(nx, "x")?,
+            height: fit(ny, "y")?,
+            nx,
+            ny,
+            nz,
+            all,
+            desc: imagej_description(nz, &vol.meta, T::DTYPE),
+            res: vol.meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1]))),
         })
-    };
-    Ok((fit(nx, "x")?, fit(ny, "y")?))
+    }
 }
 
 /// The directory entries of one single-strip page.
@@ -709,14 +730,9 @@ fn write_page_directory<W: Write + Seek, K: TiffKind>(
 fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
     mut enc: TiffEncoder<W, K>,
     path: &Path,
-    vol: &Volume<T>,
+    stack: &Stack<T>,
 ) -> Result<()> {
-    let (width, height) = page_size(path, vol)?;
-    let [nx, ny, nz] = vol.shape_xyz();
-    let data = vol.data.as_standard_layout();
-    let all = data.as_slice().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
-    let desc = imagej_description(nz, &vol.meta, T::DTYPE);
-    let res = vol.meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1])));
+    let Stack { width, height, nx, ny, nz, all, ref desc, ref res } = *stack;
     let e = |err| tiff_error(path, "writing", err);
     let page_bytes = (nx * ny * T::DTYPE.size()) as u64;
     let mut tags = PageTags {
@@ -727,7 +743,7 @@ fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
         predictor: 1,
         rows_per_strip: height,
         resolution: res.as_ref(),
-        description: Some(&desc),
+        description: Some(desc),
     };
     let mut offsets = Vec::with_capacity(nz);
     for z in 0..nz {
@@ -801,15 +817,10 @@ fn deflate_rows_per_strip(nx: usize, ny: usize, size: usize) -> usize {
 fn write_deflate<W: Write + Seek, K: TiffKind, T: Voxel>(
     mut enc: TiffEncoder<W, K>,
     path: &Path,
-    vol: &Volume<T>,
+    stack: &Stack<T>,
 ) -> Result<()> {
     use rayon::prelude::*;
-    let (width, height) = page_size(path, vol)?;
-    let [nx, ny, nz] = vol.shape_xyz();
-    let data = vol.data.as_standard_layout();
-    let all = data.as_slice().ok_or_else(|| Error::Numerical("non-contiguous array".into()))?;
-    let desc = imagej_description(nz, &vol.meta, T::DTYPE);
-    let res = vol.meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1])));
+    let Stack { width, height, nx, ny, nz, all, ref desc, ref res } = *stack;
     let e = |err| tiff_error(path, "writing", err);
     let mut tags = PageTags {
         width,
@@ -819,7 +830,7 @@ fn write_deflate<W: Write + Seek, K: TiffKind, T: Voxel>(
         predictor: if T::DTYPE == DType::F32 { 1 } else { 2 },
         rows_per_strip: deflate_rows_per_strip(nx, ny, T::DTYPE.size()) as u32,
         resolution: res.as_ref(),
-        description: Some(&desc),
+        description: Some(desc),
     };
     let batch = 2 * rayon::current_num_threads().max(1);
     for z0 in (0..nz).step_by(batch) {
