@@ -1,7 +1,7 @@
 //! Registration accuracy on the synthetic woven pseudo-CT: the interior nodal displacement RMS
 //! error against the generator's analytic truth.
 //!
-//! `cargo run --release --example dvc_synthetic -- PRESET [clean|textured] [H] [LENGTHS] [bc|nobc] [TOL] [BC_LENGTH] [PYRAMID]`
+//! `cargo run --release --example dvc_synthetic -- PRESET [clean|textured] [H] [LENGTHS] [bc|nobc] [TOL] [BC_LENGTH] [PYRAMID] [SMOOTHING] [PHASE]`
 //!
 //! - `clean`: the clean undeformed reference (uniform yarns, no noise, no cupping: what an
 //!   averaged, tiled cell gives) against the real volume (deformed, textured, noisy, cupped);
@@ -12,7 +12,10 @@
 //! (default the paper's schedule), `nobc` turns the grey-level correction off, TOL is the stage
 //! tolerance (default 0.01 voxel), BC_LENGTH the smoothing length of b and c (default or `-`: each
 //! stage's length), PYRAMID the largest image-pyramid factor (default 4; 1 runs every stage at
-//! full resolution). The start is the rigid translation from the FFT cross-correlation. Prints the
+//! full resolution), SMOOTHING the σ of the Gaussian prefilter of both images (default 0), PHASE
+//! `dark` or `bright` restricts the sums to that phase of the reference (default `all`, see
+//! `weavemap::dvc::phase_mask`). The start is the rigid translation from the FFT
+//! cross-correlation. Prints the
 //! error, the residuals, the time and peak memory; `DVC_LOG=1` also prints the convergence log,
 //! `DVC_ERRMAP=1` the error per node layer and its mean. Diagnostics: `DVC_NOISE`, `DVC_TEXTURE`
 //! and `DVC_CUPPING` override the imaging figures, `DVC_BACKTRACKS` and `DVC_PATIENCE` the stage
@@ -23,6 +26,7 @@ mod proc_stats;
 use proc_stats::peak_rss_mib;
 use std::time::Instant;
 
+use weavemap::dvc::phase_mask::{phase_mask, Phase};
 use weavemap::dvc::{register, rigid_translation, DvcImages, NodalFields, RegisterOptions, DEFAULT_LENGTHS};
 use weavemap::mesh::StructuredTetMesh;
 use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig, Truth};
@@ -63,12 +67,22 @@ fn main() -> anyhow::Result<()> {
     let shape = reference.shape_xyz();
     let t = Instant::now();
     let t0 = rigid_translation(reference.data.view(), real.data.view(), None)?;
-    let images = DvcImages::from_volumes(reference.data, real.data, None)?;
-    let mesh = StructuredTetMesh::over_volume(shape, [h; 3])?;
     let grey = args.get(4).is_none_or(|a| a != "nobc");
     let tolerance: f64 = args.get(5).map_or(Ok(0.01), |a| a.parse())?;
     let bc_length: Option<f64> = args.get(6).filter(|a| *a != "-").map(|a| a.parse()).transpose()?;
     let pyramid_max_factor: usize = args.get(7).map_or(Ok(4), |a| a.parse())?;
+    let smoothing: f64 = args.get(8).map_or(Ok(0.0), |a| a.parse())?;
+    let phase: Option<Phase> = args.get(9).filter(|a| *a != "all").map(|a| a.parse()).transpose()?;
+    let mask = match phase {
+        Some(p) => {
+            let (m, levels) = phase_mask(reference.data.view(), None, p)?;
+            println!("  phase mask {p}: levels {:.4} / {:.4}, cut at {:.4}", levels.dark, levels.bright, levels.mid);
+            Some(m)
+        }
+        None => None,
+    };
+    let images = DvcImages::from_volumes_smoothed(reference.data, real.data, mask, smoothing)?;
+    let mesh = StructuredTetMesh::over_volume(shape, [h; 3])?;
     let opts = RegisterOptions {
         lengths,
         grey_level_correction: grey,
@@ -172,12 +186,13 @@ fn main() -> anyhow::Result<()> {
     );
     let iters = reg.log.iter().filter(|r| r.update_norm.is_some()).count();
     println!(
-        "{preset} {kind}: {}x{}x{}, h = {h}, lengths {:?}: interior nodal RMS error {rms:.4} voxel \
+        "{preset} {kind}: {}x{}x{}, h = {h}, smoothing {smoothing}, phase {}, lengths {:?}: interior nodal RMS error {rms:.4} voxel \
          (x {:.4}, y {:.4}, z {:.4}; max {max:.3}) over {n} nodes; residual RMS {:.4} (initial {:.4} at full resolution); \
          {iters} iterations (pyramid factors {:?}); generation {t_gen:.1} s, registration {t_reg:.1} s; peak RSS {:.0} MiB ({:.1} B/voxel){}",
         shape[0],
         shape[1],
         shape[2],
+        phase.map_or("all".to_string(), |p| p.to_string()),
         reg.lengths,
         per_axis[0],
         per_axis[1],

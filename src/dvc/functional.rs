@@ -20,6 +20,7 @@
 use ndarray::{Array3, ArrayView3};
 
 use super::cubic_sampler::CubicCoefficients;
+use super::gaussian_prefilter::gaussian_smooth;
 use super::reference_gradient::ReferenceGradient;
 use crate::error::{Error, Result};
 
@@ -85,6 +86,20 @@ impl DvcImages {
         let gradient = ReferenceGradient::new(reference.view());
         let g_coef = CubicCoefficients::from_owned(g);
         Ok(DvcImages { reference, gradient, g: g_coef, mask })
+    }
+
+    /// [`DvcImages::from_volumes`] after convolving both volumes in place with the same Gaussian
+    /// of standard deviation `sigma` voxels ([`gaussian_smooth`]; 0 leaves them as they are).
+    pub fn from_volumes_smoothed(
+        mut f: Array3<f32>,
+        mut g: Array3<f32>,
+        mask: Option<Array3<u8>>,
+        sigma: f64,
+    ) -> Result<Self> {
+        DvcImages::check(f.view(), g.view(), mask.as_ref())?;
+        gaussian_smooth(&mut f, sigma)?;
+        gaussian_smooth(&mut g, sigma)?;
+        DvcImages::from_volumes(f, g, mask)
     }
 
     /// Size of the reference along (x, y, z).

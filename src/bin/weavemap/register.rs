@@ -17,6 +17,7 @@ use clap::Args as ClapArgs;
 use weavemap::atomic::write_atomic;
 use weavemap::dvc::gauss_newton::IterationRecord;
 use weavemap::dvc::outputs::write_outputs;
+use weavemap::dvc::phase_mask::{phase_mask, Phase, PhaseLevels};
 use weavemap::dvc::{
     register_with_progress, rigid_translation, DvcImages, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS,
 };
@@ -60,6 +61,17 @@ pub struct Args {
     /// 1 runs every stage at full resolution).
     #[arg(long, default_value_t = 4, value_parser = parse_factor)]
     pub pyramid: usize,
+    /// Standard deviation in voxels of a Gaussian prefilter applied to both volumes before the
+    /// correlation (0: none). It lowers white noise, but on textile pairs it costs more signal than
+    /// it removes (BENCHMARKS.md); the residual and corrected volumes are those of the filtered pair.
+    #[arg(long, value_name = "SIGMA", default_value_t = 0.0, value_parser = parse_sigma)]
+    pub smoothing: f64,
+    /// Restrict the correlation sums to the voxels of the reference below (`dark`) or above
+    /// (`bright`) the mid-level between its two phases (Otsu classes' medians), and to the mask.
+    /// `dark` samples every yarn surface from the matrix side, away from the real yarns' fibre
+    /// texture that an averaged reference lacks; `weavemap run` uses it.
+    #[arg(long, value_name = "dark|bright", value_parser = parse_phase)]
+    pub phase_mask: Option<Phase>,
     /// Initial translation x,y,z in voxels (default: from the FFT cross-correlation of the two).
     #[arg(long, value_name = "TX,TY,TZ", value_parser = parse_triple)]
     pub translation: Option<[f64; 3]>,
@@ -72,6 +84,17 @@ fn parse_factor(s: &str) -> Result<usize, String> {
         Ok(v @ (1 | 2 | 4)) => Ok(v),
         _ => Err(format!("`{s}` must be 1, 2 or 4")),
     }
+}
+
+fn parse_sigma(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}` must be a non-negative number of voxels")),
+    }
+}
+
+fn parse_phase(s: &str) -> Result<Phase, String> {
+    s.trim().parse::<Phase>().map_err(|e| e.to_string())
 }
 
 fn parse_triple(s: &str) -> Result<[f64; 3], String> {
@@ -119,7 +142,23 @@ pub fn run(args: Args) -> Result<()> {
         None => rigid_translation(f.data.view(), g.data.view(), None)
             .context("cannot estimate the initial rigid translation")?,
     };
-    let images = DvcImages::from_volumes(f.data, g.data, mask)
+    let (mask, levels) = match args.phase_mask {
+        Some(phase) => {
+            let (m, levels) = phase_mask(f.data.view(), mask, phase)
+                .with_context(|| format!("cannot cut the {phase} phase of {}", args.reference.display()))?;
+            log::info!(
+                "phase mask {phase}: reference levels {:.4} and {:.4}, cut at {:.4}; {} of {} voxels kept",
+                levels.dark,
+                levels.bright,
+                levels.mid,
+                m.iter().filter(|&&v| v != 0).count(),
+                m.len()
+            );
+            (Some(m), Some(levels))
+        }
+        None => (mask, None),
+    };
+    let images = DvcImages::from_volumes_smoothed(f.data, g.data, mask, args.smoothing)
         .with_context(|| format!("cannot register {} onto {}", args.reference.display(), args.real.display()))?;
     let mesh = StructuredTetMesh::over_volume(images.shape(), args.element_size)?;
     let quality = mesh.quality();
@@ -159,7 +198,7 @@ pub fn run(args: Args) -> Result<()> {
     let t_reg = t0.elapsed().as_secs_f64();
     let written = write_outputs(&args.out, &images, &reg, &meta)?;
     let log_path = args.out.join("register.log");
-    let text = run_log(&args, f_shape, g_shape, translation, &mesh_line, &reg, t_reg, &written);
+    let text = run_log(&args, f_shape, g_shape, translation, &mesh_line, levels, &reg, t_reg, &written);
     write_atomic(&log_path, |w| w.write_all(text.as_bytes()).map_err(|e| weavemap::error::Error::io(&log_path, e)))?;
     log::info!(
         "registered over lengths {:?} in {} iterations: residual RMS {:.4} (initial {:.4}); wrote {} and {}",
@@ -187,6 +226,7 @@ fn run_log(
     g_shape: [usize; 3],
     translation: [f64; 3],
     mesh_line: &str,
+    levels: Option<PhaseLevels>,
     reg: &Registration,
     seconds: f64,
     written: &[PathBuf],
@@ -202,14 +242,19 @@ fn run_log(
     let _ = writeln!(
         t,
         "options: lengths {:?} (run: {:?}), b/c length {}, grey-level correction {}, tolerance {} voxel, \
-         at most {} iterations per stage, pyramid factor up to {}",
+         at most {} iterations per stage, pyramid factor up to {}, smoothing σ {} voxel, phase mask {}",
         args.lengths,
         reg.lengths,
         args.bc_length.map_or("as each stage".to_string(), |v| v.to_string()),
         !args.no_grey_correction,
         args.tolerance,
         args.max_iterations,
-        args.pyramid
+        args.pyramid,
+        args.smoothing,
+        match (args.phase_mask, levels) {
+            (Some(p), Some(l)) => format!("{p} (levels {:.4} and {:.4}, cut at {:.4})", l.dark, l.bright, l.mid),
+            _ => "none".to_string(),
+        }
     );
     let _ = writeln!(t, "initial translation: {translation:.3?} voxels");
     for (s, (&l, &f)) in reg.lengths.iter().zip(&reg.factors).enumerate() {

@@ -5,7 +5,7 @@
 //! DIR/synth/     (only without VOLUME) the embedded default: a synthetic woven volume + truth
 //! DIR/lattice/   weavemap lattice VOLUME --out DIR/lattice
 //! DIR/cell/      weavemap cell VOLUME --lattice DIR/lattice/lattice.json --out DIR/cell
-//! DIR/register/  weavemap register DIR/cell/ideal.tif VOLUME --out DIR/register
+//! DIR/register/  weavemap register DIR/cell/ideal.tif VOLUME --out DIR/register --phase-mask dark
 //! DIR/segment/   weavemap segment DIR/cell --out DIR/segment
 //! ```
 //!
@@ -147,11 +147,13 @@ pub fn run(args: Args) -> Result<()> {
         [vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)], roi.clone()].concat(),
         &args.cell_args,
     )?;
-    let register_args: register::Args = stage_args(
-        "register",
-        vec![s(&cell_dir.join("ideal.tif")), s(&volume), "--out".into(), s(&register_dir)],
-        &args.register_args,
-    )?;
+    // The averaged cell's yarns are uniform: the sums keep the matrix phase of the reference
+    // (see `weavemap register --phase-mask`), unless the register options say otherwise.
+    let mut register_fixed = vec![s(&cell_dir.join("ideal.tif")), s(&volume), "--out".into(), s(&register_dir)];
+    if !args.register_args.split_whitespace().any(|a| a.starts_with("--phase-mask")) {
+        register_fixed.extend(["--phase-mask".to_string(), "dark".to_string()]);
+    }
+    let register_args: register::Args = stage_args("register", register_fixed, &args.register_args)?;
     let segment_args: segment::Args =
         stage_args("segment", vec![s(&cell_dir), "--out".into(), s(&segment_dir)], &args.segment_args)?;
 
