@@ -271,6 +271,24 @@ fn woven_clean_reference_against_the_real_volume() {
     assert!(reg.residual_rms < 0.65 * initial, "residual {:.4} from {initial:.4}", reg.residual_rms);
     // Steps that would raise the residual are halved or end the stage: never a rise.
     assert_monotone_within_stages(&reg.log, 0.0);
+    // The sums on the matrix phase only (what `weavemap run` does): the yarn-side texture the
+    // uniform reference lacks is left out, and the error falls (0.088 to 0.078 when measured).
+    let reference = model.render(&RenderOptions::clean_reference()).unwrap().image;
+    let real = model.render(&RenderOptions::real()).unwrap().image;
+    let (mask, _) = weavemap::dvc::phase_mask::phase_mask(
+        reference.data.view(),
+        None,
+        weavemap::dvc::phase_mask::Phase::Dark,
+    )
+    .unwrap();
+    let images = DvcImages::from_volumes(reference.data, real.data, Some(mask)).unwrap();
+    let reg =
+        register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), t0), &RegisterOptions::default()).unwrap();
+    assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
+    let (rms_dark, _) = nodal_error(&mesh, &reg.fields.u, &truth_u, &|n| !mesh.is_boundary_node(n));
+    eprintln!("woven demo, dark phase: interior RMS {rms_dark:.4}");
+    assert!(rms_dark <= 0.085 && rms_dark < rms - 0.005, "dark phase {rms_dark:.4}, all voxels {rms:.4}");
+    assert_monotone_within_stages(&reg.log, 0.0);
 }
 
 /// Checks that the residual never rises within a stage (beyond a relative `slack`).
@@ -441,4 +459,150 @@ fn woven_demo_with_a_noiseless_reference_is_registered_to_five_hundredths() {
     assert!(reg.residual_rms < 1.05 * sigma && reg.residual_rms > 0.75 * sigma, "residual {:.4}", reg.residual_rms);
     assert!(initial > 1.5 * sigma, "initial residual {initial:.4}");
     assert_monotone_within_stages(&reg.log, 0.0);
+}
+
+/// The Gaussian prefilter against closed forms: a Gaussian blob of width s₀ becomes the blob of
+/// width √(s₀² + σ²) scaled by (s₀² / (s₀² + σ²))^{3/2}; a quadratic field q gains σ² Δq / 2 away
+/// from the faces (the kernel's variance is σ² to 0.1 %: its tail beyond 4σ is cut); a linear
+/// field is kept there and a constant one everywhere (mirror continuation).
+#[test]
+fn gaussian_prefilter_matches_the_closed_forms() {
+    use weavemap::dvc::gaussian_prefilter::gaussian_smooth;
+    let (nx, ny, nz) = (40usize, 36usize, 32usize);
+    let field = |f: &dyn Fn(f64, f64, f64) -> f64| {
+        ndarray::Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| f(i as f64, j as f64, k as f64) as f32)
+    };
+    let sigma = 1.5;
+    // Blob: sampled on the grid, the discrete convolution matches the continuous one to within
+    // exp(−2π² s²) ≈ 10⁻¹⁵ for these widths, the cut tail to about 10⁻⁴ of the peak.
+    let (s0, c) = (2.0, [19.3, 17.6, 15.4]);
+    let blob = |s: f64| {
+        move |x: f64, y: f64, z: f64| {
+            let r2 = (x - c[0]).powi(2) + (y - c[1]).powi(2) + (z - c[2]).powi(2);
+            (-r2 / (2.0 * s * s)).exp()
+        }
+    };
+    let mut v = field(&blob(s0));
+    gaussian_smooth(&mut v, sigma).unwrap();
+    let s1 = (s0 * s0 + sigma * sigma).sqrt();
+    let amp = (s0 * s0 / (s1 * s1)).powf(1.5);
+    let want = field(&|x, y, z| amp * blob(s1)(x, y, z));
+    let err = v.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(err < 3e-4, "blob: max error {err} (peak {amp:.4})");
+    // Quadratic q = (x−20)² + 2 (y−18)² − (z−16)² + (x−20)(y−18): Δq / 2 = 1 + 2 − 1 = 2.
+    let q = |x: f64, y: f64, z: f64| {
+        let (a, b, c) = (x - 20.0, y - 18.0, z - 16.0);
+        a * a + 2.0 * b * b - c * c + a * b
+    };
+    let mut v = field(&q);
+    gaussian_smooth(&mut v, sigma).unwrap();
+    let r = (4.0 * sigma).ceil() as usize;
+    let mut worst = 0.0f64;
+    for ((k, j, i), &got) in v.indexed_iter() {
+        if [i, j, k].iter().zip([nx, ny, nz]).all(|(&p, n)| p >= r && p + r < n) {
+            let want = q(i as f64, j as f64, k as f64) + 2.0 * sigma * sigma;
+            worst = worst.max((got as f64 - want).abs());
+        }
+    }
+    // 0.1 % of the 4.5 added, plus single-precision rounding of values up to about 900.
+    assert!(worst < 0.01, "quadratic: max error {worst}");
+    // Linear away from the faces, constant everywhere.
+    let lin = |x: f64, y: f64, z: f64| 0.3 * x - 0.7 * y + 1.1 * z + 2.0;
+    let mut v = field(&lin);
+    gaussian_smooth(&mut v, sigma).unwrap();
+    for ((k, j, i), &got) in v.indexed_iter() {
+        if [i, j, k].iter().zip([nx, ny, nz]).all(|(&p, n)| p >= r && p + r < n) {
+            let want = lin(i as f64, j as f64, k as f64);
+            assert!((got as f64 - want).abs() < 1e-4, "linear at {i},{j},{k}: {got} vs {want}");
+        }
+    }
+    let mut v = ndarray::Array3::from_elem((nz, ny, nx), 0.625f32);
+    gaussian_smooth(&mut v, 2.5).unwrap();
+    assert!(v.iter().all(|&x| (x - 0.625).abs() < 1e-6), "a constant volume changed");
+    // σ = 0 changes nothing; a negative or NaN σ is refused.
+    let mut v = field(&q);
+    let before = v.clone();
+    gaussian_smooth(&mut v, 0.0).unwrap();
+    assert_eq!(v, before);
+    let e = gaussian_smooth(&mut v, -1.0).unwrap_err().to_string();
+    assert!(e.contains("σ") && e.contains("-1"), "{e}");
+    assert!(gaussian_smooth(&mut v, f64::NAN).is_err());
+}
+
+/// The phase mask on a two-phase volume: the levels are the two grey levels (to a bin width),
+/// the cut is their mid-level, and the mask keeps exactly the voxels on the asked side and in
+/// the given mask.
+#[test]
+fn phase_mask_cuts_at_the_mid_level_of_the_two_phases() {
+    use weavemap::dvc::phase_mask::{phase_levels, phase_mask, Phase};
+    let (nx, ny, nz) = (30usize, 20usize, 16usize);
+    // Slabs of 0.7 and 1.0 (60 % / 40 %) with a few partial voxels between them.
+    let v = ndarray::Array3::from_shape_fn((nz, ny, nx), |(k, _, i)| match (i + 2 * k) % 10 {
+        0..=5 => 0.7f32,
+        6 => 0.8,
+        7..=8 => 1.0,
+        _ => 0.95,
+    });
+    let l = phase_levels(v.view()).unwrap();
+    let bin = 0.3 / 1024.0;
+    assert!((l.dark - 0.7).abs() <= bin && (l.bright - 1.0).abs() <= 2.0 * bin, "{l:?}");
+    assert!((l.mid - 0.5 * (l.dark + l.bright)).abs() < 1e-12);
+    let (dark, _) = phase_mask(v.view(), None, Phase::Dark).unwrap();
+    let (bright, _) = phase_mask(v.view(), None, Phase::Bright).unwrap();
+    for ((d, b), &x) in dark.iter().zip(&bright).zip(&v) {
+        assert_eq!(*d != 0, (x as f64) < l.mid, "dark phase at grey level {x}");
+        assert_eq!(*b != 0, (x as f64) >= l.mid, "bright phase at grey level {x}");
+    }
+    // 0.8 is below the mid-level 0.85: the dark phase is 7 voxels in 10.
+    assert_eq!(dark.iter().filter(|&&m| m != 0).count(), v.len() * 7 / 10);
+    // With a mask: both must hold.
+    let given = ndarray::Array3::from_shape_fn((nz, ny, nx), |(_, j, _)| (j < 10) as u8 * 255);
+    let (both, _) = phase_mask(v.view(), Some(given.clone()), Phase::Dark).unwrap();
+    for ((m, g), d) in both.iter().zip(&given).zip(&dark) {
+        assert_eq!(*m != 0, *g != 0 && *d != 0);
+    }
+    // A constant reference has no two phases; a mask of another shape is refused.
+    let flat = ndarray::Array3::from_elem((4, 4, 4), 1.0f32);
+    let e = phase_mask(flat.view(), None, Phase::Dark).unwrap_err().to_string();
+    assert!(e.contains("single grey level"), "{e}");
+    let small = ndarray::Array3::<u8>::ones((nz, ny, nx - 1));
+    assert!(phase_mask(v.view(), Some(small), Phase::Dark).unwrap_err().to_string().contains("does not match"));
+}
+
+/// `weavemap register --smoothing SIGMA --phase-mask dark`: parsed, applied and written in
+/// register.log; a negative σ and an unknown phase are refused with the option named.
+#[test]
+fn register_command_takes_the_smoothing_and_the_phase_mask() {
+    use std::process::Command;
+    use weavemap::volume::io::write_volume;
+    use weavemap::volume::Volume;
+    let shape = [40, 32, 36];
+    let tex = Texture::new(3, 60, 6.0, 20.0, 100.0, 20.0);
+    let pair = make_pair(shape, &tex, &|_| [0.5, 0.2, -0.3], &|_| 0.0, &|_| 0.0, 0.5, 9);
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    write_volume(&p("f.tif"), &Volume::new(pair.f.clone())).unwrap();
+    write_volume(&p("g.tif"), &Volume::new(pair.g.clone())).unwrap();
+    let run = |extra: &[&str], out: &str| {
+        Command::new(env!("CARGO_BIN_EXE_weavemap"))
+            .args(["register", p("f.tif").to_str().unwrap(), p("g.tif").to_str().unwrap()])
+            .args(["--out", p(out).to_str().unwrap(), "--element-size", "10", "--lengths", "40"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let ok = run(&["--smoothing", "1.25", "--phase-mask", "dark"], "out");
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    let log = std::fs::read_to_string(p("out").join("register.log")).unwrap();
+    assert!(log.contains("smoothing σ 1.25 voxel") && log.contains("phase mask dark (levels"), "{log}");
+    let plain = run(&[], "plain");
+    assert!(plain.status.success(), "{}", String::from_utf8_lossy(&plain.stderr));
+    let log = std::fs::read_to_string(p("plain").join("register.log")).unwrap();
+    assert!(log.contains("smoothing σ 0 voxel") && log.contains("phase mask none"), "{log}");
+    for (bad, what, value) in [("--smoothing=-1", "--smoothing", "-1"), ("--phase-mask=grey", "--phase-mask", "grey")] {
+        let o = run(&[bad], "bad");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(what) && err.contains(value), "{err}");
+        assert!(!p("bad").exists(), "nothing written for a refused option");
+    }
 }

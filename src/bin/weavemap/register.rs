@@ -69,9 +69,9 @@ pub struct Args {
     /// Restrict the correlation sums to the voxels of the reference below (`dark`) or above
     /// (`bright`) the mid-level between its two phases (Otsu classes' medians), and to the mask.
     /// `dark` samples every yarn surface from the matrix side, away from the real yarns' fibre
-    /// texture that an averaged reference lacks; `weavemap run` uses it.
-    #[arg(long, value_name = "dark|bright", value_parser = parse_phase)]
-    pub phase_mask: Option<Phase>,
+    /// texture that an averaged reference lacks; `weavemap run` uses it. `none`: every voxel.
+    #[arg(long, value_name = "none|dark|bright", default_value = "none", value_parser = parse_phase)]
+    pub phase_mask: PhaseChoice,
     /// Initial translation x,y,z in voxels (default: from the FFT cross-correlation of the two).
     #[arg(long, value_name = "TX,TY,TZ", value_parser = parse_triple)]
     pub translation: Option<[f64; 3]>,
@@ -93,8 +93,15 @@ fn parse_sigma(s: &str) -> Result<f64, String> {
     }
 }
 
-fn parse_phase(s: &str) -> Result<Phase, String> {
-    s.trim().parse::<Phase>().map_err(|e| e.to_string())
+/// The `--phase-mask` choice: a phase, or none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhaseChoice(pub Option<Phase>);
+
+fn parse_phase(s: &str) -> Result<PhaseChoice, String> {
+    match s.trim() {
+        "none" => Ok(PhaseChoice(None)),
+        p => p.parse::<Phase>().map(|p| PhaseChoice(Some(p))).map_err(|_| format!("`{s}` must be none, dark or bright")),
+    }
 }
 
 fn parse_triple(s: &str) -> Result<[f64; 3], String> {
@@ -142,7 +149,7 @@ pub fn run(args: Args) -> Result<()> {
         None => rigid_translation(f.data.view(), g.data.view(), None)
             .context("cannot estimate the initial rigid translation")?,
     };
-    let (mask, levels) = match args.phase_mask {
+    let (mask, levels) = match args.phase_mask.0 {
         Some(phase) => {
             let (m, levels) = phase_mask(f.data.view(), mask, phase)
                 .with_context(|| format!("cannot cut the {phase} phase of {}", args.reference.display()))?;
@@ -251,7 +258,7 @@ fn run_log(
         args.max_iterations,
         args.pyramid,
         args.smoothing,
-        match (args.phase_mask, levels) {
+        match (args.phase_mask.0, levels) {
             (Some(p), Some(l)) => format!("{p} (levels {:.4} and {:.4}, cut at {:.4})", l.dark, l.bright, l.mid),
             _ => "none".to_string(),
         }
