@@ -75,6 +75,9 @@ fn run_on_the_synthetic_default_finds_the_lattice_and_registers() {
     let rms: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(4).unwrap().parse().unwrap()).collect();
     assert!(rms.len() >= 2);
     assert!(rms[rms.len() - 1] < 0.9 * rms[0], "residual did not drop: {rms:?}");
+    // The averaged cell's yarns are uniform: the run registers on the reference's matrix phase.
+    let log = std::fs::read_to_string(out.join("register/register.log")).unwrap();
+    assert!(log.contains("phase mask dark (levels"), "{log}");
 }
 
 #[test]

@@ -275,12 +275,9 @@ fn woven_clean_reference_against_the_real_volume() {
     // uniform reference lacks is left out, and the error falls (0.088 to 0.078 when measured).
     let reference = model.render(&RenderOptions::clean_reference()).unwrap().image;
     let real = model.render(&RenderOptions::real()).unwrap().image;
-    let (mask, _) = weavemap::dvc::phase_mask::phase_mask(
-        reference.data.view(),
-        None,
-        weavemap::dvc::phase_mask::Phase::Dark,
-    )
-    .unwrap();
+    let (mask, _) =
+        weavemap::dvc::phase_mask::phase_mask(reference.data.view(), None, weavemap::dvc::phase_mask::Phase::Dark)
+            .unwrap();
     let images = DvcImages::from_volumes(reference.data, real.data, Some(mask)).unwrap();
     let reg =
         register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), t0), &RegisterOptions::default()).unwrap();

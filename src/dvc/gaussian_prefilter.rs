@@ -65,9 +65,7 @@ fn convolve_lines(src: &[f32], dst: &mut [f32], len: usize, stride: usize, w: &[
 /// (see the module documentation). `sigma = 0` leaves it unchanged.
 pub fn gaussian_smooth(v: &mut Array3<f32>, sigma: f64) -> Result<()> {
     if !(sigma.is_finite() && sigma >= 0.0) {
-        return Err(Error::InvalidInput(format!(
-            "the smoothing σ {sigma} must be a non-negative number of voxels"
-        )));
+        return Err(Error::InvalidInput(format!("the smoothing σ {sigma} must be a non-negative number of voxels")));
     }
     if sigma == 0.0 || v.is_empty() {
         return Ok(());

@@ -15,9 +15,14 @@
 //! is residual the reference cannot match, correlated like a displacement signal, and it dominates
 //! the displacement error at a 50-voxel regularisation length; the matrix side carries the same
 //! surfaces with only the scanner's noise (plus the texture's blurred tail). The dark-phase mask
-//! (yarns brighter than the matrix) samples every yarn surface from the matrix side. On the
-//! synthetic `hard` pair (16-voxel elements, length 50) it lowers the interior RMS error from
-//! 0.184 to 0.155 voxel, on `demo` from 0.088 to 0.077 (BENCHMARKS.md).
+//! (yarns brighter than the matrix) samples every yarn surface from the matrix side. With
+//! 16-voxel elements and a final length of 50 on the synthetic pairs with a uniform-yarn reference
+//! it lowers the interior RMS error from 0.184 to 0.150 voxel (`hard`), 0.054 to 0.040 (`paper`)
+//! and 0.088 to 0.078 (`demo`); with a reference that has the texture itself it costs accuracy
+//! (0.033 to 0.040 on `demo`, 12-voxel elements, final length 25), hence an option, not the
+//! default of the registration (BENCHMARKS.md). The mid-level of a partial-volume-blurred
+//! reference lies a little below the midpoint of the pure grey levels (the classes' medians
+//! include edge voxels), which keeps the cut on the matrix side of the yarn surfaces.
 
 use ndarray::{Array3, ArrayView3};
 use rayon::prelude::*;
@@ -81,7 +86,7 @@ pub fn phase_levels(f: ArrayView3<f32>) -> Result<PhaseLevels> {
         .par_chunks(1 << 16)
         .map(|c| c.iter().filter(|x| x.is_finite()).fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x))))
         .reduce(|| (f32::MAX, f32::MIN), |(a, b), (x, y)| (a.min(x), b.max(y)));
-    if !(hi > lo) {
+    if hi <= lo {
         return Err(Error::Data("the reference has a single grey level: no two phases to tell apart".into()));
     }
     let (lo, hi) = (lo as f64, hi as f64);

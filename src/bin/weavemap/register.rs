@@ -100,7 +100,9 @@ pub struct PhaseChoice(pub Option<Phase>);
 fn parse_phase(s: &str) -> Result<PhaseChoice, String> {
     match s.trim() {
         "none" => Ok(PhaseChoice(None)),
-        p => p.parse::<Phase>().map(|p| PhaseChoice(Some(p))).map_err(|_| format!("`{s}` must be none, dark or bright")),
+        p => {
+            p.parse::<Phase>().map(|p| PhaseChoice(Some(p))).map_err(|_| format!("`{s}` must be none, dark or bright"))
+        }
     }
 }
 
