@@ -44,6 +44,13 @@ fn main() -> anyhow::Result<()> {
         if let Some(h) = std::env::var("BENCH_HARMONICS").ok().and_then(|v| v.parse().ok()) {
             options.harmonics = h;
         }
+        // BENCH_MASK_MARGIN=M: enlargement of the erased sections, voxels.
+        if let Some(m) = std::env::var("BENCH_MASK_MARGIN").ok().and_then(|v| v.parse().ok()) {
+            options.mask_margin = m;
+        }
+        if let Some(m) = std::env::var("BENCH_RETRACK_MARGIN").ok().and_then(|v| v.parse().ok()) {
+            options.retrack_mask_margin = m;
+        }
         // BENCH_FIRST=warp|weft: the family segmented first (default: warp).
         if let Ok(v) = std::env::var("BENCH_FIRST") {
             options.first = if v == "weft" { YarnKind::Weft } else { YarnKind::Warp };

@@ -87,6 +87,41 @@ pub fn fit_periodic(points: &[Point3<f64>], period: &Vector3<f64>, harmonics: us
     Ok(PeriodicFit { start, harmonics, rms, params })
 }
 
+/// The RMS distance of the points of each fold from the fit to the other points: fold `f`
+/// holds the points `k` with `fold(k) = f`, `f = 0..folds`.
+pub fn held_out_rms(
+    points: &[Point3<f64>],
+    period: &Vector3<f64>,
+    harmonics: usize,
+    folds: usize,
+    fold: impl Fn(usize) -> usize,
+) -> Option<f64> {
+    let n = points.len();
+    let p0 = points[0].coords;
+    let p2 = period.norm_squared();
+    let (mut ss, mut m) = (0.0, 0usize);
+    for f in 0..folds {
+        let train: Vec<Point3<f64>> = (0..n).filter(|&k| fold(k) != f).map(|k| points[k]).collect();
+        if train.len() < 3 {
+            return None;
+        }
+        // Same parameterisation as the whole fit: the first training point may differ from p_0.
+        let fit = fit_periodic(&train, period, harmonics).ok()?;
+        let t0 = (train[0].coords - p0).dot(period) / p2;
+        for k in (0..n).filter(|&k| fold(k) == f) {
+            let t = (points[k].coords - p0).dot(period) / p2 - t0;
+            let mut c = Vector3::from(fit.start) + period * t;
+            for (j, h) in fit.harmonics.iter().enumerate() {
+                let (si, co) = (std::f64::consts::TAU * (j + 1) as f64 * t).sin_cos();
+                c += Vector3::from(h.cos) * co + Vector3::from(h.sin) * si;
+            }
+            ss += (points[k].coords - c).norm_squared();
+            m += 1;
+        }
+    }
+    (m > 0).then(|| (ss / m as f64).sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -41,6 +41,7 @@ pub mod figures_3d;
 pub mod fourier_fit;
 pub mod heatmap_figure;
 pub mod periodic_dijkstra;
+pub mod section_fit;
 pub mod section_size;
 pub mod structure_tensor;
 pub mod template_match;
@@ -96,6 +97,17 @@ pub struct SegmentOptions {
     /// wefts when they are the clearer one (their sections correlate better with their mode and
     /// the warps are thin and in contact with them, as in the `hard` preset).
     pub first: YarnKind,
+    /// Track the first family again on the cell with the second erased, with the median of its
+    /// first sections as the mode (unless given), and keep that tracking when it finds as many
+    /// yarns. Where the families touch (thin warps against the wefts) the first tracking and
+    /// measurement see the neighbours' blur; the second family, searched with the first erased,
+    /// does not, and erasing it gives the first family the same clean cell.
+    pub retrack_first: bool,
+    /// Enlargement of each semi-axis of the second family when erasing it for the first family's
+    /// second tracking, voxels: smaller than `mask_margin`, since the second family was found
+    /// and measured on a cell without the first and its sections are accurate, while the first
+    /// family's yarns touch them and must not be cut.
+    pub retrack_mask_margin: f64,
     /// Annotated yarns, region coordinates ([`annotations::read_annotations`]).
     pub annotations: Vec<Polyline>,
     /// Estimate both families' directions by the structure tensor, the given ones naming them.
@@ -114,6 +126,8 @@ impl Default for SegmentOptions {
             track: TrackOptions::default(),
             path: PathOptions::default(),
             first: YarnKind::Warp,
+            retrack_first: true,
+            retrack_mask_margin: 0.4,
             annotations: Vec::new(),
             auto_directions: false,
         }
@@ -145,6 +159,9 @@ pub struct Segmentation {
     /// The cell with the first family's yarns erased (`[c₃][c₂][c₁]`), where the other family
     /// was searched.
     pub masked: Array3<f32>,
+    /// With [`SegmentOptions::retrack_first`]: the cell with the second family's yarns erased,
+    /// where the first family was tracked again and measured (`None`: the first tracking kept).
+    pub retracked_on: Option<Array3<f32>>,
     /// Background level (median of the dark class of the cell).
     pub background: f32,
     /// Candidates that were not yarns, with why.
@@ -182,6 +199,7 @@ pub fn segment_cell(
     let second = if first == YarnKind::Warp { YarnKind::Weft } else { YarnKind::Warp };
     let fam_of = |k: YarnKind| if k == YarnKind::Warp { &options.warp } else { &options.weft };
     let given_of = |k: YarnKind| if k == YarnKind::Warp { &warp_given } else { &weft_given };
+    let mut first_rejected = Vec::new();
     let (first_models, first_result) = segment_family(
         &periodic,
         grid,
@@ -193,7 +211,7 @@ pub fn segment_cell(
         plateau,
         0,
         given_of(first),
-        &mut rejected,
+        &mut first_rejected,
     )?;
     let (masked, erased) =
         weft_heatmap::mask_yarns(grid, anchor, &data, &first_models, options.mask_margin, background as f32);
@@ -212,6 +230,58 @@ pub fn segment_cell(
         given_of(second),
         &mut rejected,
     )?;
+    // The first family again, on the cell with the second erased, its mode the sections measured.
+    let mut refined_on = None;
+    let (first_models, first_result) = if options.retrack_first {
+        let (masked2, erased) =
+            weft_heatmap::mask_yarns(grid, anchor, &data, &second_models, options.retrack_mask_margin, background as f32);
+        log::info!("{second} mask: {erased} of {} cell samples erased; {first} yarns tracked again", data.len());
+        let cell2 = PeriodicCell::new(grid, anchor, masked2.view())?;
+        let tracked: Vec<&YarnModel> = first_models.iter().filter(|y| y.source == YarnSource::Tracked).collect();
+        let measured = (!tracked.is_empty()).then(|| {
+            [0, 1].map(|i| {
+                let mut v: Vec<f64> = tracked.iter().map(|y| y.semi_axes[i]).collect();
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            })
+        });
+        let fam = FamilyOptions { semi_axes: fam_of(first).semi_axes.or(measured), ..fam_of(first).clone() };
+        let mut again_rejected = Vec::new();
+        match segment_family(
+            &cell2,
+            grid,
+            anchor,
+            first,
+            &fam,
+            options,
+            background,
+            plateau,
+            0,
+            given_of(first),
+            &mut again_rejected,
+        ) {
+            Ok((m, r)) if m.len() >= first_models.len() => {
+                first_rejected = again_rejected;
+                refined_on = Some(masked2);
+                (m, r)
+            }
+            Ok((m, _)) => {
+                log::warn!(
+                    "{first} yarns tracked again: {} instead of {}; keeping the first tracking",
+                    m.len(),
+                    first_models.len()
+                );
+                (first_models, first_result)
+            }
+            Err(e) => {
+                log::warn!("{first} yarns tracked again: {e}; keeping the first tracking");
+                (first_models, first_result)
+            }
+        }
+    } else {
+        (first_models, first_result)
+    };
+    rejected.splice(0..0, first_rejected);
     let (mut warp_models, mut weft_models, warp, weft) = if first == YarnKind::Warp {
         (first_models, second_models, first_result, second_result)
     } else {
@@ -255,6 +325,7 @@ pub fn segment_cell(
         weft,
         first,
         masked,
+        retracked_on: refined_on,
         background: background as f32,
         rejected,
         directions: None,
@@ -411,6 +482,18 @@ fn segment_family<F: Field>(
         let id = first_id + k as u32;
         let pv = lattice.voxel_from_cell()
             * Vector3::new(track.period[0] as f64, track.period[1] as f64, track.period[2] as f64);
+        if log::log_enabled!(log::Level::Debug) {
+            let n = track.points.len();
+            for h in 1..=10 {
+                let f = fit_periodic(&track.points, &pv, h).map(|f| f.rms).unwrap_or(f64::NAN);
+                let rss = f * f * n as f64;
+                let bic = n as f64 * (rss / n as f64).ln() + 3.0 * (2 * h + 1) as f64 * (n as f64).ln();
+                let cv2 = fourier_fit::held_out_rms(&track.points, &pv, h, 2, |k| k % 2).unwrap_or(f64::NAN);
+                let cvb = fourier_fit::held_out_rms(&track.points, &pv, h, 10, |k| k * 10 / n).unwrap_or(f64::NAN);
+                let cv5 = fourier_fit::held_out_rms(&track.points, &pv, h, 5, |k| (k / 3) % 5).unwrap_or(f64::NAN);
+                log::debug!("{kind} {id} H {h}: rms {f:.3} bic {bic:.1} cv2 {cv2:.3} cvblock {cvb:.3} cv5x3 {cv5:.3}");
+            }
+        }
         let fit = fit_periodic(&track.points, &pv, options.harmonics)
             .map_err(|e| Error::Data(format!("{kind} yarn {id}: periodic fit failed: {e}")))?;
         let mut y = YarnModel {
@@ -429,6 +512,21 @@ fn segment_family<F: Field>(
         match section_size::measure_semi_axes(field, &y, plateau, background, reach, 64) {
             Some(s) => y.semi_axes = s,
             None => log::warn!("{kind} yarn {id}: section not measurable, keeping the mode's semi-axes"),
+        }
+        // The half-level crossings start the fit of the blurred section, which corrects them for
+        // the blur (the tips of thin sections, their lowered level).
+        match section_fit::fit_section(field, &y, y.semi_axes, plateau, background, 64) {
+            Some((s, sigma)) => {
+                log::info!(
+                    "{kind} yarn {id}: section {:.2} x {:.2} (half-level {:.2} x {:.2}, blur σ {sigma:.2})",
+                    s[0],
+                    s[1],
+                    y.semi_axes[0],
+                    y.semi_axes[1]
+                );
+                y.semi_axes = s;
+            }
+            None => log::warn!("{kind} yarn {id}: the blurred-section fit failed, keeping the half-level section"),
         }
         models.push(y);
     }
