@@ -40,9 +40,9 @@ fn main() -> anyhow::Result<()> {
                 fam.semi_axes = Some([0, 1].map(|i| of_kind.iter().map(|y| y.semi_axes[i]).sum::<f64>() / n));
             }
         }
-        // BENCH_HARMONICS=H: harmonics of the periodic fit (default 4).
+        // BENCH_HARMONICS=H: harmonics of the periodic fit (default: chosen per yarn).
         if let Some(h) = std::env::var("BENCH_HARMONICS").ok().and_then(|v| v.parse().ok()) {
-            options.harmonics = h;
+            options.harmonics = Some(h);
         }
         // BENCH_MASK_MARGIN=M: enlargement of the erased sections, voxels.
         if let Some(m) = std::env::var("BENCH_MASK_MARGIN").ok().and_then(|v| v.parse().ok()) {
@@ -86,12 +86,13 @@ fn main() -> anyhow::Result<()> {
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             match best {
                 Some((y, rms)) => println!(
-                    "  truth {} {} period {:?}: yarn {} period {:?}, rms {rms:.3}, width {:+.1} %, thickness {:+.1} %",
+                    "  truth {} {} period {:?}: yarn {} period {:?}, {} harmonics, rms {rms:.3}, width {:+.1} %, thickness {:+.1} %",
                     tr.id,
                     tr.kind,
                     tr.period,
                     y.id,
                     y.period,
+                    y.harmonics.len(),
                     100.0 * (y.semi_axes[0] / tr.semi_axes[0] - 1.0),
                     100.0 * (y.semi_axes[1] / tr.semi_axes[1] - 1.0)
                 ),

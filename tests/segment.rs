@@ -99,24 +99,14 @@ fn hard_cell_yarns_match_the_truth_at_reduced_size() {
     // The hard preset (PSF σ 1.2, noise 0.08 on a 0.3 contrast, warps 1.9 thick in near contact
     // with the wefts, binder crossings of more than a voxel per slice, six harmonics) on a region
     // of 192 x 64 x 192 voxels, the least that holds the 4 whole cells averaged into the unit cell
-    // against the noise. The wefts are the clearer family here and go first; the modes are given
-    // (the generator's mean sections, as a user would give them); six harmonics as in the truth.
+    // against the noise (a cell-stage option). Segmentation options are the defaults: modes,
+    // harmonics and counts estimated, warps first and tracked again with the wefts erased.
     let mut cfg = SynthConfig::preset(Preset::Hard);
     cfg.shape = [192, 64, 192];
-    let model = Model::new(&cfg).unwrap();
-    let mut options = SegmentOptions { first: YarnKind::Weft, harmonics: 6, ..SegmentOptions::default() };
-    for (kind, fam) in [(YarnKind::Warp, &mut options.warp), (YarnKind::Weft, &mut options.weft)] {
-        let of_kind: Vec<_> = model.yarns.yarns.iter().filter(|y| y.kind == kind).collect();
-        let n = of_kind.len() as f64;
-        fam.semi_axes = Some([0, 1].map(|i| of_kind.iter().map(|y| y.semi_axes[i]).sum::<f64>() / n));
-    }
-    let case = run_with(cfg, &CellOptions { average: 4, ..CellOptions::default() }, &options);
+    let case = run_with(cfg, &CellOptions { average: 4, ..CellOptions::default() }, &SegmentOptions::default());
     exactly_periodic(&case.seg.model);
-    // Measured on this region: centreline RMS 0.40-0.71 voxel, semi-axes within 17 % (the full
-    // 320 x 96 x 320 region of examples/bench_segment: RMS 0.38-0.59, semi-axes within 18.3 %).
-    // The 0.6 voxel and 15 % are not met everywhere on this reduced cell; the bounds here
-    // guard the kinds, periods and count (every yarn found, none spurious) and a sub-voxel path.
-    check_within(&case, 0.8, 0.2);
+    // The bounds: centreline within 0.6 voxel RMS, semi-axes within 15 %.
+    check(&case, 0.6);
 }
 
 #[test]

@@ -87,39 +87,43 @@ pub fn fit_periodic(points: &[Point3<f64>], period: &Vector3<f64>, harmonics: us
     Ok(PeriodicFit { start, harmonics, rms, params })
 }
 
-/// The RMS distance of the points of each fold from the fit to the other points: fold `f`
-/// holds the points `k` with `fold(k) = f`, `f = 0..folds`.
-pub fn held_out_rms(
-    points: &[Point3<f64>],
-    period: &Vector3<f64>,
-    harmonics: usize,
-    folds: usize,
-    fold: impl Fn(usize) -> usize,
-) -> Option<f64> {
-    let n = points.len();
-    let p0 = points[0].coords;
-    let p2 = period.norm_squared();
-    let (mut ss, mut m) = (0.0, 0usize);
-    for f in 0..folds {
-        let train: Vec<Point3<f64>> = (0..n).filter(|&k| fold(k) != f).map(|k| points[k]).collect();
-        if train.len() < 3 {
-            return None;
-        }
-        // Same parameterisation as the whole fit: the first training point may differ from p_0.
-        let fit = fit_periodic(&train, period, harmonics).ok()?;
-        let t0 = (train[0].coords - p0).dot(period) / p2;
-        for k in (0..n).filter(|&k| fold(k) == f) {
-            let t = (points[k].coords - p0).dot(period) / p2 - t0;
-            let mut c = Vector3::from(fit.start) + period * t;
-            for (j, h) in fit.harmonics.iter().enumerate() {
-                let (si, co) = (std::f64::consts::TAU * (j + 1) as f64 * t).sin_cos();
-                c += Vector3::from(h.cos) * co + Vector3::from(h.sin) * si;
+/// `c`: the tracked points' errors are correlated over about this many neighbouring points (the
+/// correlation is taken on 2m + 1 = 3 planes averaged, the slice tracker predicts from the
+/// previous step, the closed path pays for bends), so `n` points count as `n / c` independent
+/// ones. Set on the synthetic presets: with `c = 1` the nearly straight wefts of `demo` get 7–8
+/// harmonics fitted to their tracking noise (centreline 0.35 voxel from the truth instead of
+/// 0.16); with 2.5 they get 1, and the `hard` warps still get the 6 their crossings need.
+pub const CORRELATED_POINTS: f64 = 2.5;
+
+/// The number of harmonics `H ∈ 1..=max` of least Bayesian information criterion for `n / c`
+/// independent points ([`CORRELATED_POINTS`]),
+///
+/// ```text
+/// BIC(H) = n ln(RSS_H / n) + c · 3 (2H + 1) ln(n / c),      RSS_H = n · rms_H²
+/// ```
+///
+/// (`3 (2H + 1)` coefficients): a harmonic is kept when it lowers the residual by more than the
+/// noise alone would, so that a yarn with steep crossings gets the harmonics they need and a
+/// gently undulating one is not fitted to its tracking noise. Returns the chosen fit.
+pub fn fit_periodic_chosen(points: &[Point3<f64>], period: &Vector3<f64>, max: usize) -> Result<PeriodicFit> {
+    let n = points.len() as f64;
+    let c = CORRELATED_POINTS;
+    let mut best: Option<(f64, PeriodicFit)> = None;
+    for h in 1..=max.max(1) {
+        let fit = fit_periodic(points, period, h)?;
+        if fit.harmonics.len() < h {
+            // Too few points for more harmonics.
+            if best.is_none() {
+                best = Some((f64::INFINITY, fit));
             }
-            ss += (points[k].coords - c).norm_squared();
-            m += 1;
+            break;
+        }
+        let bic = n * (fit.rms * fit.rms).max(1e-12).ln() + c * 3.0 * (2 * h + 1) as f64 * (n / c).ln();
+        if best.as_ref().is_none_or(|b| bic < b.0) {
+            best = Some((bic, fit));
         }
     }
-    (m > 0).then(|| (ss / m as f64).sqrt())
+    best.map(|b| b.1).ok_or_else(|| Error::Numerical("no periodic fit".into()))
 }
 
 #[cfg(test)]
@@ -175,6 +179,26 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             assert!(d < 0.05, "distance {d} at sample {k}");
         }
+    }
+
+    #[test]
+    fn chosen_harmonics_follow_the_curve_not_the_noise() {
+        // A curve with harmonics 1 and 3, sampled once per voxel with deterministic ±0.3 voxel
+        // jitter: BIC keeps 3 harmonics (the 3rd lowers the residual far more than noise) and
+        // none of the higher ones (each would lower the residual by the noise's share only).
+        let p = Vector3::new(0.0, 0.0, 120.0);
+        let tau = std::f64::consts::TAU;
+        let pts: Vec<Point3<f64>> = (0..120)
+            .map(|k| {
+                let t = k as f64 / 120.0;
+                let jitter = 0.3 * (((k * 7919) % 13) as f64 / 6.0 - 1.0);
+                let y = 3.0 * (tau * t).cos() + 1.5 * (3.0 * tau * t).sin() + jitter;
+                let x = 0.3 * (((k * 104729) % 11) as f64 / 5.0 - 1.0);
+                Point3::new(x, y, 120.0 * t)
+            })
+            .collect();
+        let fit = fit_periodic_chosen(&pts, &p, 8).unwrap();
+        assert_eq!(fit.harmonics.len(), 3);
     }
 
     #[test]

@@ -65,6 +65,9 @@ use yarn_model::{
     CellModel, FamilyParameters, ParameterSource, SegmentationParameters, YarnModel, YarnSource, FRAME, MODEL_VERSION,
 };
 
+/// The most harmonics the automatic choice considers.
+pub const MAX_HARMONICS: usize = 8;
+
 /// What to look for, per yarn family.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FamilyOptions {
@@ -81,8 +84,9 @@ pub struct FamilyOptions {
 pub struct SegmentOptions {
     pub warp: FamilyOptions,
     pub weft: FamilyOptions,
-    /// Harmonics of the periodic fit.
-    pub harmonics: usize,
+    /// Harmonics of the periodic fit; `None`: chosen per yarn, up to [`MAX_HARMONICS`], by the
+    /// least Bayesian information criterion ([`fourier_fit::fit_periodic_chosen`]).
+    pub harmonics: Option<usize>,
     /// Least correlation for a candidate position.
     pub seed_ncc: f64,
     /// Dark surround of the mode, voxels.
@@ -97,9 +101,8 @@ pub struct SegmentOptions {
     /// wefts when they are the clearer one (their sections correlate better with their mode and
     /// the warps are thin and in contact with them, as in the `hard` preset).
     pub first: YarnKind,
-    /// Track the first family again on the cell with the second erased, with the median of its
-    /// first sections as the mode (unless given), and keep that tracking when it finds as many
-    /// yarns. Where the families touch (thin warps against the wefts) the first tracking and
+    /// Track the first family again on the cell with the second erased, its mode chosen again
+    /// there (unless given), and keep that tracking when it finds as many yarns. Where the families touch (thin warps against the wefts) the first tracking and
     /// measurement see the neighbours' blur; the second family, searched with the first erased,
     /// does not, and erasing it gives the first family the same clean cell.
     pub retrack_first: bool,
@@ -108,6 +111,9 @@ pub struct SegmentOptions {
     /// and measured on a cell without the first and its sections are accurate, while the first
     /// family's yarns touch them and must not be cut.
     pub retrack_mask_margin: f64,
+    /// The mean sections leave out the other family's erased sections enlarged by this much more,
+    /// voxels: the blurred edge of a neighbour in contact reaches past its erased ellipse.
+    pub section_exclusion: f64,
     /// Annotated yarns, region coordinates ([`annotations::read_annotations`]).
     pub annotations: Vec<Polyline>,
     /// Estimate both families' directions by the structure tensor, the given ones naming them.
@@ -119,7 +125,7 @@ impl Default for SegmentOptions {
         SegmentOptions {
             warp: FamilyOptions { direction: [0.0, 0.0, 1.0], semi_axes: None, count: None },
             weft: FamilyOptions { direction: [1.0, 0.0, 0.0], semi_axes: None, count: None },
-            harmonics: 4,
+            harmonics: None,
             seed_ncc: 0.5,
             mode_margin: 2.0,
             mask_margin: 0.75,
@@ -128,6 +134,7 @@ impl Default for SegmentOptions {
             first: YarnKind::Warp,
             retrack_first: true,
             retrack_mask_margin: 0.4,
+            section_exclusion: 0.5,
             annotations: Vec::new(),
             auto_directions: false,
         }
@@ -146,6 +153,8 @@ pub struct FamilyResult {
     pub seed_plane: template_match::SlicePlane,
     /// Per track, the correlation heatmap its closed path was found on (`None`: slice-tracked).
     pub heatmaps: Vec<Option<CorridorHeatmap>>,
+    /// Per track, the blur σ of its section fit ([`section_fit`]; `None`: the fit failed).
+    pub section_blur: Vec<Option<f64>>,
 }
 
 /// Everything [`segment_cell`] finds.
@@ -202,6 +211,7 @@ pub fn segment_cell(
     let mut first_rejected = Vec::new();
     let (first_models, first_result) = segment_family(
         &periodic,
+        SectionField { cell: &periodic, erased: None },
         grid,
         anchor,
         first,
@@ -217,8 +227,11 @@ pub fn segment_cell(
         weft_heatmap::mask_yarns(grid, anchor, &data, &first_models, options.mask_margin, background as f32);
     log::info!("{first} mask: {erased} of {} cell samples erased", data.len());
     let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
+    let ex = exclusion(grid, anchor, &data, &first_models, options.mask_margin + options.section_exclusion);
+    let erased_first = PeriodicCell::new(grid, anchor, ex.view())?;
     let (second_models, second_result) = segment_family(
         &masked_cell,
+        SectionField { cell: &periodic, erased: Some(&erased_first) },
         grid,
         anchor,
         second,
@@ -232,50 +245,76 @@ pub fn segment_cell(
     )?;
     // The first family again, on the cell with the second erased, its mode the sections measured.
     let mut refined_on = None;
-    let (first_models, first_result) = if options.retrack_first {
+    let retrack = if options.retrack_first {
         let (masked2, erased) =
             weft_heatmap::mask_yarns(grid, anchor, &data, &second_models, options.retrack_mask_margin, background as f32);
         log::info!("{second} mask: {erased} of {} cell samples erased; {first} yarns tracked again", data.len());
         let cell2 = PeriodicCell::new(grid, anchor, masked2.view())?;
-        let tracked: Vec<&YarnModel> = first_models.iter().filter(|y| y.source == YarnSource::Tracked).collect();
-        let measured = (!tracked.is_empty()).then(|| {
-            [0, 1].map(|i| {
-                let mut v: Vec<f64> = tracked.iter().map(|y| y.semi_axes[i]).collect();
-                v.sort_by(f64::total_cmp);
-                v[v.len() / 2]
-            })
-        });
-        let fam = FamilyOptions { semi_axes: fam_of(first).semi_axes.or(measured), ..fam_of(first).clone() };
-        let mut again_rejected = Vec::new();
-        match segment_family(
-            &cell2,
-            grid,
-            anchor,
-            first,
-            &fam,
-            options,
-            background,
-            plateau,
-            0,
-            given_of(first),
-            &mut again_rejected,
-        ) {
-            Ok((m, r)) if m.len() >= first_models.len() => {
-                first_rejected = again_rejected;
-                refined_on = Some(masked2);
-                (m, r)
-            }
-            Ok((m, _)) => {
-                log::warn!(
-                    "{first} yarns tracked again: {} instead of {}; keeping the first tracking",
+        let ex = exclusion(grid, anchor, &data, &second_models, options.retrack_mask_margin + options.section_exclusion);
+        Some((masked2, cell2, PeriodicCell::new(grid, anchor, ex.view())?))
+    } else {
+        None
+    };
+    let (first_models, first_result) = if let Some((masked2, cell2, erased_second)) = &retrack {
+        // The mode chosen again on this cell (unless given): the first choice saw the neighbours;
+        // when that finds fewer yarns, the first mode.
+        let modes = [fam_of(first).semi_axes, Some(first_result.mode_semi_axes)];
+        let mut kept = None;
+        for mode in modes.iter().take(if fam_of(first).semi_axes.is_some() { 1 } else { 2 }) {
+            let fam = FamilyOptions { semi_axes: *mode, ..fam_of(first).clone() };
+            let mut again_rejected = Vec::new();
+            match segment_family(
+                cell2,
+                SectionField { cell: &periodic, erased: Some(erased_second) },
+                grid,
+                anchor,
+                first,
+                &fam,
+                options,
+                background,
+                plateau,
+                0,
+                given_of(first),
+                &mut again_rejected,
+            ) {
+                Ok((m, r)) if m.len() >= first_models.len() => {
+                    kept = Some((m, r, again_rejected));
+                    break;
+                }
+                Ok((m, r)) => log::warn!(
+                    "{first} yarns tracked again with the {:.1} x {:.1} mode: {} instead of {}",
+                    r.mode_semi_axes[0],
+                    r.mode_semi_axes[1],
                     m.len(),
                     first_models.len()
-                );
-                (first_models, first_result)
+                ),
+                Err(e) => log::warn!("{first} yarns tracked again: {e}"),
             }
-            Err(e) => {
-                log::warn!("{first} yarns tracked again: {e}; keeping the first tracking");
-                (first_models, first_result)
+        }
+        match kept {
+            Some((m, r, again_rejected)) => {
+                first_rejected = again_rejected;
+                refined_on = Some(masked2.clone());
+                (m, r)
+            }
+            None => {
+                // The first tracking, its sections measured again without the second family.
+                log::warn!("{first} yarns: keeping the first tracking, measured on the cell with the {second}s erased");
+                let mut models = first_models;
+                let mut result = first_result;
+                for (y, blur) in models.iter_mut().zip(result.section_blur.iter_mut()) {
+                    let semi = y.semi_axes;
+                    *blur = measure_section(
+                        cell2,
+                        SectionField { cell: &periodic, erased: Some(erased_second) },
+                        y,
+                        semi,
+                        plateau,
+                        background,
+                        None,
+                    );
+                }
+                (models, result)
             }
         }
     } else {
@@ -306,7 +345,10 @@ pub fn segment_cell(
     let parameters = SegmentationParameters {
         warp: family(&options.warp, &warp, warp_models.len(), warp_given.len())?,
         weft: family(&options.weft, &weft, weft_models.len(), weft_given.len())?,
-        harmonics: options.harmonics,
+        harmonics: options
+            .harmonics
+            .unwrap_or_else(|| warp_models.iter().chain(&weft_models).map(|y| y.harmonics.len()).max().unwrap_or(0)),
+        harmonics_source: if options.harmonics.is_some() { ParameterSource::Given } else { ParameterSource::Estimated },
     };
     let model = CellModel {
         version: MODEL_VERSION,
@@ -331,6 +373,20 @@ pub fn segment_cell(
         directions: None,
         annotated,
     })
+}
+
+/// Where the sections are measured: the cell as it is, and the indicator of the samples the
+/// other family was erased from (1 erased, 0 kept), left out of the mean section.
+#[derive(Clone, Copy)]
+struct SectionField<'a> {
+    cell: &'a PeriodicCell,
+    erased: Option<&'a PeriodicCell>,
+}
+
+/// 1 inside the sections of `yarns` enlarged by `margin` voxels, 0 elsewhere.
+fn exclusion(grid: &CellGrid, anchor: CellIndex, data: &Array3<f32>, yarns: &[YarnModel], margin: f64) -> Array3<f32> {
+    let zeros = Array3::<f32>::zeros(data.dim());
+    weft_heatmap::mask_yarns(grid, anchor, &zeros, yarns, margin, 1.0).0
 }
 
 /// Half-sizes of the slice window that holds the cell's section: half the cell's extent along
@@ -365,6 +421,7 @@ fn unit(d: [f64; 3]) -> Result<Vector3<f64>> {
 #[allow(clippy::too_many_arguments)]
 fn segment_family<F: Field>(
     field: &F,
+    sections: SectionField<'_>,
     grid: &CellGrid,
     anchor: CellIndex,
     kind: YarnKind,
@@ -478,23 +535,15 @@ fn segment_family<F: Field>(
     let tracks: Vec<Track> = given.chain(tracks).collect();
     let heatmaps: Vec<Option<CorridorHeatmap>> = annotated.iter().map(|_| None).chain(heatmaps).collect();
     let mut models = Vec::new();
+    let mut sigmas = Vec::new();
     for (k, (track, source)) in tracks.iter().zip(sources).enumerate() {
         let id = first_id + k as u32;
         let pv = lattice.voxel_from_cell()
             * Vector3::new(track.period[0] as f64, track.period[1] as f64, track.period[2] as f64);
-        if log::log_enabled!(log::Level::Debug) {
-            let n = track.points.len();
-            for h in 1..=10 {
-                let f = fit_periodic(&track.points, &pv, h).map(|f| f.rms).unwrap_or(f64::NAN);
-                let rss = f * f * n as f64;
-                let bic = n as f64 * (rss / n as f64).ln() + 3.0 * (2 * h + 1) as f64 * (n as f64).ln();
-                let cv2 = fourier_fit::held_out_rms(&track.points, &pv, h, 2, |k| k % 2).unwrap_or(f64::NAN);
-                let cvb = fourier_fit::held_out_rms(&track.points, &pv, h, 10, |k| k * 10 / n).unwrap_or(f64::NAN);
-                let cv5 = fourier_fit::held_out_rms(&track.points, &pv, h, 5, |k| (k / 3) % 5).unwrap_or(f64::NAN);
-                log::debug!("{kind} {id} H {h}: rms {f:.3} bic {bic:.1} cv2 {cv2:.3} cvblock {cvb:.3} cv5x3 {cv5:.3}");
-            }
+        let fit = match options.harmonics {
+            Some(h) => fit_periodic(&track.points, &pv, h),
+            None => fourier_fit::fit_periodic_chosen(&track.points, &pv, MAX_HARMONICS),
         }
-        let fit = fit_periodic(&track.points, &pv, options.harmonics)
             .map_err(|e| Error::Data(format!("{kind} yarn {id}: periodic fit failed: {e}")))?;
         let mut y = YarnModel {
             id,
@@ -508,29 +557,55 @@ fn segment_family<F: Field>(
             points: track.points.len(),
             source,
         };
-        let reach = 4.0 * semi[0].max(semi[1]);
-        match section_size::measure_semi_axes(field, &y, plateau, background, reach, 64) {
-            Some(s) => y.semi_axes = s,
-            None => log::warn!("{kind} yarn {id}: section not measurable, keeping the mode's semi-axes"),
-        }
-        // The half-level crossings start the fit of the blurred section, which corrects them for
-        // the blur (the tips of thin sections, their lowered level).
-        match section_fit::fit_section(field, &y, y.semi_axes, plateau, background, 64) {
-            Some((s, sigma)) => {
-                log::info!(
-                    "{kind} yarn {id}: section {:.2} x {:.2} (half-level {:.2} x {:.2}, blur σ {sigma:.2})",
-                    s[0],
-                    s[1],
-                    y.semi_axes[0],
-                    y.semi_axes[1]
-                );
-                y.semi_axes = s;
-            }
-            None => log::warn!("{kind} yarn {id}: the blurred-section fit failed, keeping the half-level section"),
-        }
+        sigmas.push(measure_section(field, sections, &mut y, semi, plateau, background, None));
         models.push(y);
     }
-    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane, heatmaps }))
+    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane, heatmaps, section_blur: sigmas }))
+}
+
+/// The semi-axes of `y`: the half-level crossings on `field` ([`section_size`]; the mode's
+/// `semi` when none is measurable), which start the fit of the blurred mean section on
+/// `sections` ([`section_fit`]), which corrects them for the blur (the tips of thin sections,
+/// their lowered level).
+fn measure_section<F: Field>(
+    field: &F,
+    sections: SectionField<'_>,
+    y: &mut YarnModel,
+    semi: [f64; 2],
+    plateau: f64,
+    background: f64,
+    fixed_sigma: Option<f64>,
+) -> Option<f64> {
+    let (kind, id) = (y.kind, y.id);
+    y.semi_axes = semi;
+    let reach = 4.0 * semi[0].max(semi[1]);
+    match section_size::measure_semi_axes(field, y, plateau, background, reach, 64) {
+        Some(s) => y.semi_axes = s,
+        None => log::warn!("{kind} yarn {id}: section not measurable, keeping the mode's semi-axes"),
+    }
+    match section_fit::fit_section(sections.cell, sections.erased, y, y.semi_axes, plateau, background, 64, fixed_sigma)
+    {
+        Some((s, sigma)) => {
+            log::info!(
+                "{kind} yarn {id}: section {:.2} x {:.2} (half-level {:.2} x {:.2}, blur σ {sigma:.2})",
+                s[0],
+                s[1],
+                y.semi_axes[0],
+                y.semi_axes[1]
+            );
+            // The half-level width is a lower bound: a convex section lies inside the tangent
+            // half-plane at the end of its major axis, so the blurred level there is at most the
+            // half level and the crossing falls inside. A fitted width below it traded the width
+            // for the blur (the two are not well separated where much of the surround is left
+            // out); the crossing is kept then.
+            y.semi_axes = [s[0].max(y.semi_axes[0]), s[1]];
+            Some(sigma)
+        }
+        None => {
+            log::warn!("{kind} yarn {id}: the blurred-section fit failed, keeping the half-level section");
+            None
+        }
+    }
 }
 
 /// The mode whose best candidates correlate most: semi-axes scanned over a grid.

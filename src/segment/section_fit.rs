@@ -10,7 +10,11 @@
 //! `(e_u, e_v)` of the tangent ([`super::elliptical_mode::slice_frame`]), the field is sampled on
 //! a grid of pixels `½` voxel apart and averaged over the parameters:
 //! `M(u, v) = (1/n) Σ_k f(c(t_k) + u e_u + v e_v)` (the average removes the noise and the fibre
-//! texture; neighbours at different places along the yarn blur out).
+//! texture; neighbours at different places along the yarn blur out). The section is taken on the
+//! cell as it is, but samples inside the other family's erased sections are left out (a pixel
+//! counts where it was seen at half the parameters or more): where the erased ellipse, enlarged
+//! by its margin, overlaps the yarn in contact with it, the yarn is then missing data there
+//! rather than false background, which would make it thinner.
 //!
 //! **Model.** The occupancy of the ellipse with the generator's and the mode's one-voxel linear
 //! edge ramp ([`super::elliptical_mode::occupancy`]), blurred by a Gaussian of standard deviation
@@ -24,8 +28,7 @@
 //! own error and of the cell's interpolation). The convolution is evaluated on a grid `¼` voxel
 //! fine by a separable Gaussian kernel. The unknowns minimise `Σ (M − m)²` over the pixels,
 //! by Levenberg–Marquardt with forward-difference derivatives, started from the half-level
-//! estimate. Pixels the other family was erased from are at the background level, as in the
-//! model; the window reaches `2` voxels plus `2σ` beyond the starting ellipse, so that it holds
+//! estimate. The window reaches `2` voxels plus `2σ` beyond the starting ellipse, so that it holds
 //! the blurred edge but as little of the neighbours as possible.
 
 use nalgebra::{DMatrix, DVector, Vector3};
@@ -40,10 +43,20 @@ const PIXEL: f64 = 0.5;
 /// Spacing of the fine grid the model is blurred on, voxels.
 const FINE: f64 = 0.25;
 
-/// The mean section of `yarn` over `n` parameters: `[j][i]` at `(u, v) = (i − h_u, j − h_v)·PIXEL`.
-pub fn mean_section<F: Field + ?Sized>(field: &F, yarn: &YarnModel, half: [usize; 2], n: usize) -> Array2<f64> {
+/// The mean section of `yarn` over `n` parameters: `[j][i]` at `(u, v) = (i − h_u, j − h_v)·PIXEL`,
+/// and per pixel the fraction of the parameters it was seen at: a sample where `erased` (the
+/// indicator of the other family's erased sections, `None`: nothing erased) is at least ½ is
+/// left out of the mean.
+pub fn mean_section<F: Field + ?Sized, E: Field + ?Sized>(
+    field: &F,
+    erased: Option<&E>,
+    yarn: &YarnModel,
+    half: [usize; 2],
+    n: usize,
+) -> (Array2<f64>, Array2<f64>) {
     let (nu, nv) = (2 * half[0] + 1, 2 * half[1] + 1);
     let mut m = Array2::<f64>::zeros((nv, nu));
+    let mut seen = Array2::<f64>::zeros((nv, nu));
     for k in 0..n {
         let t = (k as f64 + 0.5) / n as f64;
         let c = yarn.point(t).coords;
@@ -52,12 +65,17 @@ pub fn mean_section<F: Field + ?Sized>(field: &F, yarn: &YarnModel, half: [usize
             for i in 0..nu {
                 let q: Vector3<f64> =
                     c + eu * ((i as f64 - half[0] as f64) * PIXEL) + ev * ((j as f64 - half[1] as f64) * PIXEL);
+                if erased.is_some_and(|e| e.value([q.x, q.y, q.z]) >= 0.5) {
+                    continue;
+                }
                 m[[j, i]] += field.value([q.x, q.y, q.z]);
+                seen[[j, i]] += 1.0;
             }
         }
     }
-    m.mapv_inplace(|x| x / n as f64);
-    m
+    m.zip_mut_with(&seen, |x, &c| *x = if c > 0.0 { *x / c } else { 0.0 });
+    seen.mapv_inplace(|c| c / n as f64);
+    (m, seen)
 }
 
 /// The blurred-ellipse model on the pixels of a `half` section window, for
@@ -91,25 +109,32 @@ pub fn blurred_ellipse(p: &[f64; 7], half: [usize; 2]) -> Array2<f64> {
     })
 }
 
-/// The fitted `[a, b]` and σ of the mean section of `yarn`, started from semi-axes `start`
-/// (`None` when the fit fails or leaves its plausible range: semi-axes outside `[¼, 4]` times the
-/// start, σ outside `[0.2, 4]`).
-pub fn fit_section<F: Field + ?Sized>(
+/// The fitted `[a, b]` and σ of the mean section of `yarn` (σ fixed when `fixed_sigma` is given),
+/// started from semi-axes `start`, on
+/// the pixels seen at half the parameters or more ([`mean_section`]; `None` when the fit fails or
+/// leaves its plausible range: semi-axes outside `[¼, 4]` times the start, σ outside `[0.2, 4]`).
+pub fn fit_section<F: Field + ?Sized, E: Field + ?Sized>(
     field: &F,
+    erased: Option<&E>,
     yarn: &YarnModel,
     start: [f64; 2],
     plateau: f64,
     background: f64,
     n: usize,
+    fixed_sigma: Option<f64>,
 ) -> Option<([f64; 2], f64)> {
-    let sigma0 = 1.0;
+    let sigma0 = fixed_sigma.unwrap_or(1.0);
     let reach = |s: f64| ((s + 2.0 + 2.0 * sigma0) / PIXEL).ceil() as usize;
     let half = [reach(start[0]), reach(start[1])];
-    let data = mean_section(field, yarn, half, n);
+    let (data, seen) = mean_section(field, erased, yarn, half, n);
+    let keep: Vec<bool> = seen.iter().map(|&w| w >= 0.5).collect();
     let mut p = [0.0, 0.0, start[0], start[1], sigma0, background, plateau - background];
     let resid = |p: &[f64; 7]| -> DVector<f64> {
         let m = blurred_ellipse(p, half);
-        DVector::from_iterator(m.len(), m.iter().zip(data.iter()).map(|(a, b)| a - b))
+        DVector::from_iterator(
+            m.len(),
+            m.iter().zip(data.iter()).zip(&keep).map(|((a, b), &k)| if k { a - b } else { 0.0 }),
+        )
     };
     let valid = |p: &[f64; 7]| p[2] > 0.2 && p[3] > 0.2 && p[4] > 0.1 && p[4] < 5.0;
     let mut r = resid(&p);
@@ -118,7 +143,7 @@ pub fn fit_section<F: Field + ?Sized>(
     let steps = [0.05, 0.05, 0.05, 0.05, 0.05, 1e-3, 1e-3];
     for _ in 0..40 {
         let mut jac = DMatrix::<f64>::zeros(r.len(), 7);
-        for q in 0..7 {
+        for q in (0..7).filter(|&q| q != 4 || fixed_sigma.is_none()) {
             let mut pq = p;
             pq[q] += steps[q];
             let dr = (resid(&pq) - &r) / steps[q];
@@ -130,7 +155,8 @@ pub fn fit_section<F: Field + ?Sized>(
         for _ in 0..8 {
             let mut a = jtj.clone();
             for q in 0..7 {
-                a[(q, q)] += lambda * jtj[(q, q)].max(1e-12);
+                // A fixed σ has a zero column: its diagonal keeps the step at zero.
+                a[(q, q)] += lambda * jtj[(q, q)].max(1e-12) + if jtj[(q, q)] == 0.0 { 1.0 } else { 0.0 };
             }
             let Some(delta) = a.lu().solve(&(-&jtr)) else { break };
             let mut pn = p;
@@ -210,8 +236,11 @@ mod tests {
             source: YarnSource::Tracked,
         };
         // Started 15 % off, with the centre 0.3 and 0.2 voxel off.
-        let (s, fitted_sigma) = fit_section(&field, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2).unwrap();
+        let (s, fitted_sigma) = fit_section(&field, None::<&Blurred>, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2, None).unwrap();
         assert!((s[0] / a - 1.0).abs() < 0.02 && (s[1] / b - 1.0).abs() < 0.02, "{s:?}");
         assert!((fitted_sigma - sigma).abs() < 0.05, "σ {fitted_sigma}");
+        // With σ given, the same.
+        let (s, _) = fit_section(&field, None::<&Blurred>, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2, Some(sigma)).unwrap();
+        assert!((s[0] / a - 1.0).abs() < 0.02 && (s[1] / b - 1.0).abs() < 0.02, "{s:?}");
     }
 }

@@ -121,8 +121,17 @@ pub struct FamilyParameters {
 pub struct SegmentationParameters {
     pub warp: FamilyParameters,
     pub weft: FamilyParameters,
-    /// Harmonics asked for in the periodic fit (fewer are fitted to yarns with few points).
+    /// `given`: the harmonics asked for in the periodic fit (fewer are fitted to yarns with few
+    /// points); `estimated`: the most harmonics chosen for a yarn (each yarn's own number is the
+    /// length of its `harmonics`).
     pub harmonics: usize,
+    /// `given` (`--harmonics`) or `estimated` (per yarn, by the least BIC).
+    #[serde(default = "given")]
+    pub harmonics_source: ParameterSource,
+}
+
+fn given() -> ParameterSource {
+    ParameterSource::Given
 }
 
 /// The frame string written in every model.

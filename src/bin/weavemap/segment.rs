@@ -59,9 +59,10 @@ pub struct Args {
     /// searched: warp as in the paper; weft when the wefts are the clearer family.
     #[arg(long, default_value = "warp", value_parser = parse_kind)]
     pub first: weavemap::yarns::YarnKind,
-    /// Harmonics of the periodic fit.
-    #[arg(long, default_value_t = 4)]
-    pub harmonics: usize,
+    /// Harmonics of the periodic fit (default: chosen per yarn, up to 8, by the least Bayesian
+    /// information criterion).
+    #[arg(long)]
+    pub harmonics: Option<usize>,
     /// `given`: the --warp-direction and --weft-direction vectors; `auto`: the two dominant fibre
     /// directions of the cell by the structure tensor (the given vectors name which is which).
     #[arg(long, default_value = "given", value_parser = ["given", "auto"])]
@@ -207,7 +208,8 @@ pub fn run(args: Args) -> Result<()> {
     }
     for y in &seg.model.yarns {
         println!(
-            "yarn {:<3}    {} {} period {:?} ({:.1}, {:.1}, {:.1}) semi-axes {:.2} x {:.2} fit rms {:.3} ({} points)",
+            "yarn {:<3}    {} {} period {:?} ({:.1}, {:.1}, {:.1}) semi-axes {:.2} x {:.2} fit rms {:.3} ({} points, {} \
+             harmonics)",
             y.id,
             y.kind,
             if y.source == YarnSource::Annotated { "annotated" } else { "tracked" },
@@ -218,7 +220,8 @@ pub fn run(args: Args) -> Result<()> {
             y.semi_axes[0],
             y.semi_axes[1],
             y.fit_rms,
-            y.points
+            y.points,
+            y.harmonics.len()
         );
     }
     for r in &seg.rejected {
