@@ -6,7 +6,6 @@ use weavemap::lattice::Lattice;
 use weavemap::segment::yarn_model::{CellModel, YarnModel};
 use weavemap::segment::{segment_cell, SegmentOptions, Segmentation};
 use weavemap::synth::{CellYarn, Model, Preset, RenderOptions, SynthConfig};
-use weavemap::yarns::YarnKind;
 
 struct Case {
     truth: Vec<CellYarn>,
@@ -95,18 +94,28 @@ fn tiny_cell_yarns_match_the_truth() {
 }
 
 #[test]
-fn hard_cell_yarns_match_the_truth_at_reduced_size() {
+fn hard_cell_yarns_match_the_truth() {
     // The hard preset (PSF σ 1.2, noise 0.08 on a 0.3 contrast, warps 1.9 thick in near contact
-    // with the wefts, binder crossings of more than a voxel per slice, six harmonics) on a region
-    // of 192 x 64 x 192 voxels, the least that holds the 4 whole cells averaged into the unit cell
-    // against the noise (a cell-stage option). Segmentation options are the defaults: modes,
-    // harmonics and counts estimated, warps first and tracked again with the wefts erased.
-    let mut cfg = SynthConfig::preset(Preset::Hard);
-    cfg.shape = [192, 64, 192];
-    let case = run_with(cfg, &CellOptions { average: 4, ..CellOptions::default() }, &SegmentOptions::default());
+    // with the wefts, binder crossings of more than a voxel per slice, six harmonics) at its own
+    // size (320 x 96 x 320 voxels: about 10 s in release, most of it rendering), the unit cell
+    // averaged over the 4 whole cells nearest the centre against the noise (a cell-stage option).
+    // Segmentation options are the defaults: modes, harmonics and counts estimated, warps first
+    // and tracked again with the wefts erased. (On the smaller regions 192 x 64 x 192 and
+    // 256 x 80 x 256, whose averaged cells come from other places of the scan, the same options
+    // give 4/4 with the right periods but up to 0.72 voxel and 22 %: see BENCHMARKS.md.)
+    let case = run_with(
+        SynthConfig::preset(Preset::Hard),
+        &CellOptions { average: 4, ..CellOptions::default() },
+        &SegmentOptions::default(),
+    );
     exactly_periodic(&case.seg.model);
     // The bounds: centreline within 0.6 voxel RMS, semi-axes within 15 %.
     check(&case, 0.6);
+    // The harmonics were chosen per yarn and reported as estimated.
+    let p = case.seg.model.parameters.as_ref().expect("parameters");
+    assert_eq!(p.harmonics_source, weavemap::segment::yarn_model::ParameterSource::Estimated);
+    let most = case.seg.model.yarns.iter().map(|y| y.harmonics.len()).max().unwrap();
+    assert_eq!(p.harmonics, most);
 }
 
 #[test]

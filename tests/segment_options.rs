@@ -314,10 +314,10 @@ fn structure_tensor_directions_follow_the_generator_tangents() {
 #[test]
 fn auto_directions_segment_a_rotated_weave() {
     // The weave turned 12° about y: the default directions (x, z) are 12° off, the automatic ones
-    // follow the weave. Every yarn found is a distinct truth yarn of its kind with the right period
-    // within 0.3 voxel; both wefts are found. (The second warp is lost by the slice-to-slice
-    // tracking at a binder crossing on this cell whatever the direction, the default one included:
-    // a limit of the warp tracking, not of the directions.)
+    // follow the weave. Every truth yarn is found, each a distinct truth yarn of its kind with the
+    // right period. Bound 0.35 voxel: the second warp, which the first warp tracking loses at a
+    // binder crossing on this cell, is found when the warps are tracked again with the wefts
+    // erased, at 0.31 voxel from the truth (measured; the other three 0.24 or less).
     let s = setup(&rotated(Preset::Demo, 12.0));
     let seg = segment(&s, &SegmentOptions { auto_directions: true, ..SegmentOptions::default() });
     let truth = &s.model.yarns.yarns;
@@ -332,13 +332,21 @@ fn auto_directions_segment_a_rotated_weave() {
             .expect("a truth yarn of the found yarn's kind");
         used[i] = true;
         let tr = &truth[i];
-        eprintln!("yarn {} {} {:?}: truth {} {:?} rms {rms:.3}", y.id, y.kind, y.period, tr.id, tr.period);
+        eprintln!(
+            "yarn {} {} {:?}: truth {} {:?} rms {rms:.3}, {} harmonics, semi {:?} vs {:?}",
+            y.id,
+            y.kind,
+            y.period,
+            tr.id,
+            tr.period,
+            y.harmonics.len(),
+            y.semi_axes,
+            tr.semi_axes
+        );
         assert!(y.period == tr.period || y.period == tr.period.map(|v| -v), "period {:?} vs {:?}", y.period, tr.period);
-        assert!(rms < 0.3, "yarn {}: rms {rms:.3}", y.id);
+        assert!(rms < 0.35, "yarn {}: rms {rms:.3}", y.id);
     }
-    let wefts = seg.model.yarns.iter().filter(|y| y.kind == YarnKind::Weft).count();
-    assert_eq!(wefts, truth.iter().filter(|y| y.kind == YarnKind::Weft).count());
-    assert!(seg.model.yarns.iter().any(|y| y.kind == YarnKind::Warp));
+    assert_eq!(seg.model.yarns.len(), truth.len(), "every truth yarn found, none spurious");
     let p = seg.model.parameters.as_ref().unwrap();
     assert_eq!(p.warp.direction_source, ParameterSource::Estimated);
     assert_eq!(p.weft.direction_source, ParameterSource::Estimated);

@@ -96,7 +96,8 @@ pub fn fit_periodic(points: &[Point3<f64>], period: &Vector3<f64>, harmonics: us
 pub const CORRELATED_POINTS: f64 = 2.5;
 
 /// The number of harmonics `H ∈ 1..=max` of least Bayesian information criterion for `n / c`
-/// independent points ([`CORRELATED_POINTS`]),
+/// independent points ([`CORRELATED_POINTS`] for tracked points; 1 for annotated ones, whose
+/// errors are a person's, point by point),
 ///
 /// ```text
 /// BIC(H) = n ln(RSS_H / n) + c · 3 (2H + 1) ln(n / c),      RSS_H = n · rms_H²
@@ -105,9 +106,9 @@ pub const CORRELATED_POINTS: f64 = 2.5;
 /// (`3 (2H + 1)` coefficients): a harmonic is kept when it lowers the residual by more than the
 /// noise alone would, so that a yarn with steep crossings gets the harmonics they need and a
 /// gently undulating one is not fitted to its tracking noise. Returns the chosen fit.
-pub fn fit_periodic_chosen(points: &[Point3<f64>], period: &Vector3<f64>, max: usize) -> Result<PeriodicFit> {
+pub fn fit_periodic_chosen(points: &[Point3<f64>], period: &Vector3<f64>, max: usize, c: f64) -> Result<PeriodicFit> {
     let n = points.len() as f64;
-    let c = CORRELATED_POINTS;
+    let c = c.max(1.0);
     let mut best: Option<(f64, PeriodicFit)> = None;
     for h in 1..=max.max(1) {
         let fit = fit_periodic(points, period, h)?;
@@ -197,7 +198,7 @@ mod tests {
                 Point3::new(x, y, 120.0 * t)
             })
             .collect();
-        let fit = fit_periodic_chosen(&pts, &p, 8).unwrap();
+        let fit = fit_periodic_chosen(&pts, &p, 8, 1.0).unwrap();
         assert_eq!(fit.harmonics.len(), 3);
     }
 

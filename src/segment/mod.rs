@@ -134,7 +134,7 @@ impl Default for SegmentOptions {
             first: YarnKind::Warp,
             retrack_first: true,
             retrack_mask_margin: 0.4,
-            section_exclusion: 0.5,
+            section_exclusion: 1.0,
             annotations: Vec::new(),
             auto_directions: false,
         }
@@ -229,7 +229,7 @@ pub fn segment_cell(
     let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
     let ex = exclusion(grid, anchor, &data, &first_models, options.mask_margin + options.section_exclusion);
     let erased_first = PeriodicCell::new(grid, anchor, ex.view())?;
-    let (second_models, second_result) = segment_family(
+    let (mut second_models, mut second_result) = segment_family(
         &masked_cell,
         SectionField { cell: &periodic, erased: Some(&erased_first) },
         grid,
@@ -246,16 +246,23 @@ pub fn segment_cell(
     // The first family again, on the cell with the second erased, its mode the sections measured.
     let mut refined_on = None;
     let retrack = if options.retrack_first {
-        let (masked2, erased) =
-            weft_heatmap::mask_yarns(grid, anchor, &data, &second_models, options.retrack_mask_margin, background as f32);
+        let (masked2, erased) = weft_heatmap::mask_yarns(
+            grid,
+            anchor,
+            &data,
+            &second_models,
+            options.retrack_mask_margin,
+            background as f32,
+        );
         log::info!("{second} mask: {erased} of {} cell samples erased; {first} yarns tracked again", data.len());
         let cell2 = PeriodicCell::new(grid, anchor, masked2.view())?;
-        let ex = exclusion(grid, anchor, &data, &second_models, options.retrack_mask_margin + options.section_exclusion);
+        let ex =
+            exclusion(grid, anchor, &data, &second_models, options.retrack_mask_margin + options.section_exclusion);
         Some((masked2, cell2, PeriodicCell::new(grid, anchor, ex.view())?))
     } else {
         None
     };
-    let (first_models, first_result) = if let Some((masked2, cell2, erased_second)) = &retrack {
+    let (mut first_models, mut first_result) = if let Some((masked2, cell2, erased_second)) = &retrack {
         // The mode chosen again on this cell (unless given): the first choice saw the neighbours;
         // when that finds fewer yarns, the first mode.
         let modes = [fam_of(first).semi_axes, Some(first_result.mode_semi_axes)];
@@ -321,6 +328,26 @@ pub fn segment_cell(
         (first_models, first_result)
     };
     rejected.splice(0..0, first_rejected);
+    if let Some((_, cell2, _)) = &retrack {
+        // The sections once more, each family with the other's final yarns left out: the second
+        // family was measured beside the first family's first tracking, whose sections, measured
+        // beside the second family, can be far off.
+        let ex = exclusion(grid, anchor, &data, &first_models, options.retrack_mask_margin + options.section_exclusion);
+        let erased = PeriodicCell::new(grid, anchor, ex.view())?;
+        for (y, blur) in second_models.iter_mut().zip(second_result.section_blur.iter_mut()) {
+            let semi = y.semi_axes;
+            let sections = SectionField { cell: &periodic, erased: Some(&erased) };
+            *blur = measure_section(&masked_cell, sections, y, semi, plateau, background, None);
+        }
+        let ex =
+            exclusion(grid, anchor, &data, &second_models, options.retrack_mask_margin + options.section_exclusion);
+        let erased = PeriodicCell::new(grid, anchor, ex.view())?;
+        for (y, blur) in first_models.iter_mut().zip(first_result.section_blur.iter_mut()) {
+            let semi = y.semi_axes;
+            let sections = SectionField { cell: &periodic, erased: Some(&erased) };
+            *blur = measure_section(cell2, sections, y, semi, plateau, background, None);
+        }
+    }
     let (mut warp_models, mut weft_models, warp, weft) = if first == YarnKind::Warp {
         (first_models, second_models, first_result, second_result)
     } else {
@@ -542,9 +569,12 @@ fn segment_family<F: Field>(
             * Vector3::new(track.period[0] as f64, track.period[1] as f64, track.period[2] as f64);
         let fit = match options.harmonics {
             Some(h) => fit_periodic(&track.points, &pv, h),
-            None => fourier_fit::fit_periodic_chosen(&track.points, &pv, MAX_HARMONICS),
+            None => {
+                let c = if source == YarnSource::Annotated { 1.0 } else { fourier_fit::CORRELATED_POINTS };
+                fourier_fit::fit_periodic_chosen(&track.points, &pv, MAX_HARMONICS, c)
+            }
         }
-            .map_err(|e| Error::Data(format!("{kind} yarn {id}: periodic fit failed: {e}")))?;
+        .map_err(|e| Error::Data(format!("{kind} yarn {id}: periodic fit failed: {e}")))?;
         let mut y = YarnModel {
             id,
             kind,

@@ -236,11 +236,13 @@ mod tests {
             source: YarnSource::Tracked,
         };
         // Started 15 % off, with the centre 0.3 and 0.2 voxel off.
-        let (s, fitted_sigma) = fit_section(&field, None::<&Blurred>, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2, None).unwrap();
+        let (s, fitted_sigma) =
+            fit_section(&field, None::<&Blurred>, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2, None).unwrap();
         assert!((s[0] / a - 1.0).abs() < 0.02 && (s[1] / b - 1.0).abs() < 0.02, "{s:?}");
         assert!((fitted_sigma - sigma).abs() < 0.05, "σ {fitted_sigma}");
         // With σ given, the same.
-        let (s, _) = fit_section(&field, None::<&Blurred>, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2, Some(sigma)).unwrap();
+        let (s, _) =
+            fit_section(&field, None::<&Blurred>, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2, Some(sigma)).unwrap();
         assert!((s[0] / a - 1.0).abs() < 0.02 && (s[1] / b - 1.0).abs() < 0.02, "{s:?}");
     }
 }
