@@ -15,8 +15,18 @@
 //!    normal to the weft direction and the closed path of least cost through them, by Dijkstra
 //!    with periodic boundaries, whose closure gives the period vector ([`periodic_dijkstra`]);
 //!    the periodic fit and the measured section as for the warps;
-//! 3. the [`yarn_model::CellModel`], the JSON contract of the later stages, with the parameters
+//! 3. with [`SegmentOptions::retrack_first`] (default), the first family again on the cell with
+//!    the second family erased, its mode chosen again there: where the families touch (thin warps
+//!    against the wefts, as in the `hard` preset) the first tracking saw the neighbours, the
+//!    second family did not;
+//! 4. the sections ([`section_fit`]): a blurred ellipse fitted to each yarn's mean cross-section,
+//!    the other family's yarns left out, started from the half-level crossings
+//!    ([`section_size`]), measured once more with each family's final neighbours;
+//! 5. the [`yarn_model::CellModel`], the JSON contract of the later stages, with the parameters
 //!    used and whether each was given or estimated ([`yarn_model::SegmentationParameters`]).
+//!
+//! The periodic fit's harmonics are chosen per yarn by the least Bayesian information criterion
+//! ([`fourier_fit::fit_periodic_chosen`]) unless [`SegmentOptions::harmonics`] is given.
 //!
 //! Yarns given by [`SegmentOptions::annotations`] are joined through the cell's faces and fitted
 //! the same way ([`annotations`]) and take the place of tracking for those yarns: a candidate on
@@ -98,8 +108,7 @@ pub struct SegmentOptions {
     pub path: PathOptions,
     /// The family segmented first, on the cell as it is; its yarns are erased before the other
     /// family is searched. Warps by default, as in the paper (the wefts are the denser family);
-    /// wefts when they are the clearer one (their sections correlate better with their mode and
-    /// the warps are thin and in contact with them, as in the `hard` preset).
+    /// with [`SegmentOptions::retrack_first`] it is tracked again once the other is known.
     pub first: YarnKind,
     /// Track the first family again on the cell with the second erased, its mode chosen again
     /// there (unless given), and keep that tracking when it finds as many yarns. Where the families touch (thin warps against the wefts) the first tracking and
@@ -318,7 +327,6 @@ pub fn segment_cell(
                         semi,
                         plateau,
                         background,
-                        None,
                     );
                 }
                 (models, result)
@@ -337,7 +345,7 @@ pub fn segment_cell(
         for (y, blur) in second_models.iter_mut().zip(second_result.section_blur.iter_mut()) {
             let semi = y.semi_axes;
             let sections = SectionField { cell: &periodic, erased: Some(&erased) };
-            *blur = measure_section(&masked_cell, sections, y, semi, plateau, background, None);
+            *blur = measure_section(&masked_cell, sections, y, semi, plateau, background);
         }
         let ex =
             exclusion(grid, anchor, &data, &second_models, options.retrack_mask_margin + options.section_exclusion);
@@ -345,7 +353,7 @@ pub fn segment_cell(
         for (y, blur) in first_models.iter_mut().zip(first_result.section_blur.iter_mut()) {
             let semi = y.semi_axes;
             let sections = SectionField { cell: &periodic, erased: Some(&erased) };
-            *blur = measure_section(cell2, sections, y, semi, plateau, background, None);
+            *blur = measure_section(cell2, sections, y, semi, plateau, background);
         }
     }
     let (mut warp_models, mut weft_models, warp, weft) = if first == YarnKind::Warp {
@@ -587,7 +595,7 @@ fn segment_family<F: Field>(
             points: track.points.len(),
             source,
         };
-        sigmas.push(measure_section(field, sections, &mut y, semi, plateau, background, None));
+        sigmas.push(measure_section(field, sections, &mut y, semi, plateau, background));
         models.push(y);
     }
     Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane, heatmaps, section_blur: sigmas }))
@@ -604,7 +612,6 @@ fn measure_section<F: Field>(
     semi: [f64; 2],
     plateau: f64,
     background: f64,
-    fixed_sigma: Option<f64>,
 ) -> Option<f64> {
     let (kind, id) = (y.kind, y.id);
     y.semi_axes = semi;
@@ -613,8 +620,7 @@ fn measure_section<F: Field>(
         Some(s) => y.semi_axes = s,
         None => log::warn!("{kind} yarn {id}: section not measurable, keeping the mode's semi-axes"),
     }
-    match section_fit::fit_section(sections.cell, sections.erased, y, y.semi_axes, plateau, background, 64, fixed_sigma)
-    {
+    match section_fit::fit_section(sections.cell, sections.erased, y, y.semi_axes, plateau, background, 64) {
         Some((s, sigma)) => {
             log::info!(
                 "{kind} yarn {id}: section {:.2} x {:.2} (half-level {:.2} x {:.2}, blur σ {sigma:.2})",

@@ -109,8 +109,7 @@ pub fn blurred_ellipse(p: &[f64; 7], half: [usize; 2]) -> Array2<f64> {
     })
 }
 
-/// The fitted `[a, b]` and σ of the mean section of `yarn` (σ fixed when `fixed_sigma` is given),
-/// started from semi-axes `start`, on
+/// The fitted `[a, b]` and σ of the mean section of `yarn`, started from semi-axes `start`, on
 /// the pixels seen at half the parameters or more ([`mean_section`]; `None` when the fit fails or
 /// leaves its plausible range: semi-axes outside `[¼, 4]` times the start, σ outside `[0.2, 4]`).
 pub fn fit_section<F: Field + ?Sized, E: Field + ?Sized>(
@@ -121,9 +120,8 @@ pub fn fit_section<F: Field + ?Sized, E: Field + ?Sized>(
     plateau: f64,
     background: f64,
     n: usize,
-    fixed_sigma: Option<f64>,
 ) -> Option<([f64; 2], f64)> {
-    let sigma0 = fixed_sigma.unwrap_or(1.0);
+    let sigma0 = 1.0;
     let reach = |s: f64| ((s + 2.0 + 2.0 * sigma0) / PIXEL).ceil() as usize;
     let half = [reach(start[0]), reach(start[1])];
     let (data, seen) = mean_section(field, erased, yarn, half, n);
@@ -143,7 +141,7 @@ pub fn fit_section<F: Field + ?Sized, E: Field + ?Sized>(
     let steps = [0.05, 0.05, 0.05, 0.05, 0.05, 1e-3, 1e-3];
     for _ in 0..40 {
         let mut jac = DMatrix::<f64>::zeros(r.len(), 7);
-        for q in (0..7).filter(|&q| q != 4 || fixed_sigma.is_none()) {
+        for q in 0..7 {
             let mut pq = p;
             pq[q] += steps[q];
             let dr = (resid(&pq) - &r) / steps[q];
@@ -155,8 +153,7 @@ pub fn fit_section<F: Field + ?Sized, E: Field + ?Sized>(
         for _ in 0..8 {
             let mut a = jtj.clone();
             for q in 0..7 {
-                // A fixed σ has a zero column: its diagonal keeps the step at zero.
-                a[(q, q)] += lambda * jtj[(q, q)].max(1e-12) + if jtj[(q, q)] == 0.0 { 1.0 } else { 0.0 };
+                a[(q, q)] += lambda * jtj[(q, q)].max(1e-12);
             }
             let Some(delta) = a.lu().solve(&(-&jtr)) else { break };
             let mut pn = p;
@@ -237,12 +234,8 @@ mod tests {
         };
         // Started 15 % off, with the centre 0.3 and 0.2 voxel off.
         let (s, fitted_sigma) =
-            fit_section(&field, None::<&Blurred>, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2, None).unwrap();
+            fit_section(&field, None::<&Blurred>, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2).unwrap();
         assert!((s[0] / a - 1.0).abs() < 0.02 && (s[1] / b - 1.0).abs() < 0.02, "{s:?}");
         assert!((fitted_sigma - sigma).abs() < 0.05, "σ {fitted_sigma}");
-        // With σ given, the same.
-        let (s, _) =
-            fit_section(&field, None::<&Blurred>, &yarn, [0.85 * a, 1.15 * b], 1.0, 0.7, 2, Some(sigma)).unwrap();
-        assert!((s[0] / a - 1.0).abs() < 0.02 && (s[1] / b - 1.0).abs() < 0.02, "{s:?}");
     }
 }

@@ -134,13 +134,18 @@ pub fn run(args: Args) -> Result<()> {
     weavemap::yarns::write_csv(&args.out.join("cell_yarns.csv"), &seg.model.polylines())?;
     let periodic = PeriodicCell::new(&grid, anchor, cell.data.view())?;
     let masked = PeriodicCell::new(&grid, anchor, seg.masked.view())?;
+    let retracked = seg.retracked_on.as_ref().map(|m| PeriodicCell::new(&grid, anchor, m.view())).transpose()?;
     let pairs = |kind| -> Vec<_> {
         let fam = if kind == YarnKind::Warp { &seg.warp } else { &seg.weft };
         seg.model.yarns.iter().filter(|y| y.kind == kind).zip(fam.tracks.iter()).collect()
     };
     for kind in [YarnKind::Warp, YarnKind::Weft] {
         // Each family on the cell it was searched in.
-        let field = if kind == seg.first { &periodic } else { &masked };
+        let field = match (&retracked, kind == seg.first) {
+            (Some(r), true) => r,
+            (None, true) => &periodic,
+            (_, false) => &masked,
+        };
         figures::save_developed_paths(field, &pairs(kind), 10, &args.out.join(format!("{kind}_paths.png")))?;
     }
     for (fam, name) in [(&seg.warp, "warp_heatmap.png"), (&seg.weft, "weft_heatmap.png")] {
