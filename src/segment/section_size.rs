@@ -1,4 +1,7 @@
-//! Cross-section semi-axes measured on the cell along a fitted centreline.
+//! Cross-section semi-axes measured on the cell along a fitted centreline by half-level crossings:
+//! the start of the blurred-ellipse fit of [`super::section_fit`], and the fallback when it fails.
+//! (For a thin section the width found here falls inside the blurred tip, the thickness above
+//! the truth where the yarn's own level is lowered by the blur; the fit corrects both.)
 //!
 //! Width: see below. Thickness: the same walk along `±e_v`, at the half level between the yarn's
 //! median centreline level and the lowest value before the profile rises into a neighbour.
