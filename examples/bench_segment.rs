@@ -48,6 +48,7 @@ fn main() -> anyhow::Result<()> {
         if let Some(m) = std::env::var("BENCH_MASK_MARGIN").ok().and_then(|v| v.parse().ok()) {
             options.mask_margin = m;
         }
+        // BENCH_RETRACK_MARGIN=M: the same for the second family, erased for the first's retracking.
         if let Some(m) = std::env::var("BENCH_RETRACK_MARGIN").ok().and_then(|v| v.parse().ok()) {
             options.retrack_mask_margin = m;
         }
@@ -86,7 +87,8 @@ fn main() -> anyhow::Result<()> {
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             match best {
                 Some((y, rms)) => println!(
-                    "  truth {} {} period {:?}: yarn {} period {:?}, {} harmonics, rms {rms:.3}, width {:+.1} %, thickness {:+.1} %",
+                    "  truth {} {} period {:?}: yarn {} period {:?}, {} harmonics, rms {rms:.3}, width {:+.1} %, \
+                     thickness {:+.1} %",
                     tr.id,
                     tr.kind,
                     tr.period,

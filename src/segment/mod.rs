@@ -111,9 +111,11 @@ pub struct SegmentOptions {
     /// with [`SegmentOptions::retrack_first`] it is tracked again once the other is known.
     pub first: YarnKind,
     /// Track the first family again on the cell with the second erased, its mode chosen again
-    /// there (unless given), and keep that tracking when it finds as many yarns. Where the families touch (thin warps against the wefts) the first tracking and
-    /// measurement see the neighbours' blur; the second family, searched with the first erased,
-    /// does not, and erasing it gives the first family the same clean cell.
+    /// there (unless given; the first mode when the new one finds fewer yarns), and keep that
+    /// tracking when it finds as many yarns as the first. Where the families touch (thin warps
+    /// against the wefts) the first tracking and measurement see the neighbours' blur; the second
+    /// family, searched with the first erased, does not, and erasing it gives the first family
+    /// the same clean cell.
     pub retrack_first: bool,
     /// Enlargement of each semi-axis of the second family when erasing it for the first family's
     /// second tracking, voxels: smaller than `mask_margin`, since the second family was found
@@ -252,7 +254,7 @@ pub fn segment_cell(
         given_of(second),
         &mut rejected,
     )?;
-    // The first family again, on the cell with the second erased, its mode the sections measured.
+    // The first family again, on the cell with the second erased.
     let mut refined_on = None;
     let retrack = if options.retrack_first {
         let (masked2, erased) = weft_heatmap::mask_yarns(
