@@ -87,6 +87,46 @@ pub fn fit_periodic(points: &[Point3<f64>], period: &Vector3<f64>, harmonics: us
     Ok(PeriodicFit { start, harmonics, rms, params })
 }
 
+/// `c`: the tracked points' errors are correlated over about this many neighbouring points (the
+/// correlation is taken on 2m + 1 = 3 planes averaged, the slice tracker predicts from the
+/// previous step, the closed path pays for bends), so `n` points count as `n / c` independent
+/// ones. Set on the synthetic presets: with `c = 1` the nearly straight wefts of `demo` get 7–8
+/// harmonics fitted to their tracking noise (centreline 0.35 voxel from the truth instead of
+/// 0.16); with 2.5 they get 1, and the `hard` warps still get the 6 their crossings need.
+pub const CORRELATED_POINTS: f64 = 2.5;
+
+/// The number of harmonics `H ∈ 1..=max` of least Bayesian information criterion for `n / c`
+/// independent points ([`CORRELATED_POINTS`] for tracked points; 1 for annotated ones, whose
+/// errors are a person's, point by point),
+///
+/// ```text
+/// BIC(H) = n ln(RSS_H / n) + c · 3 (2H + 1) ln(n / c),      RSS_H = n · rms_H²
+/// ```
+///
+/// (`3 (2H + 1)` coefficients): a harmonic is kept when it lowers the residual by more than the
+/// noise alone would, so that a yarn with steep crossings gets the harmonics they need and a
+/// gently undulating one is not fitted to its tracking noise. Returns the chosen fit.
+pub fn fit_periodic_chosen(points: &[Point3<f64>], period: &Vector3<f64>, max: usize, c: f64) -> Result<PeriodicFit> {
+    let n = points.len() as f64;
+    let c = c.max(1.0);
+    let mut best: Option<(f64, PeriodicFit)> = None;
+    for h in 1..=max.max(1) {
+        let fit = fit_periodic(points, period, h)?;
+        if fit.harmonics.len() < h {
+            // Too few points for more harmonics.
+            if best.is_none() {
+                best = Some((f64::INFINITY, fit));
+            }
+            break;
+        }
+        let bic = n * (fit.rms * fit.rms).max(1e-12).ln() + c * 3.0 * (2 * h + 1) as f64 * (n / c).ln();
+        if best.as_ref().is_none_or(|b| bic < b.0) {
+            best = Some((bic, fit));
+        }
+    }
+    best.map(|b| b.1).ok_or_else(|| Error::Numerical("no periodic fit".into()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -140,6 +180,26 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             assert!(d < 0.05, "distance {d} at sample {k}");
         }
+    }
+
+    #[test]
+    fn chosen_harmonics_follow_the_curve_not_the_noise() {
+        // A curve with harmonics 1 and 3, sampled once per voxel with deterministic ±0.3 voxel
+        // jitter: BIC keeps 3 harmonics (the 3rd lowers the residual far more than noise) and
+        // none of the higher ones (each would lower the residual by the noise's share only).
+        let p = Vector3::new(0.0, 0.0, 120.0);
+        let tau = std::f64::consts::TAU;
+        let pts: Vec<Point3<f64>> = (0..120)
+            .map(|k| {
+                let t = k as f64 / 120.0;
+                let jitter = 0.3 * (((k * 7919) % 13) as f64 / 6.0 - 1.0);
+                let y = 3.0 * (tau * t).cos() + 1.5 * (3.0 * tau * t).sin() + jitter;
+                let x = 0.3 * (((k * 104729) % 11) as f64 / 5.0 - 1.0);
+                Point3::new(x, y, 120.0 * t)
+            })
+            .collect();
+        let fit = fit_periodic_chosen(&pts, &p, 8, 1.0).unwrap();
+        assert_eq!(fit.harmonics.len(), 3);
     }
 
     #[test]

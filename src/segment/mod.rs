@@ -15,8 +15,18 @@
 //!    normal to the weft direction and the closed path of least cost through them, by Dijkstra
 //!    with periodic boundaries, whose closure gives the period vector ([`periodic_dijkstra`]);
 //!    the periodic fit and the measured section as for the warps;
-//! 3. the [`yarn_model::CellModel`], the JSON contract of the later stages, with the parameters
+//! 3. with [`SegmentOptions::retrack_first`] (default), the first family again on the cell with
+//!    the second family erased, its mode chosen again there: where the families touch (thin warps
+//!    against the wefts, as in the `hard` preset) the first tracking saw the neighbours, the
+//!    second family did not;
+//! 4. the sections ([`section_fit`]): a blurred ellipse fitted to each yarn's mean cross-section,
+//!    the other family's yarns left out, started from the half-level crossings
+//!    ([`section_size`]), measured once more with each family's final neighbours;
+//! 5. the [`yarn_model::CellModel`], the JSON contract of the later stages, with the parameters
 //!    used and whether each was given or estimated ([`yarn_model::SegmentationParameters`]).
+//!
+//! The periodic fit's harmonics are chosen per yarn by the least Bayesian information criterion
+//! ([`fourier_fit::fit_periodic_chosen`]) unless [`SegmentOptions::harmonics`] is given.
 //!
 //! Yarns given by [`SegmentOptions::annotations`] are joined through the cell's faces and fitted
 //! the same way ([`annotations`]) and take the place of tracking for those yarns: a candidate on
@@ -41,6 +51,7 @@ pub mod figures_3d;
 pub mod fourier_fit;
 pub mod heatmap_figure;
 pub mod periodic_dijkstra;
+pub mod section_fit;
 pub mod section_size;
 pub mod structure_tensor;
 pub mod template_match;
@@ -64,6 +75,9 @@ use yarn_model::{
     CellModel, FamilyParameters, ParameterSource, SegmentationParameters, YarnModel, YarnSource, FRAME, MODEL_VERSION,
 };
 
+/// The most harmonics the automatic choice considers.
+pub const MAX_HARMONICS: usize = 8;
+
 /// What to look for, per yarn family.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FamilyOptions {
@@ -80,8 +94,9 @@ pub struct FamilyOptions {
 pub struct SegmentOptions {
     pub warp: FamilyOptions,
     pub weft: FamilyOptions,
-    /// Harmonics of the periodic fit.
-    pub harmonics: usize,
+    /// Harmonics of the periodic fit; `None`: chosen per yarn, up to [`MAX_HARMONICS`], by the
+    /// least Bayesian information criterion ([`fourier_fit::fit_periodic_chosen`]).
+    pub harmonics: Option<usize>,
     /// Least correlation for a candidate position.
     pub seed_ncc: f64,
     /// Dark surround of the mode, voxels.
@@ -93,9 +108,23 @@ pub struct SegmentOptions {
     pub path: PathOptions,
     /// The family segmented first, on the cell as it is; its yarns are erased before the other
     /// family is searched. Warps by default, as in the paper (the wefts are the denser family);
-    /// wefts when they are the clearer one (their sections correlate better with their mode and
-    /// the warps are thin and in contact with them, as in the `hard` preset).
+    /// with [`SegmentOptions::retrack_first`] it is tracked again once the other is known.
     pub first: YarnKind,
+    /// Track the first family again on the cell with the second erased, its mode chosen again
+    /// there (unless given; the first mode when the new one finds fewer yarns), and keep that
+    /// tracking when it finds as many yarns as the first. Where the families touch (thin warps
+    /// against the wefts) the first tracking and measurement see the neighbours' blur; the second
+    /// family, searched with the first erased, does not, and erasing it gives the first family
+    /// the same clean cell.
+    pub retrack_first: bool,
+    /// Enlargement of each semi-axis of the second family when erasing it for the first family's
+    /// second tracking, voxels: smaller than `mask_margin`, since the second family was found
+    /// and measured on a cell without the first and its sections are accurate, while the first
+    /// family's yarns touch them and must not be cut.
+    pub retrack_mask_margin: f64,
+    /// The mean sections leave out the other family's erased sections enlarged by this much more,
+    /// voxels: the blurred edge of a neighbour in contact reaches past its erased ellipse.
+    pub section_exclusion: f64,
     /// Annotated yarns, region coordinates ([`annotations::read_annotations`]).
     pub annotations: Vec<Polyline>,
     /// Estimate both families' directions by the structure tensor, the given ones naming them.
@@ -107,13 +136,16 @@ impl Default for SegmentOptions {
         SegmentOptions {
             warp: FamilyOptions { direction: [0.0, 0.0, 1.0], semi_axes: None, count: None },
             weft: FamilyOptions { direction: [1.0, 0.0, 0.0], semi_axes: None, count: None },
-            harmonics: 4,
+            harmonics: None,
             seed_ncc: 0.5,
             mode_margin: 2.0,
             mask_margin: 0.75,
             track: TrackOptions::default(),
             path: PathOptions::default(),
             first: YarnKind::Warp,
+            retrack_first: true,
+            retrack_mask_margin: 0.4,
+            section_exclusion: 1.0,
             annotations: Vec::new(),
             auto_directions: false,
         }
@@ -132,6 +164,8 @@ pub struct FamilyResult {
     pub seed_plane: template_match::SlicePlane,
     /// Per track, the correlation heatmap its closed path was found on (`None`: slice-tracked).
     pub heatmaps: Vec<Option<CorridorHeatmap>>,
+    /// Per track, the blur σ of its section fit ([`section_fit`]; `None`: the fit failed).
+    pub section_blur: Vec<Option<f64>>,
 }
 
 /// Everything [`segment_cell`] finds.
@@ -145,6 +179,9 @@ pub struct Segmentation {
     /// The cell with the first family's yarns erased (`[c₃][c₂][c₁]`), where the other family
     /// was searched.
     pub masked: Array3<f32>,
+    /// With [`SegmentOptions::retrack_first`]: the cell with the second family's yarns erased,
+    /// where the first family was tracked again and measured (`None`: the first tracking kept).
+    pub retracked_on: Option<Array3<f32>>,
     /// Background level (median of the dark class of the cell).
     pub background: f32,
     /// Candidates that were not yarns, with why.
@@ -182,8 +219,10 @@ pub fn segment_cell(
     let second = if first == YarnKind::Warp { YarnKind::Weft } else { YarnKind::Warp };
     let fam_of = |k: YarnKind| if k == YarnKind::Warp { &options.warp } else { &options.weft };
     let given_of = |k: YarnKind| if k == YarnKind::Warp { &warp_given } else { &weft_given };
+    let mut first_rejected = Vec::new();
     let (first_models, first_result) = segment_family(
         &periodic,
+        SectionField { cell: &periodic, erased: None },
         grid,
         anchor,
         first,
@@ -193,14 +232,17 @@ pub fn segment_cell(
         plateau,
         0,
         given_of(first),
-        &mut rejected,
+        &mut first_rejected,
     )?;
     let (masked, erased) =
         weft_heatmap::mask_yarns(grid, anchor, &data, &first_models, options.mask_margin, background as f32);
     log::info!("{first} mask: {erased} of {} cell samples erased", data.len());
     let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
-    let (second_models, second_result) = segment_family(
+    let ex = exclusion(grid, anchor, &data, &first_models, options.mask_margin + options.section_exclusion);
+    let erased_first = PeriodicCell::new(grid, anchor, ex.view())?;
+    let (mut second_models, mut second_result) = segment_family(
         &masked_cell,
+        SectionField { cell: &periodic, erased: Some(&erased_first) },
         grid,
         anchor,
         second,
@@ -212,6 +254,110 @@ pub fn segment_cell(
         given_of(second),
         &mut rejected,
     )?;
+    // The first family again, on the cell with the second erased.
+    let mut refined_on = None;
+    let retrack = if options.retrack_first {
+        let (masked2, erased) = weft_heatmap::mask_yarns(
+            grid,
+            anchor,
+            &data,
+            &second_models,
+            options.retrack_mask_margin,
+            background as f32,
+        );
+        log::info!("{second} mask: {erased} of {} cell samples erased; {first} yarns tracked again", data.len());
+        let cell2 = PeriodicCell::new(grid, anchor, masked2.view())?;
+        let ex =
+            exclusion(grid, anchor, &data, &second_models, options.retrack_mask_margin + options.section_exclusion);
+        Some((masked2, cell2, PeriodicCell::new(grid, anchor, ex.view())?))
+    } else {
+        None
+    };
+    let (mut first_models, mut first_result) = if let Some((masked2, cell2, erased_second)) = &retrack {
+        // The mode chosen again on this cell (unless given): the first choice saw the neighbours;
+        // when that finds fewer yarns, the first mode.
+        let modes = [fam_of(first).semi_axes, Some(first_result.mode_semi_axes)];
+        let mut kept = None;
+        for mode in modes.iter().take(if fam_of(first).semi_axes.is_some() { 1 } else { 2 }) {
+            let fam = FamilyOptions { semi_axes: *mode, ..fam_of(first).clone() };
+            let mut again_rejected = Vec::new();
+            match segment_family(
+                cell2,
+                SectionField { cell: &periodic, erased: Some(erased_second) },
+                grid,
+                anchor,
+                first,
+                &fam,
+                options,
+                background,
+                plateau,
+                0,
+                given_of(first),
+                &mut again_rejected,
+            ) {
+                Ok((m, r)) if m.len() >= first_models.len() => {
+                    kept = Some((m, r, again_rejected));
+                    break;
+                }
+                Ok((m, r)) => log::warn!(
+                    "{first} yarns tracked again with the {:.1} x {:.1} mode: {} instead of {}",
+                    r.mode_semi_axes[0],
+                    r.mode_semi_axes[1],
+                    m.len(),
+                    first_models.len()
+                ),
+                Err(e) => log::warn!("{first} yarns tracked again: {e}"),
+            }
+        }
+        match kept {
+            Some((m, r, again_rejected)) => {
+                first_rejected = again_rejected;
+                refined_on = Some(masked2.clone());
+                (m, r)
+            }
+            None => {
+                // The first tracking, its sections measured again without the second family.
+                log::warn!("{first} yarns: keeping the first tracking, measured on the cell with the {second}s erased");
+                let mut models = first_models;
+                let mut result = first_result;
+                for (y, blur) in models.iter_mut().zip(result.section_blur.iter_mut()) {
+                    let semi = y.semi_axes;
+                    *blur = measure_section(
+                        cell2,
+                        SectionField { cell: &periodic, erased: Some(erased_second) },
+                        y,
+                        semi,
+                        plateau,
+                        background,
+                    );
+                }
+                (models, result)
+            }
+        }
+    } else {
+        (first_models, first_result)
+    };
+    rejected.splice(0..0, first_rejected);
+    if let Some((_, cell2, _)) = &retrack {
+        // The sections once more, each family with the other's final yarns left out: the second
+        // family was measured beside the first family's first tracking, whose sections, measured
+        // beside the second family, can be far off.
+        let ex = exclusion(grid, anchor, &data, &first_models, options.retrack_mask_margin + options.section_exclusion);
+        let erased = PeriodicCell::new(grid, anchor, ex.view())?;
+        for (y, blur) in second_models.iter_mut().zip(second_result.section_blur.iter_mut()) {
+            let semi = y.semi_axes;
+            let sections = SectionField { cell: &periodic, erased: Some(&erased) };
+            *blur = measure_section(&masked_cell, sections, y, semi, plateau, background);
+        }
+        let ex =
+            exclusion(grid, anchor, &data, &second_models, options.retrack_mask_margin + options.section_exclusion);
+        let erased = PeriodicCell::new(grid, anchor, ex.view())?;
+        for (y, blur) in first_models.iter_mut().zip(first_result.section_blur.iter_mut()) {
+            let semi = y.semi_axes;
+            let sections = SectionField { cell: &periodic, erased: Some(&erased) };
+            *blur = measure_section(cell2, sections, y, semi, plateau, background);
+        }
+    }
     let (mut warp_models, mut weft_models, warp, weft) = if first == YarnKind::Warp {
         (first_models, second_models, first_result, second_result)
     } else {
@@ -236,7 +382,10 @@ pub fn segment_cell(
     let parameters = SegmentationParameters {
         warp: family(&options.warp, &warp, warp_models.len(), warp_given.len())?,
         weft: family(&options.weft, &weft, weft_models.len(), weft_given.len())?,
-        harmonics: options.harmonics,
+        harmonics: options
+            .harmonics
+            .unwrap_or_else(|| warp_models.iter().chain(&weft_models).map(|y| y.harmonics.len()).max().unwrap_or(0)),
+        harmonics_source: if options.harmonics.is_some() { ParameterSource::Given } else { ParameterSource::Estimated },
     };
     let model = CellModel {
         version: MODEL_VERSION,
@@ -255,11 +404,26 @@ pub fn segment_cell(
         weft,
         first,
         masked,
+        retracked_on: refined_on,
         background: background as f32,
         rejected,
         directions: None,
         annotated,
     })
+}
+
+/// Where the sections are measured: the cell as it is, and the indicator of the samples the
+/// other family was erased from (1 erased, 0 kept), left out of the mean section.
+#[derive(Clone, Copy)]
+struct SectionField<'a> {
+    cell: &'a PeriodicCell,
+    erased: Option<&'a PeriodicCell>,
+}
+
+/// 1 inside the sections of `yarns` enlarged by `margin` voxels, 0 elsewhere.
+fn exclusion(grid: &CellGrid, anchor: CellIndex, data: &Array3<f32>, yarns: &[YarnModel], margin: f64) -> Array3<f32> {
+    let zeros = Array3::<f32>::zeros(data.dim());
+    weft_heatmap::mask_yarns(grid, anchor, &zeros, yarns, margin, 1.0).0
 }
 
 /// Half-sizes of the slice window that holds the cell's section: half the cell's extent along
@@ -294,6 +458,7 @@ fn unit(d: [f64; 3]) -> Result<Vector3<f64>> {
 #[allow(clippy::too_many_arguments)]
 fn segment_family<F: Field>(
     field: &F,
+    sections: SectionField<'_>,
     grid: &CellGrid,
     anchor: CellIndex,
     kind: YarnKind,
@@ -407,12 +572,19 @@ fn segment_family<F: Field>(
     let tracks: Vec<Track> = given.chain(tracks).collect();
     let heatmaps: Vec<Option<CorridorHeatmap>> = annotated.iter().map(|_| None).chain(heatmaps).collect();
     let mut models = Vec::new();
+    let mut sigmas = Vec::new();
     for (k, (track, source)) in tracks.iter().zip(sources).enumerate() {
         let id = first_id + k as u32;
         let pv = lattice.voxel_from_cell()
             * Vector3::new(track.period[0] as f64, track.period[1] as f64, track.period[2] as f64);
-        let fit = fit_periodic(&track.points, &pv, options.harmonics)
-            .map_err(|e| Error::Data(format!("{kind} yarn {id}: periodic fit failed: {e}")))?;
+        let fit = match options.harmonics {
+            Some(h) => fit_periodic(&track.points, &pv, h),
+            None => {
+                let c = if source == YarnSource::Annotated { 1.0 } else { fourier_fit::CORRELATED_POINTS };
+                fourier_fit::fit_periodic_chosen(&track.points, &pv, MAX_HARMONICS, c)
+            }
+        }
+        .map_err(|e| Error::Data(format!("{kind} yarn {id}: periodic fit failed: {e}")))?;
         let mut y = YarnModel {
             id,
             kind,
@@ -425,14 +597,53 @@ fn segment_family<F: Field>(
             points: track.points.len(),
             source,
         };
-        let reach = 4.0 * semi[0].max(semi[1]);
-        match section_size::measure_semi_axes(field, &y, plateau, background, reach, 64) {
-            Some(s) => y.semi_axes = s,
-            None => log::warn!("{kind} yarn {id}: section not measurable, keeping the mode's semi-axes"),
-        }
+        sigmas.push(measure_section(field, sections, &mut y, semi, plateau, background));
         models.push(y);
     }
-    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane, heatmaps }))
+    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane, heatmaps, section_blur: sigmas }))
+}
+
+/// The semi-axes of `y`: the half-level crossings on `field` ([`section_size`]; the mode's
+/// `semi` when none is measurable), which start the fit of the blurred mean section on
+/// `sections` ([`section_fit`]), which corrects them for the blur (the tips of thin sections,
+/// their lowered level).
+fn measure_section<F: Field>(
+    field: &F,
+    sections: SectionField<'_>,
+    y: &mut YarnModel,
+    semi: [f64; 2],
+    plateau: f64,
+    background: f64,
+) -> Option<f64> {
+    let (kind, id) = (y.kind, y.id);
+    y.semi_axes = semi;
+    let reach = 4.0 * semi[0].max(semi[1]);
+    match section_size::measure_semi_axes(field, y, plateau, background, reach, 64) {
+        Some(s) => y.semi_axes = s,
+        None => log::warn!("{kind} yarn {id}: section not measurable, keeping the mode's semi-axes"),
+    }
+    match section_fit::fit_section(sections.cell, sections.erased, y, y.semi_axes, plateau, background, 64) {
+        Some((s, sigma)) => {
+            log::info!(
+                "{kind} yarn {id}: section {:.2} x {:.2} (half-level {:.2} x {:.2}, blur σ {sigma:.2})",
+                s[0],
+                s[1],
+                y.semi_axes[0],
+                y.semi_axes[1]
+            );
+            // The half-level width is a lower bound: a convex section lies inside the tangent
+            // half-plane at the end of its major axis, so the blurred level there is at most the
+            // half level and the crossing falls inside. A fitted width below it traded the width
+            // for the blur (the two are not well separated where much of the surround is left
+            // out); the crossing is kept then.
+            y.semi_axes = [s[0].max(y.semi_axes[0]), s[1]];
+            Some(sigma)
+        }
+        None => {
+            log::warn!("{kind} yarn {id}: the blurred-section fit failed, keeping the half-level section");
+            None
+        }
+    }
 }
 
 /// The mode whose best candidates correlate most: semi-axes scanned over a grid.

@@ -59,9 +59,10 @@ pub struct Args {
     /// searched: warp as in the paper; weft when the wefts are the clearer family.
     #[arg(long, default_value = "warp", value_parser = parse_kind)]
     pub first: weavemap::yarns::YarnKind,
-    /// Harmonics of the periodic fit.
-    #[arg(long, default_value_t = 4)]
-    pub harmonics: usize,
+    /// Harmonics of the periodic fit (default: chosen per yarn, up to 8, by the least Bayesian
+    /// information criterion).
+    #[arg(long)]
+    pub harmonics: Option<usize>,
     /// `given`: the --warp-direction and --weft-direction vectors; `auto`: the two dominant fibre
     /// directions of the cell by the structure tensor (the given vectors name which is which).
     #[arg(long, default_value = "given", value_parser = ["given", "auto"])]
@@ -133,13 +134,18 @@ pub fn run(args: Args) -> Result<()> {
     weavemap::yarns::write_csv(&args.out.join("cell_yarns.csv"), &seg.model.polylines())?;
     let periodic = PeriodicCell::new(&grid, anchor, cell.data.view())?;
     let masked = PeriodicCell::new(&grid, anchor, seg.masked.view())?;
+    let retracked = seg.retracked_on.as_ref().map(|m| PeriodicCell::new(&grid, anchor, m.view())).transpose()?;
     let pairs = |kind| -> Vec<_> {
         let fam = if kind == YarnKind::Warp { &seg.warp } else { &seg.weft };
         seg.model.yarns.iter().filter(|y| y.kind == kind).zip(fam.tracks.iter()).collect()
     };
     for kind in [YarnKind::Warp, YarnKind::Weft] {
         // Each family on the cell it was searched in.
-        let field = if kind == seg.first { &periodic } else { &masked };
+        let field = match (&retracked, kind == seg.first) {
+            (Some(r), true) => r,
+            (None, true) => &periodic,
+            (_, false) => &masked,
+        };
         figures::save_developed_paths(field, &pairs(kind), 10, &args.out.join(format!("{kind}_paths.png")))?;
     }
     for (fam, name) in [(&seg.warp, "warp_heatmap.png"), (&seg.weft, "weft_heatmap.png")] {
@@ -207,7 +213,8 @@ pub fn run(args: Args) -> Result<()> {
     }
     for y in &seg.model.yarns {
         println!(
-            "yarn {:<3}    {} {} period {:?} ({:.1}, {:.1}, {:.1}) semi-axes {:.2} x {:.2} fit rms {:.3} ({} points)",
+            "yarn {:<3}    {} {} period {:?} ({:.1}, {:.1}, {:.1}) semi-axes {:.2} x {:.2} fit rms {:.3} ({} points, {} \
+             harmonics)",
             y.id,
             y.kind,
             if y.source == YarnSource::Annotated { "annotated" } else { "tracked" },
@@ -218,7 +225,8 @@ pub fn run(args: Args) -> Result<()> {
             y.semi_axes[0],
             y.semi_axes[1],
             y.fit_rms,
-            y.points
+            y.points,
+            y.harmonics.len()
         );
     }
     for r in &seg.rejected {
