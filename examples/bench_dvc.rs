@@ -12,9 +12,10 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use ndarray::{Array3, Zip};
-use weavemap::dvc::assemble::{assemble_rhs, assemble_rhs_with, cell_rhs_reference, RhsWorkspace};
+use weavemap::dvc::assemble::{assemble_rhs, assemble_rhs_into, assemble_rhs_with, cell_rhs_reference, RhsWorkspace};
 use weavemap::dvc::cubic_sampler::CubicCoefficients;
 use weavemap::dvc::gauss_newton::System;
+use weavemap::dvc::rhs_kernel;
 use weavemap::dvc::{DvcImages, NodalFields};
 use weavemap::mesh::StructuredTetMesh;
 
@@ -110,12 +111,14 @@ fn bench(shape: [usize; 3], h: f64) {
     black_box(&llt);
     let p = NodalFields::translation(mesh.n_nodes(), [0.5, -0.3, 0.2]).to_unknowns();
     let mut ws = RhsWorkspace::default();
-    let _ = assemble_rhs(&images, &mesh, &sys.cells, &p, &mut ws);
+    let mut pass = assemble_rhs(&images, &mesh, &sys.cells, &p, &mut ws);
+    let kernel = rhs_kernel::select();
     let t = Instant::now();
     let c0 = cpu_seconds();
     let reps = 10;
     for _ in 0..reps {
-        black_box(assemble_rhs(&images, &mesh, &sys.cells, &p, &mut ws));
+        assemble_rhs_into(&images, &mesh, &sys.cells, &p, &mut ws, kernel, &mut pass);
+        black_box(&pass);
     }
     let t_rhs = t.elapsed().as_secs_f64() / reps as f64;
     let cpu_rhs = (cpu_seconds() - c0) / reps as f64;
@@ -127,17 +130,21 @@ fn bench(shape: [usize; 3], h: f64) {
     }
     let t_plain = t.elapsed().as_secs_f64() / 3.0;
     let cpu_plain = (cpu_seconds() - c0) / 3.0;
+    let mut bufs = sys.analysis.solve_buffers().unwrap();
     let t = Instant::now();
+    let c0 = cpu_seconds();
     let mut rhs = vec![0.0; p.len()];
     for _ in 0..reps {
         rhs.iter_mut().for_each(|v| *v = 1.0);
-        llt.solve_in_place(&mut rhs);
+        llt.solve_in_place(&mut rhs, &mut bufs);
     }
     let t_solve = t.elapsed().as_secs_f64() / reps as f64;
+    let cpu_solve = (cpu_seconds() - c0) / reps as f64;
     let rss = peak_rss_mib();
     println!(
         "{}x{}x{} ({:.2} Mvox), h = {h}: {} nodes, {} unknowns, {} entries | streaming pass {:.4} s ({:.5} s/Mvox) | \
-         GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox (rhs CPU {:.4} s/Mvox; plain scalar rhs {:.4} s/Mvox, CPU {:.4}) | set-up: images {:.2} s (CPU {:.2}), \
+         GN iteration: rhs {:.3} s + solve {:.3} s = {:.4} s/Mvox, CPU {:.4} s/Mvox (rhs CPU {:.4} s/Mvox; solve CPU {:.3} s, \
+         single-precision {} with test error {:.1e}; plain scalar rhs {:.4} s/Mvox, CPU {:.4}) | set-up: images {:.2} s (CPU {:.2}), \
          system {:.2} s (CPU {:.2}), factorisation {:.2} s (CPU {:.2}) | images {:.1} B/voxel, system {:.1} B/voxel, \
          Cholesky factor {:.1} B/voxel ({:?}; entries nested dissection {}, AMD {}), peak RSS {:.0} MiB ({:.1} B/voxel; \
          {:.0} MiB before set-up) | load average {}",
@@ -153,7 +160,11 @@ fn bench(shape: [usize; 3], h: f64) {
         t_rhs,
         t_solve,
         (t_rhs + t_solve) / mvox,
+        (cpu_rhs + cpu_solve) / mvox,
         cpu_rhs / mvox,
+        cpu_solve,
+        llt.is_single_precision(),
+        llt.test_error(),
         t_plain / mvox,
         cpu_plain / mvox,
         t_images,

@@ -183,10 +183,38 @@ impl Default for CellSums {
     }
 }
 
-/// Reusable storage for [`assemble_rhs`].
+/// Reusable storage of a right-hand-side pass: the per-hexahedron sums and the row buffers of
+/// the pass's tasks (one [`RowScratch`](super::rhs_kernel::RowScratch) per task, each task a
+/// fixed run of hexahedra), so that a pass after the first allocates nothing.
 #[derive(Debug, Clone, Default)]
 pub struct RhsWorkspace {
     cells: Vec<CellSums>,
+    scratch: Vec<super::rhs_kernel::RowScratch>,
+}
+
+/// Tasks of a right-hand-side pass per worker thread (several, so that a thread slowed by other
+/// work on the machine leaves its share to the others).
+const TASKS_PER_THREAD: usize = 8;
+
+impl RhsWorkspace {
+    /// Hexahedra per task for `n_cells` hexahedra, and the task buffers sized to match.
+    fn prepare(&mut self, n_cells: usize) -> usize {
+        self.cells.resize(n_cells, CellSums::default());
+        let tasks = (TASKS_PER_THREAD * rayon::current_num_threads()).clamp(1, n_cells.max(1));
+        let per_task = n_cells.div_ceil(tasks).max(1);
+        let tasks = n_cells.div_ceil(per_task);
+        if self.scratch.len() < tasks {
+            self.scratch.resize_with(tasks, Default::default);
+        }
+        per_task
+    }
+
+    /// `(address, capacity)` of every buffer, to check that passes reuse them.
+    pub fn buffers(&self) -> Vec<(usize, usize)> {
+        let mut v = vec![(self.cells.as_ptr() as usize, self.cells.capacity())];
+        v.extend(self.scratch.iter().flat_map(|s| s.buffers()));
+        v
+    }
 }
 
 /// What one pass over the voxels gives.
@@ -206,9 +234,52 @@ pub struct RhsPass {
 }
 
 impl RhsPass {
+    /// A pass of zeros over `n_dofs` unknowns and `n_cells` hexahedra.
+    pub fn zeros(n_dofs: usize, n_cells: usize) -> Self {
+        RhsPass {
+            rhs: vec![0.0; n_dofs],
+            element_r2: vec![0.0; 6 * n_cells],
+            element_count: vec![0; 6 * n_cells],
+            r2: 0.0,
+            count: 0,
+            outside: 0.0,
+        }
+    }
+
+    /// Copies `other` into `self`, reusing `self`'s buffers.
+    pub fn copy_from(&mut self, other: &RhsPass) {
+        self.rhs.clone_from_slice_resized(&other.rhs);
+        self.element_r2.clone_from_slice_resized(&other.element_r2);
+        self.element_count.clone_from_slice_resized(&other.element_count);
+        self.r2 = other.r2;
+        self.count = other.count;
+        self.outside = other.outside;
+    }
+
+    /// `(address, capacity)` of every buffer, to check that passes reuse them.
+    pub fn buffers(&self) -> [(usize, usize); 3] {
+        [
+            (self.rhs.as_ptr() as usize, self.rhs.capacity()),
+            (self.element_r2.as_ptr() as usize, self.element_r2.capacity()),
+            (self.element_count.as_ptr() as usize, self.element_count.capacity()),
+        ]
+    }
+
     /// Root mean square residual.
     pub fn rms(&self) -> f64 {
         (self.r2 / self.count.max(1) as f64).sqrt()
+    }
+}
+
+/// Copying into a vector's own storage (it grows only when the source is longer).
+trait CopyResized<T> {
+    fn clone_from_slice_resized(&mut self, src: &[T]);
+}
+
+impl<T: Copy + Default> CopyResized<T> for Vec<T> {
+    fn clone_from_slice_resized(&mut self, src: &[T]) {
+        self.resize(src.len(), T::default());
+        self.copy_from_slice(src);
     }
 }
 
@@ -228,7 +299,9 @@ pub fn assemble_rhs(
     p: &[f64],
     ws: &mut RhsWorkspace,
 ) -> RhsPass {
-    assemble_rhs_with(images, mesh, cells, p, ws, super::rhs_kernel::select())
+    let mut out = RhsPass::zeros(p.len(), mesh.n_cells());
+    assemble_rhs_into(images, mesh, cells, p, ws, super::rhs_kernel::select(), &mut out);
+    out
 }
 
 /// [`assemble_rhs`] with a given per-hexahedron kernel (the fast one, or
@@ -241,20 +314,38 @@ pub fn assemble_rhs_with(
     ws: &mut RhsWorkspace,
     kernel: super::rhs_kernel::CellKernel,
 ) -> RhsPass {
+    let mut out = RhsPass::zeros(p.len(), mesh.n_cells());
+    assemble_rhs_into(images, mesh, cells, p, ws, kernel, &mut out);
+    out
+}
+
+/// [`assemble_rhs_with`] into `out`, whose buffers are reused: with a workspace and an `out`
+/// of an earlier pass over the same mesh, the pass allocates nothing.
+pub fn assemble_rhs_into(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    p: &[f64],
+    ws: &mut RhsWorkspace,
+    kernel: super::rhs_kernel::CellKernel,
+    out: &mut RhsPass,
+) {
     let n_cells = mesh.n_cells();
-    ws.cells.resize(n_cells, CellSums::default());
-    ws.cells.par_iter_mut().enumerate().for_each_init(super::rhs_kernel::RowScratch::default, |scratch, (h, s)| {
-        let loc = gather(mesh, h, p);
-        kernel(images, mesh, cells, h, &loc, scratch, s);
+    let per_task = ws.prepare(n_cells);
+    ws.cells.par_chunks_mut(per_task).zip(ws.scratch.par_iter_mut()).enumerate().for_each(|(task, (sums, scratch))| {
+        for (o, s) in sums.iter_mut().enumerate() {
+            let h = task * per_task + o;
+            let loc = gather(mesh, h, p);
+            kernel(images, mesh, cells, h, &loc, scratch, s);
+        }
     });
-    let mut out = RhsPass {
-        rhs: vec![0.0; p.len()],
-        element_r2: vec![0.0; 6 * n_cells],
-        element_count: vec![0; 6 * n_cells],
-        r2: 0.0,
-        count: 0,
-        outside: 0.0,
-    };
+    out.rhs.resize(p.len(), 0.0);
+    out.rhs.fill(0.0);
+    out.element_r2.resize(6 * n_cells, 0.0);
+    out.element_count.resize(6 * n_cells, 0);
+    out.r2 = 0.0;
+    out.count = 0;
+    out.outside = 0.0;
     for (h, s) in ws.cells.iter().enumerate() {
         let hex = mesh.cell_nodes(h);
         for t in 0..6 {
@@ -271,7 +362,6 @@ pub fn assemble_rhs_with(
         }
         out.outside = out.outside.max(s.outside as f64);
     }
-    out
 }
 
 /// The right-hand side sums of hexahedron `h`, voxel by voxel: the plain formulation that the

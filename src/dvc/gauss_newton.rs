@@ -23,11 +23,11 @@
 
 use std::sync::Arc;
 
-use super::assemble::{assemble_matrix, assemble_rhs, RhsPass, RhsWorkspace, VoxelCells};
+use super::assemble::{assemble_matrix, assemble_rhs_into, RhsPass, RhsWorkspace, VoxelCells};
 use super::equilibrium_gap::{bulk_operator, surface_operator};
 use super::functional::DvcImages;
 use super::laplacian::{laplacian_matrix, lumped_diagonal, wave_energy, wave_weight};
-use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor};
+use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor, SolveBuffers};
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
@@ -161,33 +161,48 @@ impl System {
         }
     }
 
-    /// `R`, the weighted sum of the regularisers.
-    pub fn regulariser(&self, w: &StageWeights) -> Vec<f64> {
+    /// `R`, the weighted sum of the regularisers, in single precision like its terms (it only
+    /// enters the right-hand side through `R p` and the single-precision factor).
+    pub fn regulariser(&self, w: &StageWeights) -> Vec<f32> {
         (0..self.pattern.nnz())
             .map(|p| {
-                w.bulk * self.bulk[p] as f64
+                (w.bulk * self.bulk[p] as f64
                     + w.surface * self.surface[p] as f64
                     + w.b * self.lap_b[p] as f64
-                    + w.c * self.lap_c[p] as f64
+                    + w.c * self.lap_c[p] as f64) as f32
             })
             .collect()
     }
 
-    /// Factorises `M + R` (numeric Cholesky on the stored symbolic analysis).
-    pub fn factorise(&self, reg: &[f64], frozen_bc: bool) -> Result<CholeskyFactor> {
-        let mut h: Vec<f64> = self.m.iter().zip(reg).map(|(a, b)| a + b).collect();
+    /// Factorises `M + R` (numeric Cholesky on the stored symbolic analysis, in single precision
+    /// unless that is not accurate enough, see [`super::sparse_cholesky`]).
+    pub fn factorise(&self, reg: &[f32], frozen_bc: bool) -> Result<CholeskyFactor> {
+        let n = self.pattern.n_dofs;
         // A tiny relative shift keeps unknowns the images do not see (a constant region) solvable.
-        let mean_diag = (0..self.pattern.n_dofs).filter_map(|c| self.pattern.position(c, c).map(|p| h[p])).sum::<f64>()
-            / self.pattern.n_dofs as f64;
-        for c in 0..self.pattern.n_dofs {
-            if let Some(p) = self.pattern.position(c, c) {
-                h[p] += 1e-10 * mean_diag;
-                if frozen_bc && c % DOFS_PER_NODE >= 3 {
-                    h[p] += 1e12 * mean_diag.max(1.0);
+        let mean_diag =
+            (0..n).filter_map(|c| self.pattern.position(c, c).map(|p| self.m[p] + reg[p] as f64)).sum::<f64>()
+                / n as f64;
+        let matrix = |h: &mut dyn FnMut(usize, f64)| {
+            for (p, (&m, &r)) in self.m.iter().zip(reg).enumerate() {
+                h(p, m + r as f64);
+            }
+            for c in 0..n {
+                if let Some(p) = self.pattern.position(c, c) {
+                    let mut shift = 1e-10 * mean_diag;
+                    if frozen_bc && c % DOFS_PER_NODE >= 3 {
+                        shift += 1e12 * mean_diag.max(1.0);
+                    }
+                    h(p, self.m[p] + reg[p] as f64 + shift);
                 }
             }
-        }
-        self.analysis.factorise(&self.pattern, h)
+        };
+        let mut single = vec![0.0f32; self.m.len()];
+        matrix(&mut |p, v| single[p] = v as f32);
+        self.analysis.factorise(&self.pattern, single, || {
+            let mut double = vec![0.0f64; self.m.len()];
+            matrix(&mut |p, v| double[p] = v);
+            double
+        })
     }
 
     /// Root mean square of the nodal displacement part of `dp`.
@@ -327,7 +342,63 @@ pub struct StageResult {
     pub stopped: Option<String>,
 }
 
-/// Runs one stage from `p0`, appending to `log` and calling `progress` after each iterate.
+/// The buffers of the Gauss–Newton loop, made once per registration and reused by every
+/// iteration of every stage (their sizes depend only on the mesh's cells and unknowns, which the
+/// pyramid levels share with the full-resolution mesh): the iterate `p`, the trial iterate and
+/// the iterate of lowest residual, the step `δp` and `R p`, the residual passes at `p`, at the
+/// trial and at the best iterate, the right-hand-side pass's per-hexahedron sums and per-task row
+/// buffers ([`RhsWorkspace`]), and the solve's buffers ([`SolveBuffers`]). An iteration (one
+/// right-hand side, one solve, the step and its halvings) only writes into them: nothing is
+/// allocated inside the loop ([`GnWorkspace::buffers`] lets tests check it).
+#[derive(Debug)]
+pub struct GnWorkspace {
+    rhs: RhsWorkspace,
+    pass: RhsPass,
+    next: RhsPass,
+    best_pass: RhsPass,
+    p: Vec<f64>,
+    trial: Vec<f64>,
+    best: Vec<f64>,
+    step: Vec<f64>,
+    rp: Vec<f64>,
+    solve: SolveBuffers,
+}
+
+impl GnWorkspace {
+    /// The workspace of the system `sys` (or of any pyramid level of it).
+    pub fn new(sys: &System) -> Result<Self> {
+        let (n, cells) = (sys.pattern.n_dofs, sys.mesh.n_cells());
+        Ok(GnWorkspace {
+            rhs: RhsWorkspace::default(),
+            pass: RhsPass::zeros(n, cells),
+            next: RhsPass::zeros(n, cells),
+            best_pass: RhsPass::zeros(n, cells),
+            p: vec![0.0; n],
+            trial: vec![0.0; n],
+            best: vec![0.0; n],
+            step: vec![0.0; n],
+            rp: vec![0.0; n],
+            solve: sys.analysis.solve_buffers()?,
+        })
+    }
+
+    /// `(address, capacity)` of every buffer: unchanged from one iteration to the next when the
+    /// loop reuses them.
+    pub fn buffers(&self) -> Vec<(usize, usize)> {
+        let mut v = self.rhs.buffers();
+        for pass in [&self.pass, &self.next, &self.best_pass] {
+            v.extend(pass.buffers());
+        }
+        for b in [&self.p, &self.trial, &self.best, &self.step, &self.rp] {
+            v.push((b.as_ptr() as usize, b.capacity()));
+        }
+        v.push((0, self.solve.capacity()));
+        v
+    }
+}
+
+/// Runs one stage from `p0`, appending to `log` and calling `progress` after each iterate, with
+/// the loop's buffers in `ws` (see [`GnWorkspace`]).
 #[allow(clippy::too_many_arguments)]
 pub fn run_stage(
     images: &DvcImages,
@@ -337,28 +408,38 @@ pub fn run_stage(
     stage: usize,
     length: f64,
     opts: &StageOptions,
+    ws: &mut GnWorkspace,
     log: &mut Vec<IterationRecord>,
     progress: &mut dyn FnMut(&IterationRecord),
 ) -> Result<StageResult> {
+    if p0.len() != sys.pattern.n_dofs {
+        return Err(Error::InvalidInput(format!(
+            "stage {stage}: {} unknowns for a system of {}",
+            p0.len(),
+            sys.pattern.n_dofs
+        )));
+    }
     let reg = sys.regulariser(weights);
     let llt = sys.factorise(&reg, opts.displacement_only)?;
-    let mut ws = RhsWorkspace::default();
+    let kernel = super::rhs_kernel::select();
     let mut monitor = StageMonitor::new(opts.divergence_window, opts.patience);
-    let mut p = p0.to_vec();
-    let mut best: Option<(Vec<f64>, RhsPass)> = None;
-    let mut rp = vec![0.0; p.len()];
+    log.reserve(opts.max_iterations + 2);
+    let GnWorkspace { rhs: rws, pass, next, best_pass, p, trial, best, step, rp, solve } = ws;
+    p.copy_from_slice(p0);
+    let mut have_best = false;
     let (mut converged, mut stalled, mut stopped) = (false, false, None);
     let shape = images.g.shape();
     let scale = opts.factor as f64;
     let where_ = |it: usize| format!("stage {stage} (l = {length}), iteration {it}");
-    let mut pass = assemble_rhs(images, &sys.mesh, &sys.cells, &p, &mut ws);
+    let (mesh, cells) = (&sys.mesh, &sys.cells);
+    assemble_rhs_into(images, mesh, cells, p, rws, kernel, pass);
     let mut it = 0;
     loop {
         let rms = pass.rms();
         let finite = p.iter().all(|v| v.is_finite());
-        let outside = if finite { node_outside(&sys.mesh, &p, shape) } else { None };
+        let outside = if finite { node_outside(mesh, p, shape) } else { None };
         let outside = outside.map(|n| {
-            let x = sys.mesh.node_position(n).map(|v| v * scale);
+            let x = mesh.node_position(n).map(|v| v * scale);
             format!("node {n} (at {x:.1?} in the reference)")
         });
         let record = |update_norm: Option<f64>| IterationRecord {
@@ -374,7 +455,11 @@ pub fn run_stage(
                 stopped = Some(format!("{}: {why}", where_(it)));
                 break;
             }
-            Observation::Valid { best: true } => best = Some((p.clone(), pass.clone())),
+            Observation::Valid { best: true } => {
+                best.copy_from_slice(p);
+                best_pass.copy_from(pass);
+                have_best = true;
+            }
             Observation::Valid { best: false } => {}
         }
         stalled = !converged && monitor.stalled();
@@ -385,17 +470,12 @@ pub fn run_stage(
             break;
         }
         // δp = −(M + R)⁻¹ (Σ φ r + R p)
-        sys.pattern.sym_matvec(&reg, &p, &mut rp);
-        let mut step: Vec<f64> = pass.rhs.iter().zip(&rp).map(|(a, b)| -(a + b)).collect();
-        if opts.displacement_only {
-            for (i, v) in step.iter_mut().enumerate() {
-                if i % DOFS_PER_NODE >= 3 {
-                    *v = 0.0;
-                }
-            }
+        sys.pattern.sym_matvec(&reg, p, rp);
+        for (i, ((d, a), b)) in step.iter_mut().zip(&pass.rhs).zip(rp.iter()).enumerate() {
+            *d = if opts.displacement_only && i % DOFS_PER_NODE >= 3 { 0.0 } else { -(a + b) };
         }
-        llt.solve_in_place(&mut step);
-        let norm = System::displacement_rms(&step) * scale;
+        llt.solve_in_place(step, solve);
+        let norm = System::displacement_rms(step) * scale;
         let r = record(Some(norm));
         log.push(r);
         progress(&r);
@@ -404,15 +484,17 @@ pub fn run_stage(
         }
         // Take the step, halving it while it raises the RMS residual (see the module
         // documentation); a step that raises it even when halved ends the stage.
-        let mut trial: Vec<f64> = p.iter().zip(&step).map(|(a, d)| a + d).collect();
-        let mut next = assemble_rhs(images, &sys.mesh, &sys.cells, &trial, &mut ws);
         let mut t = 1.0;
         let mut halvings = 0;
-        while next.rms().is_finite() && next.rms() > pass.rms() && halvings < opts.backtracks {
+        loop {
+            trial.iter_mut().zip(p.iter()).zip(step.iter()).for_each(|((x, a), d)| *x = a + t * d);
+            assemble_rhs_into(images, mesh, cells, trial, rws, kernel, next);
+            let rises = next.rms().is_finite() && next.rms() > pass.rms();
+            if !rises || halvings == opts.backtracks {
+                break;
+            }
             t *= 0.5;
             halvings += 1;
-            trial = p.iter().zip(&step).map(|(a, d)| a + t * d).collect();
-            next = assemble_rhs(images, &sys.mesh, &sys.cells, &trial, &mut ws);
         }
         if next.rms().is_finite() && next.rms() > pass.rms() && opts.backtracks > 0 {
             log::debug!("{}: no descent along the Gauss-Newton step; the stage ends", where_(it));
@@ -425,19 +507,16 @@ pub fn run_stage(
         if t < 1.0 {
             log::debug!("{}: step halved to {t}", where_(it));
         }
-        p = trial;
-        pass = next;
+        std::mem::swap(p, trial);
+        std::mem::swap(pass, next);
         it += 1;
     }
-    let (best, best_pass) = match best {
-        Some(b) => b,
-        None => {
-            return Err(Error::Numerical(
-                stopped.unwrap_or_else(|| format!("stage {stage} (l = {length}) produced no valid iterate")),
-            ))
-        }
-    };
-    Ok(StageResult { best, best_pass, converged, stalled, stopped })
+    if !have_best {
+        return Err(Error::Numerical(
+            stopped.unwrap_or_else(|| format!("stage {stage} (l = {length}) produced no valid iterate")),
+        ));
+    }
+    Ok(StageResult { best: best.clone(), best_pass: best_pass.clone(), converged, stalled, stopped })
 }
 
 /// The first node whose displaced position `x + u` left the real volume by more than one element

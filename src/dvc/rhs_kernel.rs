@@ -131,6 +131,15 @@ pub struct RowScratch {
 }
 
 impl RowScratch {
+    /// `(address, capacity)` of every buffer, to check that passes reuse them.
+    pub fn buffers(&self) -> Vec<(usize, usize)> {
+        [&self.x, &self.y, &self.z, &self.b, &self.c, &self.w, &self.g, &self.r]
+            .into_iter()
+            .chain(self.q.iter())
+            .map(|v| (v.as_ptr() as usize, v.capacity()))
+            .collect()
+    }
+
     fn resize(&mut self, n: usize) {
         for v in
             [&mut self.x, &mut self.y, &mut self.z, &mut self.b, &mut self.c, &mut self.w, &mut self.g, &mut self.r]

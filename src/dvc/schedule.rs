@@ -16,7 +16,7 @@
 
 use super::assemble::{assemble_rhs, RhsWorkspace};
 use super::functional::DvcImages;
-use super::gauss_newton::{run_stage, IterationRecord, StageOptions, System};
+use super::gauss_newton::{run_stage, GnWorkspace, IterationRecord, StageOptions, System};
 use super::image_pyramid::{downsample, from_level, level_mesh, stage_factor, to_level, MIN_LEVEL_ELEMENT};
 use super::sparse_pattern::DOFS_PER_NODE;
 use crate::error::{Error, Result};
@@ -198,6 +198,8 @@ pub fn register_with_progress(
     // The pyramid level in use (its factor, images and system), built when a stage first needs it
     // and released when no later stage does, so that at most one level is held at a time.
     let mut levels: Vec<(usize, DvcImages, System)> = Vec::new();
+    // The Gauss–Newton loop's buffers, shared by every stage and level.
+    let mut ws = GnWorkspace::new(&sys)?;
     let setup = t0.elapsed().as_secs_f64();
     let t_iter = std::time::Instant::now();
     let mut p = initial.to_unknowns();
@@ -234,18 +236,28 @@ pub fn register_with_progress(
             backtracks: opts.backtracks,
             factor: s,
         };
-        let r =
-            match run_stage(level_images, level_sys, &w, &to_level(&p, s), stage, l, &stage_opts, &mut log, progress) {
-                Ok(r) => r,
-                // A later stage that fails at once keeps the previous stage's field.
-                Err(e) if last.is_some() => {
-                    let why = e.to_string();
-                    log::warn!("registration stopped: {why}; keeping the best field so far");
-                    stopped = Some(why);
-                    break;
-                }
-                Err(e) => return Err(e),
-            };
+        let r = match run_stage(
+            level_images,
+            level_sys,
+            &w,
+            &to_level(&p, s),
+            stage,
+            l,
+            &stage_opts,
+            &mut ws,
+            &mut log,
+            progress,
+        ) {
+            Ok(r) => r,
+            // A later stage that fails at once keeps the previous stage's field.
+            Err(e) if last.is_some() => {
+                let why = e.to_string();
+                log::warn!("registration stopped: {why}; keeping the best field so far");
+                stopped = Some(why);
+                break;
+            }
+            Err(e) => return Err(e),
+        };
         log::info!(
             "stage {stage} (l = {l}, pyramid factor {s}): residual RMS {:.5}{}",
             r.best_pass.rms(),

@@ -8,12 +8,22 @@
 //! regularisation stage, and each Gauss–Newton iteration costs two triangular solves.
 //!
 //! The factor is stored in single precision (half the memory of the largest object of a
-//! registration) and each solve is refined in double precision: with `A` the matrix (kept in
-//! f64) and `L̃ L̃ᵀ ≈ A` the single-precision factor, `x₀ = (L̃ L̃ᵀ)⁻¹ b`, then
-//! `x_{k+1} = x_k + (L̃ L̃ᵀ)⁻¹ (b − A x_k)` until `‖b − A x‖ ≤ 10⁻⁸ ‖b‖` (at most
-//! [`MAX_REFINEMENTS`] steps). Each step divides the error by about `κ(A) ε_f32`; when a
-//! single-precision factorisation fails, or refinement does not converge, the factor is made
-//! again in double precision.
+//! registration) and each Gauss–Newton iteration makes one single-precision forward and backward
+//! substitution, without iterative refinement. In the modified Gauss–Newton iteration the matrix
+//! `M` is itself an approximation of the Hessian (built on the reference gradient), and the
+//! residual is recomputed exactly at every iterate, so a step `δp̃ = δp (1 + ε)` with a small
+//! relative error `ε` changes the rate of the fixed-point iteration by `O(ε)` and not its fixed
+//! point (`Σ φ r + R p = 0`): with `H̃ = H + E` the matrix the factor solves, the iteration's
+//! contraction changes by at most `‖H⁻¹E‖ ≈ κ ε_f32`. At factorisation, a test solve on the matrix
+//! itself measures that relative error, `‖x̃ − x‖ / ‖x‖` for a known smooth `x`; when it exceeds
+//! [`SINGLE_SOLVE_TOLERANCE`], or when the single-precision factorisation fails, the factor is
+//! made in double precision. (Each solve was refined to `10⁻⁸` in double precision before, at
+//! about three times the substitutions: dropping the refinement left the registrations'
+//! errors, b, c, residuals and iteration counts as they were to the digits measured, see
+//! BENCHMARKS.md; the test solves' errors are 3·10⁻⁴ to 10⁻³ on the meshes there.)
+//!
+//! The buffers of a solve (the single-precision right-hand side and faer's stack) are a
+//! [`SolveBuffers`], made once from the analysis and reused by every solve.
 
 use std::sync::Arc;
 
@@ -46,11 +56,11 @@ pub struct CholeskyAnalysis {
     pub factor_entries: [usize; 2],
 }
 
-/// Refinement steps of a single-precision solve before falling back to double precision.
-pub const MAX_REFINEMENTS: usize = 6;
-
-/// Relative residual `‖b − A x‖ / ‖b‖` a refined solve reaches.
-const REFINED: f64 = 1e-8;
+/// Largest relative error `‖x̃ − x‖ / ‖x‖` of a single-precision test solve for the
+/// single-precision factor to be kept (otherwise the factor is made in double precision): steps
+/// of the modified Gauss–Newton iteration with this relative error leave its fixed point as it
+/// is and change its contraction factor by at most this much.
+pub const SINGLE_SOLVE_TOLERANCE: f64 = 1e-2;
 
 /// Values of a numeric factor.
 #[derive(Debug, Clone)]
@@ -59,14 +69,33 @@ enum Values {
     Double(Vec<f64>),
 }
 
-/// A numeric factor `L` of `M + R`, with the matrix itself for refinement.
+/// A numeric factor `L` of `M + R`.
 #[derive(Debug, Clone)]
 pub struct CholeskyFactor {
     symbolic: Arc<SymbolicCholesky<usize>>,
     values: Values,
-    /// The factorised matrix (lower triangle on the pattern) and the pattern.
-    matrix: Vec<f64>,
-    pattern: SparsePattern,
+    /// Relative error of the test solve made at factorisation.
+    test_error: f64,
+}
+
+/// The reusable buffers of [`CholeskyFactor::solve_in_place`]: the single-precision copy of the
+/// right-hand side and faer's workspace, sized for either precision of the factor.
+pub struct SolveBuffers {
+    single: Vec<f32>,
+    stack: MemBuffer,
+}
+
+impl std::fmt::Debug for SolveBuffers {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SolveBuffers").field("unknowns", &self.single.len()).finish()
+    }
+}
+
+impl SolveBuffers {
+    /// Capacity of the right-hand-side copy (for checks that nothing is reallocated).
+    pub fn capacity(&self) -> usize {
+        self.single.capacity()
+    }
 }
 
 fn symbolic(pattern: &SparsePattern, ord: SymmetricOrdering<'_, usize>) -> Result<SymbolicCholesky<usize>> {
@@ -131,30 +160,46 @@ impl CholeskyAnalysis {
         self.symbolic.len_val() * std::mem::size_of::<f32>()
     }
 
-    /// Factorises the symmetric matrix whose lower triangle on `pattern` is `values` (taken).
-    pub fn factorise(&self, pattern: &SparsePattern, values: Vec<f64>) -> Result<CholeskyFactor> {
-        let single: Vec<f32> = values.iter().map(|&v| v as f32).collect();
-        let numeric = match self.numeric::<f32>(pattern, &single) {
-            Ok(l) => Some(Values::Single(l)),
-            Err(e) => {
-                log::debug!("single-precision Cholesky factorisation failed ({e}); using double precision");
-                None
+    /// The buffers of a solve with any factor of this analysis.
+    pub fn solve_buffers(&self) -> Result<SolveBuffers> {
+        let par = faer::get_global_parallelism();
+        let req =
+            self.symbolic.solve_in_place_scratch::<f32>(1, par).or(self.symbolic.solve_in_place_scratch::<f64>(1, par));
+        let stack =
+            MemBuffer::try_new(req).map_err(|_| Error::Numerical("not enough memory for the Cholesky solve".into()))?;
+        Ok(SolveBuffers { single: vec![0.0; self.symbolic.nrows()], stack })
+    }
+
+    /// Factorises the symmetric matrix whose lower triangle on `pattern` is `single` (single
+    /// precision); `double` gives the same matrix in double precision, asked for only when the
+    /// single-precision factor fails or is not accurate enough (see the module documentation).
+    pub fn factorise(
+        &self,
+        pattern: &SparsePattern,
+        single: Vec<f32>,
+        double: impl FnOnce() -> Vec<f64>,
+    ) -> Result<CholeskyFactor> {
+        let mut bufs = self.solve_buffers()?;
+        match self.numeric::<f32>(pattern, &single) {
+            Ok(l) => {
+                let mut factor =
+                    CholeskyFactor { symbolic: self.symbolic.clone(), values: Values::Single(l), test_error: 0.0 };
+                factor.test_error = factor.test_solve(pattern, &single, &mut bufs);
+                if factor.test_error <= SINGLE_SOLVE_TOLERANCE {
+                    return Ok(factor);
+                }
+                log::debug!(
+                    "single-precision Cholesky solve has a relative error of {:.1e}; using double precision",
+                    factor.test_error
+                );
             }
-        };
-        drop(single);
-        let mut factor = CholeskyFactor {
-            symbolic: self.symbolic.clone(),
-            values: match numeric {
-                Some(v) => v,
-                None => Values::Double(self.numeric::<f64>(pattern, &values)?),
-            },
-            matrix: values,
-            pattern: pattern.clone(),
-        };
-        if matches!(factor.values, Values::Single(_)) && !factor.refines() {
-            log::debug!("single-precision Cholesky factor too inaccurate for refinement; using double precision");
-            factor.values = Values::Double(self.numeric::<f64>(pattern, &factor.matrix)?);
+            Err(e) => log::debug!("single-precision Cholesky factorisation failed ({e}); using double precision"),
         }
+        drop(single);
+        let values = double();
+        let l = self.numeric::<f64>(pattern, &values)?;
+        let mut factor = CholeskyFactor { symbolic: self.symbolic.clone(), values: Values::Double(l), test_error: 0.0 };
+        factor.test_error = factor.test_solve(pattern, &values, &mut bufs);
         Ok(factor)
     }
 
@@ -184,78 +229,54 @@ impl CholeskyAnalysis {
 }
 
 impl CholeskyFactor {
-    /// `y = A x` for the factorised matrix.
-    fn matvec(&self, x: &[f64], y: &mut [f64]) {
-        self.pattern.sym_matvec(&self.matrix, x, y);
-    }
-
-    /// `b ← (L Lᵀ)⁻¹ b` with the stored factor, in its own precision.
-    fn triangular_solves(&self, b: &mut [f64]) {
+    /// Solves `(M + R) x = b` in place (`b` in, `x` out) by one forward and one backward
+    /// substitution in the factor's precision, with the reusable `bufs`: nothing is allocated.
+    pub fn solve_in_place(&self, b: &mut [f64], bufs: &mut SolveBuffers) {
         let par = faer::get_global_parallelism();
         let n = b.len();
+        let stack = MemStack::new(&mut bufs.stack);
         match &self.values {
-            Values::Double(l) => {
-                let mut buf = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(1, par));
-                LltRef::new(&self.symbolic, l).solve_in_place_with_conj(
-                    Conj::No,
-                    MatMut::from_column_major_slice_mut(b, n, 1),
-                    par,
-                    MemStack::new(&mut buf),
-                );
-            }
+            Values::Double(l) => LltRef::new(&self.symbolic, l).solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(b, n, 1),
+                par,
+                stack,
+            ),
             Values::Single(l) => {
-                let mut s: Vec<f32> = b.iter().map(|&v| v as f32).collect();
-                let mut buf = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f32>(1, par));
+                let s = &mut bufs.single[..n];
+                s.iter_mut().zip(b.iter()).for_each(|(d, &v)| *d = v as f32);
                 LltRef::new(&self.symbolic, l).solve_in_place_with_conj(
                     Conj::No,
-                    MatMut::from_column_major_slice_mut(&mut s, n, 1),
+                    MatMut::from_column_major_slice_mut(s, n, 1),
                     par,
-                    MemStack::new(&mut buf),
+                    stack,
                 );
-                b.iter_mut().zip(&s).for_each(|(d, &v)| *d = v as f64);
+                b.iter_mut().zip(s.iter()).for_each(|(d, &v)| *d = v as f64);
             }
         }
     }
 
-    /// Refined solve; returns the relative residual reached.
-    fn refined_solve(&self, b: &mut [f64]) -> f64 {
-        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let b0 = b.to_vec();
-        let nb = norm(&b0);
-        self.triangular_solves(b);
-        if matches!(self.values, Values::Double(_)) || nb == 0.0 {
-            return 0.0;
-        }
-        let mut r = vec![0.0; b.len()];
-        let mut rel = f64::INFINITY;
-        for _ in 0..MAX_REFINEMENTS {
-            self.matvec(b, &mut r);
-            r.iter_mut().zip(&b0).for_each(|(ri, bi)| *ri = bi - *ri);
-            rel = norm(&r) / nb;
-            if rel <= REFINED || !rel.is_finite() {
-                break;
-            }
-            self.triangular_solves(&mut r);
-            b.iter_mut().zip(&r).for_each(|(x, d)| *x += d);
-        }
-        rel
-    }
-
-    /// Whether refinement of single-precision solves converges on this matrix (a test solve).
-    fn refines(&self) -> bool {
-        let n = self.pattern.n_dofs;
+    /// The relative error `‖x̃ − x‖ / ‖x‖` of the solve of `A x = b` for a smooth test vector `x`
+    /// (mostly the matrix's low modes, where the error of a factor concentrates), `A` the matrix
+    /// whose lower triangle on `pattern` is `a`.
+    fn test_solve<T: Copy + Into<f64>>(&self, pattern: &SparsePattern, a: &[T], bufs: &mut SolveBuffers) -> f64 {
+        let n = pattern.n_dofs;
         let x: Vec<f64> = (0..n).map(|i| 1.0 + 0.5 * ((i as f64) * 0.618).sin()).collect();
         let mut b = vec![0.0; n];
-        self.matvec(&x, &mut b);
-        self.refined_solve(&mut b) <= REFINED
+        pattern.sym_matvec(a, &x, &mut b);
+        self.solve_in_place(&mut b, bufs);
+        let err = x.iter().zip(&b).map(|(xi, yi)| (xi - yi) * (xi - yi)).sum::<f64>().sqrt();
+        let rel = err / x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if rel.is_finite() {
+            rel
+        } else {
+            f64::INFINITY
+        }
     }
 
-    /// Solves `(M + R) x = b` in place (`b` in, `x` out).
-    pub fn solve_in_place(&self, b: &mut [f64]) {
-        let rel = self.refined_solve(b);
-        if rel > REFINED {
-            log::debug!("refined Cholesky solve stopped at relative residual {rel:.2e}");
-        }
+    /// Relative error of the test solve made at factorisation.
+    pub fn test_error(&self) -> f64 {
+        self.test_error
     }
 
     /// Whether the factor is held in single precision.
@@ -303,13 +324,36 @@ mod tests {
         let x: Vec<f64> = (0..pattern.n_dofs).map(|i| ((i as f64) * 0.37).sin()).collect();
         let mut b = vec![0.0; pattern.n_dofs];
         pattern.sym_matvec(&vals, &x, &mut b);
-        let factor = analysis.factorise(&pattern, vals).unwrap();
-        // Refinement brings the single-precision factor's solve to double-precision accuracy.
+        let single: Vec<f32> = vals.iter().map(|&v| v as f32).collect();
+        let factor = analysis.factorise(&pattern, single, || vals.clone()).unwrap();
+        // The single-precision factor is kept on this well-conditioned matrix; its one solve is
+        // accurate to single precision (κ ε_f32 with κ of a few here).
         assert!(factor.is_single_precision());
-        factor.solve_in_place(&mut b);
+        assert!(factor.test_error() <= 1e-5, "test error {}", factor.test_error());
+        let mut bufs = analysis.solve_buffers().unwrap();
+        let capacity = bufs.capacity();
+        factor.solve_in_place(&mut b, &mut bufs);
         let err = x.iter().zip(&b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(err < 1e-9, "solve error {err}");
-        assert!(analysis.factor_entries[0] > 0 && analysis.factor_entries[1] > 0);
+        assert!(err < 1e-5, "solve error {err}");
+        assert_eq!(bufs.capacity(), capacity);
         assert_eq!(factor.bytes(), analysis.factor_bytes());
+        // A nearly singular matrix (zero row sums, then a diagonal shift of 10⁻⁶ of the entries:
+        // κ near 10⁷, about 1/ε_f32) is factorised in double precision and solved to it.
+        let mut bad = vals.clone();
+        for c in 0..pattern.n_dofs {
+            let p = pattern.position(c, c).unwrap();
+            bad[p] = row_sum[c] + 1e-6;
+        }
+        let single: Vec<f32> = bad.iter().map(|&v| v as f32).collect();
+        let factor = analysis.factorise(&pattern, single, || bad.clone()).unwrap();
+        assert!(!factor.is_single_precision());
+        assert!(factor.test_error() <= 1e-6, "double-precision test error {}", factor.test_error());
+        let mut b = vec![0.0; pattern.n_dofs];
+        pattern.sym_matvec(&bad, &x, &mut b);
+        factor.solve_in_place(&mut b, &mut bufs);
+        let err = x.iter().zip(&b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-5, "double-precision solve error {err}");
+        assert!(analysis.factor_entries[0] > 0 && analysis.factor_entries[1] > 0);
+        assert_eq!(factor.bytes(), 2 * analysis.factor_bytes(), "a double-precision factor");
     }
 }

@@ -141,8 +141,9 @@ impl SparsePattern {
         }
     }
 
-    /// `y = A x` for the symmetric matrix whose lower triangle is `vals`.
-    pub fn sym_matvec(&self, vals: &[f64], x: &[f64], y: &mut [f64]) {
+    /// `y = A x` for the symmetric matrix whose lower triangle is `vals` (double or single
+    /// precision values, summed in double precision).
+    pub fn sym_matvec<T: Copy + Into<f64>>(&self, vals: &[T], x: &[f64], y: &mut [f64]) {
         let (col_ptr, row_idx) = (self.col_ptr(), self.row_idx());
         y.iter_mut().for_each(|v| *v = 0.0);
         for c in 0..self.n_dofs {
@@ -150,7 +151,7 @@ impl SparsePattern {
             let mut acc = 0.0;
             for p in col_ptr[c]..col_ptr[c + 1] {
                 let r = row_idx[p];
-                let v = vals[p];
+                let v: f64 = vals[p].into();
                 y[r] += v * xc;
                 if r != c {
                     acc += v * x[r];
