@@ -88,6 +88,12 @@ impl ReferenceGradient {
         }
     }
 
+    /// The stored fixed-point values, one `[i16; 3]` per voxel, x fastest.
+    #[inline(always)]
+    pub(crate) fn raw(&self) -> &[[i16; 3]] {
+        &self.data
+    }
+
     /// The fixed-point step: values are multiples of it.
     pub fn scale(&self) -> f32 {
         self.scale

@@ -2,9 +2,14 @@
 //!
 //! Along a row of voxels (x fastest) inside a hexahedron, the tetrahedron changes at most twice,
 //! so the row splits into runs of one tetrahedron, on which the shape functions are affine in the
-//! voxel offset `n`: `λₐ(n) = λₐ⁰ + n Δλₐ`, and so are the fields `u, b, c`. The kernel therefore
-//! accumulates per run only `S_k = Σ q_k r` and `T_k = Σ n q_k r` (with `q = (−∇f, 1, f)`) and
-//! folds them into the nodes at the end of the run: `Σ λₐ q_k r = λₐ⁰ S_k + Δλₐ T_k`.
+//! voxel offset `n`: `λₐ(n) = λₐ⁰ + n Δλₐ`, and so are the fields `u, b, c` (computed
+//! incrementally along the run). Over a whole tetrahedron, `λₐ` is affine in the voxel offset
+//! `o = (oₓ, o_y, o_z)` from the hexahedron's first voxel, `λₐ(o) = αₐ + βₐ · o`, so the kernel
+//! accumulates per tetrahedron only the four moments `S_k = Σ q_k r` and `X_k, Y_k, Z_k = Σ o q_k r`
+//! (with `q = (−∇f, 1, f)`), eight lanes wide (each lane a voxel of an eight-voxel block, lanes
+//! outside the run masked), and folds them into the nodes once per hexahedron:
+//! `Σ λₐ q_k r = αₐ S_k + βₐ · (X_k, Y_k, Z_k)`. No per-voxel or per-run reduction remains: the
+//! lane sums are added up, in double precision, at the end of the hexahedron.
 //!
 //! The cubic B-spline of `g` is evaluated for eight consecutive voxels together: when their
 //! sampling points `x + u(x)` share the integer offset `⌊x + u⌋ − x` along each axis (the rule
@@ -80,17 +85,25 @@ fn cell_rhs_avx2(
 
 /// Hints the processor to load `data[start..start + len]` (no effect past the end).
 #[inline(always)]
-fn prefetch(data: &[f32], start: usize, len: usize) {
+fn prefetch<T>(data: &[T], start: usize, len: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         let end = (start + len).min(data.len());
+        let line = (64 / std::mem::size_of::<T>().max(1)).max(1);
         let mut v = start;
         while v < end {
             // SAFETY: the pointer is inside `data`; prefetching never faults or writes.
             unsafe {
                 std::arch::x86_64::_mm_prefetch(data.as_ptr().add(v) as *const i8, std::arch::x86_64::_MM_HINT_T0)
             };
-            v += 16;
+            v += line;
+        }
+        if end > start {
+            // The last element's line, when the range ends inside a line the loop did not reach.
+            // SAFETY: as above.
+            unsafe {
+                std::arch::x86_64::_mm_prefetch(data.as_ptr().add(end - 1) as *const i8, std::arch::x86_64::_MM_HINT_T0)
+            };
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
@@ -152,15 +165,59 @@ impl RowScratch {
     }
 }
 
-/// One run of a row: voxels `start..end` (row offsets) in tetrahedron `t`, with
-/// `λ(n) = l0 + n dl` at run offset `n`.
+/// `a · b`, lane by lane.
+#[inline(always)]
+fn mul_lanes(a: &[f32; W], b: &[f32; W]) -> [f32; W] {
+    std::array::from_fn(|l| a[l] * b[l])
+}
+
+/// `acc += a`, lane by lane.
+#[inline(always)]
+fn add_lanes(acc: &mut [f32; W], a: &[f32; W]) {
+    for l in 0..W {
+        acc[l] += a[l];
+    }
+}
+
+/// `acc += a · b`, lane by lane.
+#[inline(always)]
+fn fma_lanes(acc: &mut [f32; W], a: &[f32; W], b: &[f32; W]) {
+    for l in 0..W {
+        acc[l] += a[l] * b[l];
+    }
+}
+
+/// One run of a row: voxels `start..end` (row offsets) in tetrahedron `t`.
 #[derive(Debug, Clone, Copy)]
 struct Run {
     start: usize,
     end: usize,
     t: usize,
-    l0: [f32; 4],
-    dl: [f32; 4],
+}
+
+/// [`lambda_in`] in double precision, as the affine function of the voxel offsets `o` from the
+/// hexahedron's first voxel, at local coordinates `ξ = xi0 + o ⊙ step`: `λₐ(o) = αₐ + βₐ · o`.
+fn lambda_affine(t: usize, xi0: [f64; 3], step: [f64; 3]) -> ([f64; 4], [[f64; 3]; 4]) {
+    let lam = |xi: [f64; 3]| {
+        let s = KUHN_AXES[t];
+        let (a, b, c) = (xi[s[0]], xi[s[1]], xi[s[2]]);
+        if KUHN_SWAPPED[t] {
+            [1.0 - a, b - c, a - b, c]
+        } else {
+            [1.0 - a, a - b, b - c, c]
+        }
+    };
+    let alpha = lam(xi0);
+    let mut beta = [[0.0; 3]; 4];
+    for axis in 0..3 {
+        let mut x = xi0;
+        x[axis] += step[axis];
+        let l = lam(x);
+        for a in 0..4 {
+            beta[a][axis] = l[a] - alpha[a];
+        }
+    }
+    (alpha, beta)
 }
 
 #[inline(always)]
@@ -191,7 +248,13 @@ fn cell_rhs_impl(
     let dxi = inv[0] as f32;
     let clamp = |v: f32| v.clamp(0.0, 1.0);
     let mut outside = 0.0f32;
-    let mut runs = [Run { start: 0, end: 0, t: 0, l0: [0.0; 4], dl: [0.0; 4] }; 3];
+    let mut runs = [Run { start: 0, end: 0, t: 0 }; 3];
+    // Per tetrahedron, unknown and lane: the moments Σ q r, Σ oₓ q r, Σ o_y q r, Σ o_z q r of
+    // the voxel offsets o from the hexahedron's first voxel, and Σ r², Σ w.
+    let mut mom = [[[[0.0f32; W]; 4]; DOFS_PER_NODE]; 6];
+    let mut sums = [[[0.0f32; W]; 2]; 6];
+    let padded_len = len.div_ceil(W) * W;
+    let lane_offsets: [f32; W] = std::array::from_fn(|l| l as f32);
     for k in rz.0..rz.1 {
         let xz = xi_of(2, k);
         for j in ry.0..ry.1 {
@@ -200,6 +263,7 @@ fn cell_rhs_impl(
             // The reference rows of a hexahedron are far apart in memory: ask for the next one now.
             let next = if j + 1 < ry.1 { row + shape[0] } else { row + shape[0] * (shape[1] - (ry.1 - ry.0 - 1)) };
             prefetch(reference, next, len);
+            prefetch(images.gradient.raw(), next, len);
             // (a) Runs of one tetrahedron, and the sampling points and grey-level fields.
             let xr0 = xi_of(0, rx.0);
             let (cy, cz) = (clamp(xy), clamp(xz));
@@ -255,7 +319,7 @@ fn cell_rhs_impl(
                 // A row crosses at most three tetrahedra of its hexahedron; a fourth run can
                 // only come from rounding at a tie, and joins the previous one.
                 if n_runs < 3 {
-                    runs[n_runs] = Run { start: i, end: e, t, l0, dl };
+                    runs[n_runs] = Run { start: i, end: e, t };
                     n_runs += 1;
                 } else {
                     runs[2].end = e;
@@ -263,7 +327,6 @@ fn cell_rhs_impl(
                 i = e;
             }
             // Padding lanes repeat the last voxel's point one voxel further on, with zero weight.
-            let padded_len = len.div_ceil(W) * W;
             for v in len..padded_len {
                 scratch.x[v] = scratch.x[len - 1] + (v - len + 1) as f32;
                 scratch.y[v] = scratch.y[len - 1];
@@ -328,6 +391,13 @@ fn cell_rhs_impl(
                     let base = (fl[0][0] as usize + PAD - 1)
                         + sy * (fl[1][0] as usize + PAD - 1)
                         + sz * (fl[2][0] as usize + PAD - 1);
+                    if b0 == 0 {
+                        // The next row of voxels needs one coefficient row further along y in
+                        // each of its four z planes: ask for them now.
+                        for kz in 0..4 {
+                            prefetch(coef, base + kz * sz + 4 * sy, len + 3);
+                        }
+                    }
                     let mut acc = [0.0f32; W];
                     for kz in 0..4 {
                         let mut az = [0.0f32; W];
@@ -371,22 +441,62 @@ fn cell_rhs_impl(
                     q4[v] = fv * r;
                 }
             }
-            // (d) Per run, S_k = Σ q_k r and T_k = Σ n q_k r, folded into its tetrahedron.
+            // Padding lanes hold zeros (the masks below multiply them by 0).
+            for v in len..padded_len {
+                scratch.r[v] = 0.0;
+                for q in scratch.q.iter_mut() {
+                    q[v] = 0.0;
+                }
+            }
+            // (d) The moments of each run's tetrahedron, eight lanes at a time (lanes outside the
+            // run masked off).
+            let (oy, oz) = ((j - ry.0) as f32, (k - rz.0) as f32);
             for run in &runs[..n_runs] {
                 let (a0, a1) = (run.start, run.end);
-                let e = &mut out.rhs[run.t];
-                for d in 0..DOFS_PER_NODE {
-                    let qd = &scratch.q[d][a0..a1];
-                    let sum: f32 = qd.iter().sum();
-                    let tsum: f32 = qd.iter().enumerate().map(|(n, &x)| n as f32 * x).sum();
-                    for a in 0..4 {
-                        e[DOFS_PER_NODE * a + d] += (run.l0[a] * sum + run.dl[a] * tsum) as f64;
+                let (m, rs) = (&mut mom[run.t], &mut sums[run.t]);
+                for b0 in (a0 / W * W..a1).step_by(W) {
+                    let lane: [u32; W] = std::array::from_fn(|l| (b0 + l) as u32);
+                    let mask: [f32; W] =
+                        std::array::from_fn(|l| ((lane[l] >= a0 as u32) & (lane[l] < a1 as u32)) as u32 as f32);
+                    let ox: [f32; W] = std::array::from_fn(|l| b0 as f32 + lane_offsets[l]);
+                    for d in 0..DOFS_PER_NODE {
+                        let q: &[f32; W] = scratch.q[d][b0..b0 + W].try_into().expect("block");
+                        let mq = mul_lanes(&mask, q);
+                        let md = &mut m[d];
+                        add_lanes(&mut md[0], &mq);
+                        fma_lanes(&mut md[1], &ox, &mq);
+                        fma_lanes(&mut md[2], &[oy; W], &mq);
+                        fma_lanes(&mut md[3], &[oz; W], &mq);
                     }
+                    let r: &[f32; W] = scratch.r[b0..b0 + W].try_into().expect("block");
+                    let w: &[f32; W] = scratch.w[b0..b0 + W].try_into().expect("block");
+                    let mr = mul_lanes(&mask, r);
+                    fma_lanes(&mut rs[0], &mr, r);
+                    fma_lanes(&mut rs[1], &mask, w);
                 }
-                out.r2[run.t] += scratch.r[a0..a1].iter().map(|&r| r * r).sum::<f32>() as f64;
-                out.count[run.t] += scratch.w[a0..a1].iter().sum::<f32>() as u32;
             }
         }
+    }
+    // Σ λₐ q r = αₐ Σ q r + βₐ · Σ o q r per tetrahedron, with λ affine in the offsets.
+    let step = inv;
+    let xi0 = [0, 1, 2].map(|a| ([rx.0, ry.0, rz.0][a] as f64 - mesh.origin[a]) * inv[a] - c[a] as f64);
+    let lanes = |v: &[f32; W]| v.iter().map(|&x| x as f64).sum::<f64>();
+    for t in 0..6 {
+        let count = lanes(&sums[t][1]);
+        if count == 0.0 {
+            // No voxel counts (w = 0 makes r and q r exactly 0): the sums stay 0.
+            continue;
+        }
+        let (alpha, beta) = lambda_affine(t, xi0, step);
+        let e = &mut out.rhs[t];
+        for d in 0..DOFS_PER_NODE {
+            let m = [0, 1, 2, 3].map(|i| lanes(&mom[t][d][i]));
+            for a in 0..4 {
+                e[DOFS_PER_NODE * a + d] = alpha[a] * m[0] + beta[a][0] * m[1] + beta[a][1] * m[2] + beta[a][2] * m[3];
+            }
+        }
+        out.r2[t] = lanes(&sums[t][0]);
+        out.count[t] = count.round() as u32;
     }
     out.outside = outside;
     debug_assert_eq!(ED, 4 * DOFS_PER_NODE);
