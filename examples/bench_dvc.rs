@@ -100,7 +100,8 @@ fn bench(shape: [usize; 3], h: f64) {
     let cpu_system = cpu_seconds() - c0;
     let factor_bytes = sys.analysis.factor_bytes();
     let [nd_entries, amd_entries] = sys.analysis.factor_entries;
-    let system_bytes = 5 * sys.pattern.nnz() * 8 + sys.pattern.nnz() * 8;
+    // Pattern (row indices), M and the regularisers, and R of a stage.
+    let system_bytes = sys.pattern.nnz() * 8 + sys.matrix_bytes() + sys.pattern.nnz() * 4;
     let t = Instant::now();
     let c0 = cpu_seconds();
     let w = sys.weights(50.0, 50.0);

@@ -43,14 +43,15 @@ pub struct System {
     pub pattern: SparsePattern,
     /// The symbolic Cholesky analysis (elimination order and factor structure).
     pub analysis: CholeskyAnalysis,
-    /// `M`, lower triangle.
-    pub m: Vec<f64>,
+    /// `M`, lower triangle, in single precision: it only enters the single-precision factor
+    /// (the modified Gauss–Newton matrix is itself an approximation of the Hessian).
+    pub m: Vec<f32>,
     /// `L_mᵀ P L_m` (bulk), `L_sᵀ P L_s` (surface), Laplacians of `b` and `c`, single precision,
     /// shared with the pyramid levels.
-    pub bulk: Arc<Vec<f32>>,
-    pub surface: Arc<Vec<f32>>,
-    pub lap_b: Arc<Vec<f32>>,
-    pub lap_c: Arc<Vec<f32>>,
+    pub bulk: Arc<Regulariser>,
+    pub surface: Arc<Regulariser>,
+    pub lap_b: Arc<Regulariser>,
+    pub lap_c: Arc<Regulariser>,
     /// Image energy of unit plane waves on each regulariser's nodes (see [`super::laplacian`]).
     m_bulk: f64,
     m_surface: f64,
@@ -67,10 +68,54 @@ pub struct StageWeights {
     pub c: f64,
 }
 
-/// A regulariser held in single precision: it only smooths, and `M`, the sums and the
-/// factorisation stay in double precision.
-fn single(v: Vec<f64>) -> Arc<Vec<f32>> {
-    Arc::new(v.into_iter().map(|x| x as f32).collect())
+/// One regulariser's values on the pattern, in single precision (it only smooths): on every
+/// entry of the pattern, or, when its non-zero entries are fewer than half of them (the
+/// Laplacians of `b` and `c` touch only their own unknowns, the surface term only boundary
+/// nodes), on those entries alone, as (position, value) pairs.
+#[derive(Debug, Clone)]
+pub enum Regulariser {
+    Dense(Vec<f32>),
+    Sparse { positions: Vec<u32>, values: Vec<f32> },
+}
+
+impl Regulariser {
+    /// The regulariser of values `v` (one per pattern entry).
+    pub fn new(v: Vec<f64>) -> Self {
+        let nonzero = v.iter().filter(|&&x| x != 0.0).count();
+        if 2 * nonzero < v.len() && v.len() <= u32::MAX as usize {
+            let (positions, values) =
+                v.iter().enumerate().filter(|(_, &x)| x != 0.0).map(|(p, &x)| (p as u32, x as f32)).unzip();
+            Regulariser::Sparse { positions, values }
+        } else {
+            Regulariser::Dense(v.into_iter().map(|x| x as f32).collect())
+        }
+    }
+
+    /// The values on all `nnz` entries of the pattern, in double precision.
+    pub fn dense(&self, nnz: usize) -> Vec<f64> {
+        match self {
+            Regulariser::Dense(v) => v.iter().map(|&x| x as f64).collect(),
+            Regulariser::Sparse { positions, values } => {
+                let mut d = vec![0.0; nnz];
+                for (&p, &x) in positions.iter().zip(values) {
+                    d[p as usize] = x as f64;
+                }
+                d
+            }
+        }
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        match self {
+            Regulariser::Dense(v) => 4 * v.len(),
+            Regulariser::Sparse { positions, values } => 4 * (positions.len() + values.len()),
+        }
+    }
+}
+
+fn single(v: Vec<f64>) -> Arc<Regulariser> {
+    Arc::new(Regulariser::new(v))
 }
 
 impl System {
@@ -97,7 +142,7 @@ impl System {
             cells,
             pattern,
             analysis,
-            m,
+            m: m.iter().map(|&v| v as f32).collect(),
             bulk: single(bulk),
             surface: single(surface),
             lap_b: single(lap_b),
@@ -142,16 +187,15 @@ impl System {
             m_surface: surf_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
             m_b: (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 3]).sum(),
             m_c: (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 4]).sum(),
-            m,
+            m: m.iter().map(|&v| v as f32).collect(),
             pattern,
         })
     }
 
     /// The regulariser weights for displacement length `l` and grey-level length `l_bc`.
     pub fn weights(&self, l: f64, l_bc: f64) -> StageWeights {
-        let e = |vals: &[f32], comps: &[usize], len: f64| {
-            let vals: Vec<f64> = vals.iter().map(|&v| v as f64).collect();
-            wave_energy(&self.mesh, &self.pattern, &vals, comps, len)
+        let e = |reg: &Regulariser, comps: &[usize], len: f64| {
+            wave_energy(&self.mesh, &self.pattern, &reg.dense(self.pattern.nnz()), comps, len)
         };
         StageWeights {
             bulk: wave_weight(self.m_bulk, e(&self.bulk, &[0, 1, 2], l)),
@@ -164,14 +208,31 @@ impl System {
     /// `R`, the weighted sum of the regularisers, in single precision like its terms (it only
     /// enters the right-hand side through `R p` and the single-precision factor).
     pub fn regulariser(&self, w: &StageWeights) -> Vec<f32> {
-        (0..self.pattern.nnz())
-            .map(|p| {
-                (w.bulk * self.bulk[p] as f64
-                    + w.surface * self.surface[p] as f64
-                    + w.b * self.lap_b[p] as f64
-                    + w.c * self.lap_c[p] as f64) as f32
+        let terms = [(w.bulk, &*self.bulk), (w.surface, &*self.surface), (w.b, &*self.lap_b), (w.c, &*self.lap_c)];
+        let dense: Vec<(f64, &[f32])> = terms
+            .iter()
+            .filter_map(|&(w, r)| match r {
+                Regulariser::Dense(v) => Some((w, v.as_slice())),
+                Regulariser::Sparse { .. } => None,
             })
-            .collect()
+            .collect();
+        let mut reg: Vec<f32> =
+            (0..self.pattern.nnz()).map(|p| dense.iter().map(|&(w, v)| w * v[p] as f64).sum::<f64>() as f32).collect();
+        for &(w, r) in &terms {
+            if let Regulariser::Sparse { positions, values } = r {
+                for (&p, &x) in positions.iter().zip(values) {
+                    let q = &mut reg[p as usize];
+                    *q = (*q as f64 + w * x as f64) as f32;
+                }
+            }
+        }
+        reg
+    }
+
+    /// Bytes held by `M` and the regularisers.
+    pub fn matrix_bytes(&self) -> usize {
+        4 * self.m.len()
+            + [&self.bulk, &self.surface, &self.lap_b, &self.lap_c].iter().map(|r| r.bytes()).sum::<usize>()
     }
 
     /// Factorises `M + R` (numeric Cholesky on the stored symbolic analysis, in single precision
@@ -180,11 +241,11 @@ impl System {
         let n = self.pattern.n_dofs;
         // A tiny relative shift keeps unknowns the images do not see (a constant region) solvable.
         let mean_diag =
-            (0..n).filter_map(|c| self.pattern.position(c, c).map(|p| self.m[p] + reg[p] as f64)).sum::<f64>()
+            (0..n).filter_map(|c| self.pattern.position(c, c).map(|p| self.m[p] as f64 + reg[p] as f64)).sum::<f64>()
                 / n as f64;
         let matrix = |h: &mut dyn FnMut(usize, f64)| {
             for (p, (&m, &r)) in self.m.iter().zip(reg).enumerate() {
-                h(p, m + r as f64);
+                h(p, m as f64 + r as f64);
             }
             for c in 0..n {
                 if let Some(p) = self.pattern.position(c, c) {
@@ -192,7 +253,7 @@ impl System {
                     if frozen_bc && c % DOFS_PER_NODE >= 3 {
                         shift += 1e12 * mean_diag.max(1.0);
                     }
-                    h(p, self.m[p] + reg[p] as f64 + shift);
+                    h(p, self.m[p] as f64 + reg[p] as f64 + shift);
                 }
             }
         };

@@ -189,10 +189,13 @@ pub fn register_with_progress(
     let t0 = std::time::Instant::now();
     let sys = System::new(images, mesh)?;
     log::info!(
-        "correlation system: {} nodes, {} unknowns, {} stored entries, built in {:.2} s",
+        "correlation system: {} nodes, {} unknowns, {} stored entries ({:.1} MB with the regularisers; factor \
+         {:.1} MB), built in {:.2} s",
         mesh.n_nodes(),
         sys.pattern.n_dofs,
         sys.pattern.nnz(),
+        sys.matrix_bytes() as f64 / 1e6,
+        sys.analysis.factor_bytes() as f64 / 1e6,
         t0.elapsed().as_secs_f64()
     );
     // The pyramid level in use (its factor, images and system), built when a stage first needs it
