@@ -9,7 +9,8 @@
 //! (with `q = (−∇f, 1, f)`), eight lanes wide (each lane a voxel of an eight-voxel block, lanes
 //! outside the run masked), and folds them into the nodes once per hexahedron:
 //! `Σ λₐ q_k r = αₐ S_k + βₐ · (X_k, Y_k, Z_k)`. No per-voxel or per-run reduction remains: the
-//! lane sums are added up, in double precision, at the end of the hexahedron.
+//! single-precision lanes are added into double-precision lanes every 64 rows of the
+//! hexahedron, and those summed at its end.
 //!
 //! The cubic B-spline of `g` is evaluated for eight consecutive voxels together: when their
 //! sampling points `x + u(x)` share the integer offset `⌊x + u⌋ − x` along each axis (the rule
@@ -28,6 +29,10 @@ use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 
 /// Voxels evaluated together.
 const W: usize = 8;
+
+/// Rows of voxels after which the single-precision moment lanes are added into the
+/// double-precision ones (each lane then holds at most this many terms).
+const FLUSH_ROWS: usize = 64;
 
 /// The per-hexahedron kernel signature.
 pub type CellKernel =
@@ -187,6 +192,15 @@ fn fma_lanes(acc: &mut [f32; W], a: &[f32; W], b: &[f32; W]) {
     }
 }
 
+/// `acc += lanes` in double precision, then `lanes = 0`.
+#[inline(always)]
+fn flush_lanes(acc: &mut [f64; W], lanes: &mut [f32; W]) {
+    for l in 0..W {
+        acc[l] += lanes[l] as f64;
+        lanes[l] = 0.0;
+    }
+}
+
 /// One run of a row: voxels `start..end` (row offsets) in tetrahedron `t`.
 #[derive(Debug, Clone, Copy)]
 struct Run {
@@ -253,6 +267,13 @@ fn cell_rhs_impl(
     // the voxel offsets o from the hexahedron's first voxel, and Σ r², Σ w.
     let mut mom = [[[[0.0f32; W]; 4]; DOFS_PER_NODE]; 6];
     let mut sums = [[[0.0f32; W]; 2]; 6];
+    // The same in double precision, where the single-precision lanes are flushed every
+    // [`FLUSH_ROWS`] rows (so that no f32 lane sums more than that many terms, whatever the
+    // element size); `touched` marks the tetrahedra met since the last flush.
+    let mut mom64 = [[[[0.0f64; W]; 4]; DOFS_PER_NODE]; 6];
+    let mut sums64 = [[[0.0f64; W]; 2]; 6];
+    let mut touched = [false; 6];
+    let mut rows = 0;
     let padded_len = len.div_ceil(W) * W;
     let lane_offsets: [f32; W] = std::array::from_fn(|l| l as f32);
     for k in rz.0..rz.1 {
@@ -453,6 +474,7 @@ fn cell_rhs_impl(
             let (oy, oz) = ((j - ry.0) as f32, (k - rz.0) as f32);
             for run in &runs[..n_runs] {
                 let (a0, a1) = (run.start, run.end);
+                touched[run.t] = true;
                 let (m, rs) = (&mut mom[run.t], &mut sums[run.t]);
                 for b0 in (a0 / W * W..a1).step_by(W) {
                     let lane: [u32; W] = std::array::from_fn(|l| (b0 + l) as u32);
@@ -475,14 +497,31 @@ fn cell_rhs_impl(
                     fma_lanes(&mut rs[1], &mask, w);
                 }
             }
+            rows += 1;
+            let last = k + 1 == rz.1 && j + 1 == ry.1;
+            if rows < FLUSH_ROWS && !last {
+                continue;
+            }
+            rows = 0;
+            for t in 0..6 {
+                if !std::mem::take(&mut touched[t]) {
+                    continue;
+                }
+                for (acc, lanes) in mom64[t].iter_mut().flatten().zip(mom[t].iter_mut().flatten()) {
+                    flush_lanes(acc, lanes);
+                }
+                for (acc, lanes) in sums64[t].iter_mut().zip(sums[t].iter_mut()) {
+                    flush_lanes(acc, lanes);
+                }
+            }
         }
     }
     // Σ λₐ q r = αₐ Σ q r + βₐ · Σ o q r per tetrahedron, with λ affine in the offsets.
     let step = inv;
     let xi0 = [0, 1, 2].map(|a| ([rx.0, ry.0, rz.0][a] as f64 - mesh.origin[a]) * inv[a] - c[a] as f64);
-    let lanes = |v: &[f32; W]| v.iter().map(|&x| x as f64).sum::<f64>();
+    let lanes = |v: &[f64; W]| v.iter().sum::<f64>();
     for t in 0..6 {
-        let count = lanes(&sums[t][1]);
+        let count = lanes(&sums64[t][1]);
         if count == 0.0 {
             // No voxel counts (w = 0 makes r and q r exactly 0): the sums stay 0.
             continue;
@@ -490,12 +529,12 @@ fn cell_rhs_impl(
         let (alpha, beta) = lambda_affine(t, xi0, step);
         let e = &mut out.rhs[t];
         for d in 0..DOFS_PER_NODE {
-            let m = [0, 1, 2, 3].map(|i| lanes(&mom[t][d][i]));
+            let m = [0, 1, 2, 3].map(|i| lanes(&mom64[t][d][i]));
             for a in 0..4 {
                 e[DOFS_PER_NODE * a + d] = alpha[a] * m[0] + beta[a][0] * m[1] + beta[a][1] * m[2] + beta[a][2] * m[3];
             }
         }
-        out.r2[t] = lanes(&sums[t][0]);
+        out.r2[t] = lanes(&sums64[t][0]);
         out.count[t] = count.round() as u32;
     }
     out.outside = outside;
@@ -518,9 +557,10 @@ mod tests {
         let g =
             Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| tex(i as f64 - 0.7, j as f64 + 0.4, k as f64 - 0.2) as f32);
         let mask = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| ((i * 7 + j * 3 + k) % 11 != 0) as u8);
-        for with_mask in [false, true] {
+        // Hexahedra of 63 rows, and of 154 (more than FLUSH_ROWS: several flushes per hexahedron).
+        for (with_mask, spacing) in [(false, [18.0, 9.0, 7.0]), (true, [18.0, 9.0, 7.0]), (true, [12.0, 14.0, 11.0])] {
             let images = DvcImages::new(f.view(), g.view(), with_mask.then(|| mask.clone())).unwrap();
-            let mesh = StructuredTetMesh::over_box([0.0; 3], [36.0, 28.0, 22.0], [18.0, 9.0, 7.0]).unwrap();
+            let mesh = StructuredTetMesh::over_box([0.0; 3], [36.0, 28.0, 22.0], spacing).unwrap();
             let cells = VoxelCells::new(&mesh, images.shape());
             // A smooth field that pushes some sampling points out of g at the borders.
             let p: Vec<f64> = (0..mesh.n_nodes())
