@@ -6,7 +6,11 @@
 //! voxels into the six element accumulators of its own hexahedron, with no shared state, and the
 //! per-hexahedron partial matrices are then added into the global system in one sequential
 //! pass. Inside a hexahedron, voxels are visited in x-fastest order with incremental local
-//! coordinates.
+//! coordinates. The right-hand-side pass gives each rayon task a fixed run of hexahedra and its
+//! own row buffers, both kept in an [`RhsWorkspace`], and writes into an [`RhsPass`] of an earlier
+//! pass ([`assemble_rhs_into`]): a pass after the first allocates nothing, and since every
+//! hexahedron is summed by one task and the hexahedra are folded in order, the parallel pass is
+//! the serial one bit for bit.
 
 use rayon::prelude::*;
 
