@@ -24,7 +24,7 @@ pyxel's result and runs weavemap.
 import argparse
 import json
 import os
-import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -108,19 +108,36 @@ def interior(nodes, lo, hi):
     return np.all((nodes > lo + eps) & (nodes < hi - eps), axis=1)
 
 
+def run_measured(cmd):
+    """Runs `cmd`; its completed process and its own peak resident memory in bytes, through GNU
+    time: a child forked from this (large) Python process inherits its resident-set high-water mark
+    across exec, so the child's own rusage would report this script's memory."""
+    gnu_time = shutil.which("time", path="/usr/bin:/bin")
+    if gnu_time is None:
+        sys.exit("compare_pyxel.py needs GNU time (/usr/bin/time, Debian package `time`) to measure memory")
+    with tempfile.TemporaryDirectory() as tmp:
+        peak_file = os.path.join(tmp, "peak_kib")
+        p = subprocess.run([gnu_time, "-f", "%M", "-o", peak_file] + cmd, capture_output=True, text=True)
+        peak = None
+        if p.returncode == 0:
+            with open(peak_file) as f:
+                peak = int(f.read().split()[-1]) * 1024
+    return p, peak
+
+
 def run_weavemap(args, work):
     out = os.path.join(work, "weavemap_out")
     lengths = [l for l in [1600, 800, 600, 400, 200, 100] if l > args.length] + [args.length]
     cmd = [args.weavemap, "-v", "register", os.path.join(work, "f.tif"), os.path.join(work, "g.tif"),
            "--out", out, "--element-size", str(args.element), "--lengths", ",".join(map(str, lengths))]
     t0 = time.time()
-    p = subprocess.run(cmd, capture_output=True, text=True)
+    p, rss = run_measured(cmd)
     wall = time.time() - t0
+    stderr = p.stderr
     if p.returncode != 0:
-        sys.exit(f"weavemap failed: {p.stderr}")
-    rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+        sys.exit(f"weavemap failed: {stderr}")
     setup, per_iter, iters = None, None, None
-    for line in p.stderr.splitlines():
+    for line in stderr.splitlines():
         if "Gauss-Newton iterations" in line:
             parts = line.replace(";", " ").replace("(", " ").split()
             setup = float(parts[parts.index("set-up") + 1])
@@ -138,7 +155,7 @@ def run_weavemap(args, work):
 
 
 PYXEL_WORKER = r'''
-import json, sys, time, resource, io, contextlib
+import json, sys, time, io, contextlib
 import numpy as np
 import pyxel as px
 work, h, l0, nx, ny, nz = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), *map(int, sys.argv[4:7])
@@ -166,9 +183,8 @@ with contextlib.redirect_stdout(buf):
 run = time.time() - t1
 iters = sum(1 for line in buf.getvalue().splitlines() if line.startswith("Iter #"))
 u = np.stack([U[m.conn[:, 0]], U[m.conn[:, 1]], U[m.conn[:, 2]]], axis=1)
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 np.save(work + "/pyxel_nodes.npy", m.n); np.save(work + "/pyxel_u.npy", u)
-out = dict(setup=setup, run=run, iters=iters, rss=rss, integration=integration)
+out = dict(setup=setup, run=run, iters=iters, integration=integration)
 with open(work + "/pyxel_result.json", "w") as fh:
     json.dump(out, fh)
 print(json.dumps(out))
@@ -187,13 +203,15 @@ def run_pyxel(args, work, shape):
     with open(script, "w") as fh:
         fh.write(PYXEL_WORKER)
     t0 = time.time()
-    p = subprocess.run([sys.executable, script, work, str(args.element), str(args.length), *map(str, shape),
-                        args.pyxel_integration],
-                       capture_output=True, text=True)
+    p, rss = run_measured([sys.executable, script, work, str(args.element), str(args.length), *map(str, shape),
+                           args.pyxel_integration])
     wall = time.time() - t0
     if p.returncode != 0:
         sys.exit(f"pyxel failed: {p.stderr[-3000:]}")
     d = json.loads(p.stdout.strip().splitlines()[-1])
+    d["rss"] = rss
+    with open(done, "w") as fh:
+        json.dump(d, fh)
     d.update(wall=wall, per_iter=d["run"] / max(d["iters"], 1),
              nodes=np.load(os.path.join(work, "pyxel_nodes.npy")), u=np.load(os.path.join(work, "pyxel_u.npy")))
     return d
