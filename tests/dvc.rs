@@ -288,6 +288,37 @@ fn woven_clean_reference_against_the_real_volume() {
     assert_monotone_within_stages(&reg.log, 0.0);
 }
 
+/// The `hard` woven pair at its full 320 x 96 x 320 size (PSF σ 1.2, noise 0.08 on a 0.3 contrast,
+/// fibre texture 0.15, strong cupping and brightness drift, a localised bend): the clean uniform
+/// reference against the real volume, 16-voxel elements, final length 50, the sums on the matrix
+/// phase as `weavemap run` does. The bound is 0.18 voxel; measured 0.150 (0.184 on all
+/// voxels, where the yarns' unmatched texture pulls the field).
+#[test]
+fn woven_hard_pair_on_the_matrix_phase_is_within_eighteen_hundredths() {
+    use weavemap::dvc::phase_mask::{phase_mask, Phase};
+    use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig, Truth};
+    let model = Model::new(&SynthConfig::preset(Preset::Hard)).unwrap();
+    let real = model.render(&RenderOptions::real()).unwrap().image;
+    let reference = model.render(&RenderOptions::clean_reference()).unwrap().image;
+    let truth = Truth::new(&model);
+    let shape = reference.shape_xyz();
+    let t0 = weavemap::dvc::rigid_translation(reference.data.view(), real.data.view(), None).unwrap();
+    let (mask, _) = phase_mask(reference.data.view(), None, Phase::Dark).unwrap();
+    let images = DvcImages::from_volumes(reference.data, real.data, Some(mask)).unwrap();
+    let mesh = StructuredTetMesh::over_volume(shape, [16.0; 3]).unwrap();
+    let reg =
+        register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), t0), &RegisterOptions::default()).unwrap();
+    assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
+    let truth_u = |x: [f64; 3]| {
+        let u = truth.u(&nalgebra::Vector3::from(x));
+        [u[0], u[1], u[2]]
+    };
+    let (rms, max) = nodal_error(&mesh, &reg.fields.u, &truth_u, &|n| !mesh.is_boundary_node(n));
+    eprintln!("woven hard, dark phase: interior RMS {rms:.4}, max {max:.3}");
+    assert!(rms <= 0.18, "interior nodal RMS error {rms:.4} > 0.18 voxel");
+    assert_monotone_within_stages(&reg.log, 0.0);
+}
+
 /// Checks that the residual never rises within a stage (beyond a relative `slack`).
 fn assert_monotone_within_stages(log: &[weavemap::dvc::gauss_newton::IterationRecord], slack: f64) {
     for w in log.windows(2) {
