@@ -240,29 +240,57 @@ fn rigid_initial_translation_comes_from_the_cross_correlation() {
     assert!((0..3).all(|a| (est2[a] - t[a]).abs() < 0.3), "{est2:?}");
 }
 
+/// A woven pair of the synthetic generator: the real volume of `preset` against a reference rendered
+/// with `reference`, the generator's truth, and the start from the FFT cross-correlation.
+struct WovenPair {
+    model: weavemap::synth::Model,
+    truth: weavemap::synth::Truth,
+    reference: ndarray::Array3<f32>,
+    real: ndarray::Array3<f32>,
+    t0: [f64; 3],
+}
+
+impl WovenPair {
+    fn new(preset: weavemap::synth::Preset, reference: &weavemap::synth::RenderOptions) -> Self {
+        use weavemap::synth::{Model, RenderOptions, SynthConfig, Truth};
+        let model = Model::new(&SynthConfig::preset(preset)).unwrap();
+        let real = model.render(&RenderOptions::real()).unwrap().image.data;
+        let reference = model.render(reference).unwrap().image.data;
+        let truth = Truth::new(&model);
+        let t0 = weavemap::dvc::rigid_translation(reference.view(), real.view(), None).unwrap();
+        WovenPair { model, truth, reference, real, t0 }
+    }
+
+    /// The mesh of `h`-voxel elements over the region.
+    fn mesh(&self, h: f64) -> StructuredTetMesh {
+        let (nz, ny, nx) = self.reference.dim();
+        StructuredTetMesh::over_volume([nx, ny, nz], [h; 3]).unwrap()
+    }
+
+    /// The interior nodal RMS and max error of `u` against the generator's displacement.
+    fn interior_error(&self, mesh: &StructuredTetMesh, u: &[[f64; 3]]) -> (f64, f64) {
+        let truth_u = |x: [f64; 3]| {
+            let u = self.truth.u(&nalgebra::Vector3::from(x));
+            [u[0], u[1], u[2]]
+        };
+        nodal_error(mesh, u, &truth_u, &|n| !mesh.is_boundary_node(n))
+    }
+}
+
 /// The registration this tool exists for, at the `demo` preset's size: the clean undeformed
 /// reference with uniform yarns (what an averaged, tiled cell gives) against the deformed, noisy,
 /// cupped real volume, 16-voxel elements, final length 50, started from the FFT translation.
 #[test]
 fn woven_clean_reference_against_the_real_volume() {
-    use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig, Truth};
-    let cfg = SynthConfig::preset(Preset::Demo);
-    let model = Model::new(&cfg).unwrap();
-    let real = model.render(&RenderOptions::real()).unwrap().image;
-    let reference = model.render(&RenderOptions::clean_reference()).unwrap().image;
-    let truth = Truth::new(&model);
-    let shape = reference.shape_xyz();
-    let t0 = weavemap::dvc::rigid_translation(reference.data.view(), real.data.view(), None).unwrap();
-    let images = DvcImages::from_volumes(reference.data, real.data, None).unwrap();
-    let mesh = StructuredTetMesh::over_volume(shape, [16.0; 3]).unwrap();
-    let reg =
-        register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), t0), &RegisterOptions::default()).unwrap();
+    use weavemap::dvc::phase_mask::{phase_mask, Phase};
+    use weavemap::synth::{Preset, RenderOptions};
+    let pair = WovenPair::new(Preset::Demo, &RenderOptions::clean_reference());
+    let mesh = pair.mesh(16.0);
+    let start = NodalFields::translation(mesh.n_nodes(), pair.t0);
+    let images = DvcImages::from_volumes(pair.reference.clone(), pair.real.clone(), None).unwrap();
+    let reg = register(&images, &mesh, &start, &RegisterOptions::default()).unwrap();
     assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
-    let truth_u = |x: [f64; 3]| {
-        let u = truth.u(&nalgebra::Vector3::from(x));
-        [u[0], u[1], u[2]]
-    };
-    let (rms, max) = nodal_error(&mesh, &reg.fields.u, &truth_u, &|n| !mesh.is_boundary_node(n));
+    let (rms, max) = pair.interior_error(&mesh, &reg.fields.u);
     let initial = reg.initial_residual_rms;
     eprintln!("woven demo: interior RMS {rms:.4}, max {max:.3}; residual {:.4} from {initial:.4}", reg.residual_rms);
     assert!(rms <= 0.10, "interior nodal RMS error {rms:.4} > 0.10 voxel");
@@ -273,16 +301,12 @@ fn woven_clean_reference_against_the_real_volume() {
     assert_monotone_within_stages(&reg.log, 0.0);
     // The sums on the matrix phase only (what `weavemap run` does): the yarn-side texture the
     // uniform reference lacks is left out, and the error falls (0.088 to 0.078 when measured).
-    let reference = model.render(&RenderOptions::clean_reference()).unwrap().image;
-    let real = model.render(&RenderOptions::real()).unwrap().image;
-    let (mask, _) =
-        weavemap::dvc::phase_mask::phase_mask(reference.data.view(), None, weavemap::dvc::phase_mask::Phase::Dark)
-            .unwrap();
-    let images = DvcImages::from_volumes(reference.data, real.data, Some(mask)).unwrap();
-    let reg =
-        register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), t0), &RegisterOptions::default()).unwrap();
+    drop(images);
+    let (mask, _) = phase_mask(pair.reference.view(), None, Phase::Dark).unwrap();
+    let images = DvcImages::from_volumes(pair.reference.clone(), pair.real.clone(), Some(mask)).unwrap();
+    let reg = register(&images, &mesh, &start, &RegisterOptions::default()).unwrap();
     assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
-    let (rms_dark, _) = nodal_error(&mesh, &reg.fields.u, &truth_u, &|n| !mesh.is_boundary_node(n));
+    let (rms_dark, _) = pair.interior_error(&mesh, &reg.fields.u);
     eprintln!("woven demo, dark phase: interior RMS {rms_dark:.4}");
     assert!(rms_dark <= 0.085 && rms_dark < rms - 0.005, "dark phase {rms_dark:.4}, all voxels {rms:.4}");
     assert_monotone_within_stages(&reg.log, 0.0);
@@ -296,24 +320,16 @@ fn woven_clean_reference_against_the_real_volume() {
 #[test]
 fn woven_hard_pair_on_the_matrix_phase_is_within_eighteen_hundredths() {
     use weavemap::dvc::phase_mask::{phase_mask, Phase};
-    use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig, Truth};
-    let model = Model::new(&SynthConfig::preset(Preset::Hard)).unwrap();
-    let real = model.render(&RenderOptions::real()).unwrap().image;
-    let reference = model.render(&RenderOptions::clean_reference()).unwrap().image;
-    let truth = Truth::new(&model);
-    let shape = reference.shape_xyz();
-    let t0 = weavemap::dvc::rigid_translation(reference.data.view(), real.data.view(), None).unwrap();
-    let (mask, _) = phase_mask(reference.data.view(), None, Phase::Dark).unwrap();
-    let images = DvcImages::from_volumes(reference.data, real.data, Some(mask)).unwrap();
-    let mesh = StructuredTetMesh::over_volume(shape, [16.0; 3]).unwrap();
-    let reg =
-        register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), t0), &RegisterOptions::default()).unwrap();
+    use weavemap::synth::{Preset, RenderOptions};
+    let pair = WovenPair::new(Preset::Hard, &RenderOptions::clean_reference());
+    let mesh = pair.mesh(16.0);
+    let (mask, _) = phase_mask(pair.reference.view(), None, Phase::Dark).unwrap();
+    let WovenPair { reference, real, .. } = &pair;
+    let images = DvcImages::from_volumes(reference.clone(), real.clone(), Some(mask)).unwrap();
+    let start = NodalFields::translation(mesh.n_nodes(), pair.t0);
+    let reg = register(&images, &mesh, &start, &RegisterOptions::default()).unwrap();
     assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
-    let truth_u = |x: [f64; 3]| {
-        let u = truth.u(&nalgebra::Vector3::from(x));
-        [u[0], u[1], u[2]]
-    };
-    let (rms, max) = nodal_error(&mesh, &reg.fields.u, &truth_u, &|n| !mesh.is_boundary_node(n));
+    let (rms, max) = pair.interior_error(&mesh, &reg.fields.u);
     eprintln!("woven hard, dark phase: interior RMS {rms:.4}, max {max:.3}");
     assert!(rms <= 0.18, "interior nodal RMS error {rms:.4} > 0.18 voxel");
     assert_monotone_within_stages(&reg.log, 0.0);
@@ -361,29 +377,40 @@ fn mask_leaves_out_what_the_reference_does_not_show() {
     assert!(errors[1].0 > 5.0 * errors[0].0, "the foreign block should spoil the unmasked registration: {errors:?}");
 }
 
-#[test]
-fn register_command_reads_a_mask_and_names_a_mismatched_one() {
-    use std::process::Command;
+/// Writes `f.tif` and `g.tif` into `dir`: a 40 x 32 x 36 texture and its copy translated by
+/// (0.5, 0.2, -0.3) voxel with noise of 0.5 grey level, for the command-line tests.
+fn write_translated_pair(dir: &std::path::Path) {
     use weavemap::volume::io::write_volume;
     use weavemap::volume::Volume;
-    let shape = [40, 32, 36];
     let tex = Texture::new(3, 60, 6.0, 20.0, 100.0, 20.0);
-    let pair = make_pair(shape, &tex, &|_| [0.5, 0.2, -0.3], &|_| 0.0, &|_| 0.0, 0.5, 9);
+    let pair = make_pair([40, 32, 36], &tex, &|_| [0.5, 0.2, -0.3], &|_| 0.0, &|_| 0.0, 0.5, 9);
+    write_volume(&dir.join("f.tif"), &Volume::new(pair.f)).unwrap();
+    write_volume(&dir.join("g.tif"), &Volume::new(pair.g)).unwrap();
+}
+
+/// `weavemap register f.tif g.tif --out DIR/out` on the pair of [`write_translated_pair`], 10-voxel
+/// elements, one length of 40, with `extra` options.
+fn register_small_pair(dir: &std::path::Path, out: &str, extra: &[&str]) -> std::process::Output {
+    let p = |n: &str| dir.join(n);
+    std::process::Command::new(env!("CARGO_BIN_EXE_weavemap"))
+        .args(["register", p("f.tif").to_str().unwrap(), p("g.tif").to_str().unwrap()])
+        .args(["--out", p(out).to_str().unwrap(), "--element-size", "10", "--lengths", "40"])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn register_command_reads_a_mask_and_names_a_mismatched_one() {
+    use weavemap::volume::io::write_volume;
+    use weavemap::volume::Volume;
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
-    write_volume(&p("f.tif"), &Volume::new(pair.f.clone())).unwrap();
-    write_volume(&p("g.tif"), &Volume::new(pair.g.clone())).unwrap();
+    write_translated_pair(dir.path());
     let mask = ndarray::Array3::from_shape_fn((36, 32, 40), |(_, _, i)| (i < 30) as u8 * 255);
     write_volume(&p("mask.tif"), &Volume::new(mask)).unwrap();
     write_volume(&p("small.tif"), &Volume::new(ndarray::Array3::<u8>::ones((30, 32, 40)))).unwrap();
-    let run = |mask: &str, out: &str| {
-        Command::new(env!("CARGO_BIN_EXE_weavemap"))
-            .args(["register", p("f.tif").to_str().unwrap(), p("g.tif").to_str().unwrap()])
-            .args(["--out", p(out).to_str().unwrap(), "--element-size", "10", "--lengths", "40"])
-            .args(["--mask", p(mask).to_str().unwrap()])
-            .output()
-            .unwrap()
-    };
+    let run = |mask: &str, out: &str| register_small_pair(dir.path(), out, &["--mask", p(mask).to_str().unwrap()]);
     let ok = run("mask.tif", "out");
     assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
     let log = std::fs::read_to_string(p("out").join("register.log")).unwrap();
@@ -434,30 +461,20 @@ fn divergence_stops_with_a_clear_message_and_keeps_the_best_field() {
 /// b and c smoothed over 100 voxels.
 #[test]
 fn woven_demo_with_a_noiseless_reference_is_registered_to_five_hundredths() {
-    use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig, Truth};
-    let cfg = SynthConfig::preset(Preset::Demo);
-    let model = Model::new(&cfg).unwrap();
-    let real = model.render(&RenderOptions::real()).unwrap().image;
-    let reference =
-        model.render(&RenderOptions { noise: None, ..RenderOptions::independent_reference(0) }).unwrap().image;
-    let truth = Truth::new(&model);
-    let shape = reference.shape_xyz();
-    let t0 = weavemap::dvc::rigid_translation(reference.data.view(), real.data.view(), None).unwrap();
-    let images = DvcImages::from_volumes(reference.data, real.data, None).unwrap();
+    use weavemap::synth::{Preset, RenderOptions};
+    let pair = WovenPair::new(Preset::Demo, &RenderOptions { noise: None, ..RenderOptions::independent_reference(0) });
+    let (model, truth) = (&pair.model, &pair.truth);
+    let images = DvcImages::from_volumes(pair.reference.clone(), pair.real.clone(), None).unwrap();
     let mean_f = images.reference.iter().map(|&r| r as f64).sum::<f64>() / images.reference.len() as f64;
-    let mesh = StructuredTetMesh::over_volume(shape, [12.0; 3]).unwrap();
+    let mesh = pair.mesh(12.0);
     let mut lengths = weavemap::dvc::DEFAULT_LENGTHS.to_vec();
     lengths.push(25.0);
     let opts = RegisterOptions { lengths, bc_length: None, ..Default::default() };
     let t = std::time::Instant::now();
-    let reg = register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), t0), &opts).unwrap();
+    let reg = register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), pair.t0), &opts).unwrap();
     assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
-    let truth_u = |x: [f64; 3]| {
-        let u = truth.u(&nalgebra::Vector3::from(x));
-        [u[0], u[1], u[2]]
-    };
     let interior = |n: usize| !mesh.is_boundary_node(n);
-    let (rms, max) = nodal_error(&mesh, &reg.fields.u, &truth_u, &interior);
+    let (rms, max) = pair.interior_error(&mesh, &reg.fields.u);
     // b and c against the scanner's fields at y = x + u(x); b and c trade against each other
     // through the mean grey level, so their joint correction b + f̄ c is checked as well.
     let (mut eb, mut ec, mut ebc, mut n) = (0.0f64, 0.0f64, 0.0f64, 0);
@@ -471,7 +488,7 @@ fn woven_demo_with_a_noiseless_reference_is_registered_to_five_hundredths() {
         n += 1;
     }
     let (eb, ec) = ((eb / n as f64).sqrt(), (ec / n as f64).sqrt());
-    let sigma = cfg.imaging.noise_sigma;
+    let sigma = model.config.imaging.noise_sigma;
     let initial = reg.initial_residual_rms;
     eprintln!(
         "woven demo, noiseless reference: interior RMS {rms:.4}, max {max:.3}; RMS b error {eb:.4}, RMS c error \
@@ -601,24 +618,10 @@ fn phase_mask_cuts_at_the_mid_level_of_the_two_phases() {
 /// register.log; a negative σ and an unknown phase are refused with the option named.
 #[test]
 fn register_command_takes_the_smoothing_and_the_phase_mask() {
-    use std::process::Command;
-    use weavemap::volume::io::write_volume;
-    use weavemap::volume::Volume;
-    let shape = [40, 32, 36];
-    let tex = Texture::new(3, 60, 6.0, 20.0, 100.0, 20.0);
-    let pair = make_pair(shape, &tex, &|_| [0.5, 0.2, -0.3], &|_| 0.0, &|_| 0.0, 0.5, 9);
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
-    write_volume(&p("f.tif"), &Volume::new(pair.f.clone())).unwrap();
-    write_volume(&p("g.tif"), &Volume::new(pair.g.clone())).unwrap();
-    let run = |extra: &[&str], out: &str| {
-        Command::new(env!("CARGO_BIN_EXE_weavemap"))
-            .args(["register", p("f.tif").to_str().unwrap(), p("g.tif").to_str().unwrap()])
-            .args(["--out", p(out).to_str().unwrap(), "--element-size", "10", "--lengths", "40"])
-            .args(extra)
-            .output()
-            .unwrap()
-    };
+    write_translated_pair(dir.path());
+    let run = |extra: &[&str], out: &str| register_small_pair(dir.path(), out, extra);
     let ok = run(&["--smoothing", "1.25", "--phase-mask", "dark"], "out");
     assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
     let log = std::fs::read_to_string(p("out").join("register.log")).unwrap();
