@@ -1,5 +1,9 @@
 //! Unit-cell segmentation against the synthetic generator's cell yarns.
 
+#[path = "common/demo_cell.rs"]
+mod demo_cell;
+use demo_cell::demo_cell_dir;
+
 use nalgebra::{Point3, Vector3};
 use weavemap::cell::{build, CellOptions};
 use weavemap::lattice::Lattice;
@@ -122,21 +126,8 @@ fn hard_cell_yarns_match_the_truth() {
 fn model_json_round_trips_and_cli_writes_the_outputs() {
     use std::process::Command;
     let dir = tempfile::tempdir().unwrap();
-    let cfg = SynthConfig::preset(Preset::Demo);
-    let model = Model::new(&cfg).unwrap();
-    let vol = model.render(&RenderOptions::undeformed()).unwrap().image;
-    let vol_path = dir.path().join("f.tif");
-    weavemap::volume::io::write_volume(&vol_path, &vol).unwrap();
-    let lat_path = dir.path().join("lattice.json");
-    std::fs::write(&lat_path, serde_json::to_string(&model.lattice).unwrap()).unwrap();
+    let (model, cell_dir) = demo_cell_dir(dir.path());
     let exe = env!("CARGO_BIN_EXE_weavemap");
-    let cell_dir = dir.path().join("cell");
-    let st = Command::new(exe)
-        .args(["cell", vol_path.to_str().unwrap(), "--lattice", lat_path.to_str().unwrap(), "--out"])
-        .arg(&cell_dir)
-        .output()
-        .unwrap();
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let out = dir.path().join("seg");
     // The default directions given explicitly, in the x,y,z form of the help.
     let st = Command::new(exe)

@@ -2,6 +2,10 @@
 //! and region frames, wrapped pieces), automatic directions by the structure tensor, the
 //! parameter report, the 3D figures and the model JSON round trip.
 
+#[path = "common/demo_cell.rs"]
+mod demo_cell;
+use demo_cell::demo_cell_dir;
+
 use std::path::Path;
 
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
@@ -373,20 +377,8 @@ fn auto_directions_segment_a_rotated_weave() {
 fn cli_segments_with_annotations_and_auto_directions_and_the_model_round_trips() {
     use std::process::Command;
     let dir = tempfile::tempdir().unwrap();
-    let model = Model::new(&SynthConfig::preset(Preset::Demo)).unwrap();
-    let vol = model.render(&RenderOptions::undeformed()).unwrap().image;
-    let vol_path = dir.path().join("f.tif");
-    weavemap::volume::io::write_volume(&vol_path, &vol).unwrap();
-    let lat_path = dir.path().join("lattice.json");
-    std::fs::write(&lat_path, serde_json::to_string(&model.lattice).unwrap()).unwrap();
+    let (model, cell_dir) = demo_cell_dir(dir.path());
     let exe = env!("CARGO_BIN_EXE_weavemap");
-    let cell_dir = dir.path().join("cell");
-    let st = Command::new(exe)
-        .args(["cell", vol_path.to_str().unwrap(), "--lattice", lat_path.to_str().unwrap(), "--out"])
-        .arg(&cell_dir)
-        .output()
-        .unwrap();
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     // The cell's grid and anchor as the cell command wrote them: annotate warp 2 in the cell frame.
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(cell_dir.join("cell.json")).unwrap()).unwrap();
@@ -428,6 +420,7 @@ fn cli_segments_with_annotations_and_auto_directions_and_the_model_round_trips()
     // The model: every yarn found, one annotated with the right period; the report says what
     // was estimated; the JSON reads back to the same model, also without its report.
     let m = CellModel::read_json(&out.join("cell_yarns.json")).unwrap();
+    let vol = model.render(&RenderOptions::undeformed()).unwrap().image;
     let s = Setup { model, cell: build(vol.data.view(), &lattice, &CellOptions::default()).unwrap() };
     check_against_truth(&s, &m, 0.3);
     let a: Vec<&YarnModel> = m.yarns.iter().filter(|y| y.source == YarnSource::Annotated).collect();
