@@ -303,9 +303,7 @@ pub fn assemble_rhs(
     p: &[f64],
     ws: &mut RhsWorkspace,
 ) -> RhsPass {
-    let mut out = RhsPass::zeros(p.len(), mesh.n_cells());
-    assemble_rhs_into(images, mesh, cells, p, ws, super::rhs_kernel::select(), &mut out);
-    out
+    assemble_rhs_with(images, mesh, cells, p, ws, super::rhs_kernel::select())
 }
 
 /// [`assemble_rhs`] with a given per-hexahedron kernel (the fast one, or

@@ -122,15 +122,17 @@ fn tet_of(xi: [f32; 3]) -> usize {
     TET_FROM_ORDER[code]
 }
 
-/// Barycentric coordinates in tetrahedron `t` (the affine formula, valid beyond it too).
+/// Barycentric coordinates in tetrahedron `t` (the affine formula, valid beyond it too), in the
+/// kernel's single precision or in double precision.
 #[inline(always)]
-fn lambda_in(t: usize, xi: [f32; 3]) -> [f32; 4] {
+fn lambda_in<T: Copy + From<f32> + std::ops::Sub<Output = T>>(t: usize, xi: [T; 3]) -> [T; 4] {
     let s = KUHN_AXES[t];
     let (a, b, c) = (xi[s[0]], xi[s[1]], xi[s[2]]);
+    let one = T::from(1.0);
     if KUHN_SWAPPED[t] {
-        [1.0 - a, b - c, a - b, c]
+        [one - a, b - c, a - b, c]
     } else {
-        [1.0 - a, a - b, b - c, c]
+        [one - a, a - b, b - c, c]
     }
 }
 
@@ -212,15 +214,7 @@ struct Run {
 /// [`lambda_in`] in double precision, as the affine function of the voxel offsets `o` from the
 /// hexahedron's first voxel, at local coordinates `ξ = xi0 + o ⊙ step`: `λₐ(o) = αₐ + βₐ · o`.
 fn lambda_affine(t: usize, xi0: [f64; 3], step: [f64; 3]) -> ([f64; 4], [[f64; 3]; 4]) {
-    let lam = |xi: [f64; 3]| {
-        let s = KUHN_AXES[t];
-        let (a, b, c) = (xi[s[0]], xi[s[1]], xi[s[2]]);
-        if KUHN_SWAPPED[t] {
-            [1.0 - a, b - c, a - b, c]
-        } else {
-            [1.0 - a, a - b, b - c, c]
-        }
-    };
+    let lam = |xi: [f64; 3]| lambda_in(t, xi);
     let alpha = lam(xi0);
     let mut beta = [[0.0; 3]; 4];
     for axis in 0..3 {
