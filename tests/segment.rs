@@ -3,11 +3,14 @@
 #[path = "common/demo_cell.rs"]
 mod demo_cell;
 use demo_cell::demo_cell_dir;
+#[path = "common/yarn_match.rs"]
+mod yarn_match;
+use yarn_match::{match_nearest, rms_to_truth};
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 use weavemap::cell::{build, CellOptions};
 use weavemap::lattice::Lattice;
-use weavemap::segment::yarn_model::{CellModel, YarnModel};
+use weavemap::segment::yarn_model::CellModel;
 use weavemap::segment::{segment_cell, SegmentOptions, Segmentation};
 use weavemap::synth::{CellYarn, Model, Preset, RenderOptions, SynthConfig};
 
@@ -33,13 +36,6 @@ fn run_with(cfg: SynthConfig, cell_options: &CellOptions, options: &SegmentOptio
     Case { truth: model.yarns.yarns.clone(), lattice: model.lattice.clone(), seg }
 }
 
-/// RMS over one period of the truth of the distance to the nearest lattice image of `y`.
-fn rms_to_truth(lattice: &Lattice, truth: &CellYarn, y: &YarnModel) -> f64 {
-    let n = 4 * y.samples_per_voxel();
-    let dense: Vec<Point3<f64>> = (0..3 * n).map(|k| y.point(k as f64 / n as f64 - 1.0)).collect();
-    truth.rms_distance_to(lattice, &dense, 200)
-}
-
 /// Matches every truth yarn to a found yarn of its kind; checks count, period, RMS and semi-axes.
 fn check(case: &Case, rms_limit: f64) {
     check_within(case, rms_limit, 0.15);
@@ -48,16 +44,9 @@ fn check(case: &Case, rms_limit: f64) {
 fn check_within(case: &Case, rms_limit: f64, semi_limit: f64) {
     let found = &case.seg.model.yarns;
     assert_eq!(found.len(), case.truth.len(), "found {} yarns, truth has {}", found.len(), case.truth.len());
-    let mut used = vec![false; found.len()];
-    for tr in &case.truth {
-        let (j, rms) = found
-            .iter()
-            .enumerate()
-            .filter(|(j, y)| y.kind == tr.kind && !used[*j])
-            .map(|(j, y)| (j, rms_to_truth(&case.lattice, tr, y)))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .expect("a yarn of the truth's kind");
-        used[j] = true;
+    let matches =
+        match_nearest(&case.truth, found, |tr, y| y.kind == tr.kind, |tr, y| rms_to_truth(&case.lattice, tr, y));
+    for (tr, &(j, rms)) in case.truth.iter().zip(&matches) {
         let y = &found[j];
         let neg = tr.period.map(|v| -v);
         let sa: Vec<f64> = (0..2).map(|i| y.semi_axes[i] / tr.semi_axes[i] - 1.0).collect();

@@ -5,6 +5,9 @@
 #[path = "common/demo_cell.rs"]
 mod demo_cell;
 use demo_cell::demo_cell_dir;
+#[path = "common/yarn_match.rs"]
+mod yarn_match;
+use yarn_match::{match_nearest, rms_to_truth};
 
 use std::path::Path;
 
@@ -35,13 +38,6 @@ fn segment(s: &Setup, options: &SegmentOptions) -> Segmentation {
     segment_cell(&c.grid, c.anchor, c.data.view(), options).unwrap()
 }
 
-/// RMS over one period of the truth of the distance to the nearest lattice image of `y`.
-fn rms_to_truth(lattice: &Lattice, truth: &CellYarn, y: &YarnModel) -> f64 {
-    let n = 4 * y.samples_per_voxel();
-    let dense: Vec<Point3<f64>> = (0..3 * n).map(|k| y.point(k as f64 / n as f64 - 1.0)).collect();
-    truth.rms_distance_to(lattice, &dense, 200)
-}
-
 /// Every truth yarn matched to one found yarn of its kind: right period (up to sign), centreline
 /// within `rms_limit` voxels RMS, no extra yarn. Returns the matched model yarn of each truth yarn.
 fn check_against_truth<'a>(s: &Setup, model: &'a CellModel, rms_limit: f64) -> Vec<&'a YarnModel> {
@@ -53,18 +49,10 @@ fn check_against_truth<'a>(s: &Setup, model: &'a CellModel, rms_limit: f64) -> V
         );
     }
     assert_eq!(model.yarns.len(), truth.len(), "found {} yarns, truth has {}", model.yarns.len(), truth.len());
-    let mut used = vec![false; model.yarns.len()];
+    let matches =
+        match_nearest(truth, &model.yarns, |tr, y| y.kind == tr.kind, |tr, y| rms_to_truth(&s.model.lattice, tr, y));
     let mut out = Vec::new();
-    for tr in truth {
-        let (j, rms) = model
-            .yarns
-            .iter()
-            .enumerate()
-            .filter(|(j, y)| y.kind == tr.kind && !used[*j])
-            .map(|(j, y)| (j, rms_to_truth(&s.model.lattice, tr, y)))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .expect("a yarn of the truth's kind");
-        used[j] = true;
+    for (tr, &(j, rms)) in truth.iter().zip(&matches) {
         let y = &model.yarns[j];
         eprintln!(
             "truth {} {} {:?}: yarn {} {:?} {:?} rms {rms:.3} fit_rms {:.3}",
@@ -325,16 +313,9 @@ fn auto_directions_segment_a_rotated_weave() {
     let s = setup(&rotated(Preset::Demo, 12.0));
     let seg = segment(&s, &SegmentOptions { auto_directions: true, ..SegmentOptions::default() });
     let truth = &s.model.yarns.yarns;
-    let mut used = vec![false; truth.len()];
-    for y in &seg.model.yarns {
-        let (i, rms) = truth
-            .iter()
-            .enumerate()
-            .filter(|(i, t)| t.kind == y.kind && !used[*i])
-            .map(|(i, t)| (i, rms_to_truth(&s.model.lattice, t, y)))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .expect("a truth yarn of the found yarn's kind");
-        used[i] = true;
+    let matches =
+        match_nearest(&seg.model.yarns, truth, |y, t| t.kind == y.kind, |y, t| rms_to_truth(&s.model.lattice, t, y));
+    for (y, &(i, rms)) in seg.model.yarns.iter().zip(&matches) {
         let tr = &truth[i];
         eprintln!(
             "yarn {} {} {:?}: truth {} {:?} rms {rms:.3}, {} harmonics, semi {:?} vs {:?}",
