@@ -238,8 +238,7 @@ pub fn segment_cell(
         weft_heatmap::mask_yarns(grid, anchor, &data, &first_models, options.mask_margin, background as f32);
     log::info!("{first} mask: {erased} of {} cell samples erased", data.len());
     let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
-    let ex = exclusion(grid, anchor, &data, &first_models, options.mask_margin + options.section_exclusion);
-    let erased_first = PeriodicCell::new(grid, anchor, ex.view())?;
+    let erased_first = exclusion(grid, anchor, &data, &first_models, options.mask_margin + options.section_exclusion)?;
     let (mut second_models, mut second_result) = segment_family(
         &masked_cell,
         SectionField { cell: &periodic, erased: Some(&erased_first) },
@@ -267,9 +266,8 @@ pub fn segment_cell(
         );
         log::info!("{second} mask: {erased} of {} cell samples erased; {first} yarns tracked again", data.len());
         let cell2 = PeriodicCell::new(grid, anchor, masked2.view())?;
-        let ex =
-            exclusion(grid, anchor, &data, &second_models, options.retrack_mask_margin + options.section_exclusion);
-        Some((masked2, cell2, PeriodicCell::new(grid, anchor, ex.view())?))
+        let margin = options.retrack_mask_margin + options.section_exclusion;
+        Some((masked2, cell2, exclusion(grid, anchor, &data, &second_models, margin)?))
     } else {
         None
     };
@@ -320,17 +318,8 @@ pub fn segment_cell(
                 log::warn!("{first} yarns: keeping the first tracking, measured on the cell with the {second}s erased");
                 let mut models = first_models;
                 let mut result = first_result;
-                for (y, blur) in models.iter_mut().zip(result.section_blur.iter_mut()) {
-                    let semi = y.semi_axes;
-                    *blur = measure_section(
-                        cell2,
-                        SectionField { cell: &periodic, erased: Some(erased_second) },
-                        y,
-                        semi,
-                        plateau,
-                        background,
-                    );
-                }
+                let sections = SectionField { cell: &periodic, erased: Some(erased_second) };
+                remeasure_sections(cell2, sections, &mut models, &mut result.section_blur, plateau, background);
                 (models, result)
             }
         }
@@ -342,21 +331,20 @@ pub fn segment_cell(
         // The sections once more, each family with the other's final yarns left out: the second
         // family was measured beside the first family's first tracking, whose sections, measured
         // beside the second family, can be far off.
-        let ex = exclusion(grid, anchor, &data, &first_models, options.retrack_mask_margin + options.section_exclusion);
-        let erased = PeriodicCell::new(grid, anchor, ex.view())?;
-        for (y, blur) in second_models.iter_mut().zip(second_result.section_blur.iter_mut()) {
-            let semi = y.semi_axes;
-            let sections = SectionField { cell: &periodic, erased: Some(&erased) };
-            *blur = measure_section(&masked_cell, sections, y, semi, plateau, background);
-        }
-        let ex =
-            exclusion(grid, anchor, &data, &second_models, options.retrack_mask_margin + options.section_exclusion);
-        let erased = PeriodicCell::new(grid, anchor, ex.view())?;
-        for (y, blur) in first_models.iter_mut().zip(first_result.section_blur.iter_mut()) {
-            let semi = y.semi_axes;
-            let sections = SectionField { cell: &periodic, erased: Some(&erased) };
-            *blur = measure_section(cell2, sections, y, semi, plateau, background);
-        }
+        let margin = options.retrack_mask_margin + options.section_exclusion;
+        let erased = exclusion(grid, anchor, &data, &first_models, margin)?;
+        let sections = SectionField { cell: &periodic, erased: Some(&erased) };
+        remeasure_sections(
+            &masked_cell,
+            sections,
+            &mut second_models,
+            &mut second_result.section_blur,
+            plateau,
+            background,
+        );
+        let erased = exclusion(grid, anchor, &data, &second_models, margin)?;
+        let sections = SectionField { cell: &periodic, erased: Some(&erased) };
+        remeasure_sections(cell2, sections, &mut first_models, &mut first_result.section_blur, plateau, background);
     }
     let (mut warp_models, mut weft_models, warp, weft) = if first == YarnKind::Warp {
         (first_models, second_models, first_result, second_result)
@@ -420,10 +408,34 @@ struct SectionField<'a> {
     erased: Option<&'a PeriodicCell>,
 }
 
-/// 1 inside the sections of `yarns` enlarged by `margin` voxels, 0 elsewhere.
-fn exclusion(grid: &CellGrid, anchor: CellIndex, data: &Array3<f32>, yarns: &[YarnModel], margin: f64) -> Array3<f32> {
+/// The periodic indicator of the sections of `yarns` enlarged by `margin` voxels: 1 inside, 0
+/// elsewhere, on the cell grid of `data`.
+fn exclusion(
+    grid: &CellGrid,
+    anchor: CellIndex,
+    data: &Array3<f32>,
+    yarns: &[YarnModel],
+    margin: f64,
+) -> Result<PeriodicCell> {
     let zeros = Array3::<f32>::zeros(data.dim());
-    weft_heatmap::mask_yarns(grid, anchor, &zeros, yarns, margin, 1.0).0
+    let (indicator, _) = weft_heatmap::mask_yarns(grid, anchor, &zeros, yarns, margin, 1.0);
+    PeriodicCell::new(grid, anchor, indicator.view())
+}
+
+/// Measures the sections of `models` once more on `field` ([`measure_section`], started from
+/// their current semi-axes), their fits' blurs into `blurs`.
+fn remeasure_sections<F: Field>(
+    field: &F,
+    sections: SectionField<'_>,
+    models: &mut [YarnModel],
+    blurs: &mut [Option<f64>],
+    plateau: f64,
+    background: f64,
+) {
+    for (y, blur) in models.iter_mut().zip(blurs.iter_mut()) {
+        let semi = y.semi_axes;
+        *blur = measure_section(field, sections, y, semi, plateau, background);
+    }
 }
 
 /// Half-sizes of the slice window that holds the cell's section: half the cell's extent along
