@@ -82,10 +82,15 @@ impl DvcImages {
     /// peak memory stays at the images' own size plus one volume.
     pub fn from_volumes(f: Array3<f32>, g: Array3<f32>, mask: Option<Array3<u8>>) -> Result<Self> {
         DvcImages::check(f.view(), g.view(), mask.as_ref())?;
+        Ok(DvcImages::from_checked(f, g, mask))
+    }
+
+    /// [`DvcImages::from_volumes`] on volumes [`DvcImages::check`] accepted.
+    fn from_checked(f: Array3<f32>, g: Array3<f32>, mask: Option<Array3<u8>>) -> Self {
         let reference = if f.is_standard_layout() { f } else { f.as_standard_layout().into_owned() };
         let gradient = ReferenceGradient::new(reference.view());
         let g_coef = CubicCoefficients::from_owned(g);
-        Ok(DvcImages { reference, gradient, g: g_coef, mask })
+        DvcImages { reference, gradient, g: g_coef, mask }
     }
 
     /// [`DvcImages::from_volumes`] after convolving both volumes in place with the same Gaussian
@@ -97,9 +102,10 @@ impl DvcImages {
         sigma: f64,
     ) -> Result<Self> {
         DvcImages::check(f.view(), g.view(), mask.as_ref())?;
+        // A Gaussian of finite grey levels is finite: the checks hold for the smoothed pair.
         gaussian_smooth(&mut f, sigma)?;
         gaussian_smooth(&mut g, sigma)?;
-        DvcImages::from_volumes(f, g, mask)
+        Ok(DvcImages::from_checked(f, g, mask))
     }
 
     /// Size of the reference along (x, y, z).
