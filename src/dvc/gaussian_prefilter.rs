@@ -17,7 +17,10 @@
 //! Grey-level structure of the real volume that the reference lacks (fibre texture, correlated
 //! over about a voxel across the yarns, and noise) is attenuated much more than the yarn edges,
 //! which the point-spread function already spreads over a few voxels: the unmatched part of the
-//! residual falls faster than the signal that drives the displacement.
+//! residual falls faster than the signal that drives the displacement. Measured on the synthetic
+//! woven pairs the opposite holds: the filter costs more signal than it removes (the `hard` pair
+//! 0.184 voxel unfiltered, 0.200 at σ = 0.7, 0.214 at σ = 1; BENCHMARKS.md), so it is off by
+//! default (`weavemap register --smoothing`).
 //!
 //! The passes run along x (each row), then y (each z-plane), then z (each y-slab), each with one
 //! buffer per thread of a row, a plane or an x–z slab (the z pass takes the slabs in batches of two
