@@ -2,8 +2,8 @@
 //! the mid-level between its two phases.
 //!
 //! The two phase levels are the medians of the two classes of Otsu's threshold `t` on a 1024-bin
-//! histogram of the reference `f` (the `t` maximising the between-class variance
-//! `w₀ w₁ (μ₀ − μ₁)²`), `f_dark` and `f_bright`; the mask keeps the voxels with
+//! histogram of the reference `f` ([`crate::volume::otsu`]: the `t` maximising the between-class
+//! variance `w₀ w₁ (μ₀ − μ₁)²`), `f_dark` and `f_bright`; the mask keeps the voxels with
 //!
 //! `f(x) < m` (dark phase) or `f(x) ≥ m` (bright phase),   `m = (f_dark + f_bright) / 2`,
 //!
@@ -108,23 +108,7 @@ pub fn phase_levels(f: ArrayView3<f32>) -> Result<PhaseLevels> {
                 a
             },
         );
-    let total: f64 = hist.iter().map(|&h| h as f64).sum();
-    let sum_all: f64 = hist.iter().enumerate().map(|(i, &h)| i as f64 * h as f64).sum();
-    // Otsu: the first `cut` bins form the dark class.
-    let (mut w0, mut s0, mut best, mut cut) = (0.0, 0.0, -1.0, BINS / 2);
-    for (i, &h) in hist.iter().enumerate().take(BINS - 1) {
-        w0 += h as f64;
-        s0 += i as f64 * h as f64;
-        let w1 = total - w0;
-        if w0 == 0.0 || w1 == 0.0 {
-            continue;
-        }
-        let between = w0 * w1 * (s0 / w0 - (sum_all - s0) / w1).powi(2);
-        if between > best {
-            best = between;
-            cut = i + 1;
-        }
-    }
+    let cut = crate::volume::otsu::otsu_cut(&hist.iter().map(|&h| h as f64).collect::<Vec<f64>>());
     // The median of bins `range`, interpolated linearly inside its bin.
     let median = |range: std::ops::Range<usize>| -> f64 {
         let n: f64 = hist[range.clone()].iter().map(|&h| h as f64).sum();

@@ -709,7 +709,7 @@ fn is_primitive(p: [i32; 3]) -> bool {
 }
 
 /// The background and yarn grey levels of the cell: the medians of the two classes of Otsu's
-/// threshold (the threshold maximising the between-class variance of a 256-bin histogram).
+/// threshold on a 256-bin histogram ([`crate::volume::otsu`]).
 pub fn two_levels(data: &Array3<f32>) -> (f64, f64) {
     let v: Vec<f32> = data.iter().copied().filter(|x| x.is_finite()).collect();
     if v.is_empty() {
@@ -725,23 +725,7 @@ pub fn two_levels(data: &Array3<f32>) -> (f64, f64) {
     for &x in &v {
         hist[(((x - lo) as f64 / width) as usize).min(bins - 1)] += 1.0;
     }
-    let total: f64 = hist.iter().sum();
-    let sum_all: f64 = hist.iter().enumerate().map(|(i, h)| i as f64 * h).sum();
-    let (mut w0, mut s0, mut best, mut cut) = (0.0, 0.0, -1.0, bins / 2);
-    for (i, h) in hist.iter().enumerate() {
-        w0 += h;
-        s0 += i as f64 * h;
-        let w1 = total - w0;
-        if w0 == 0.0 || w1 == 0.0 {
-            continue;
-        }
-        let (m0, m1) = (s0 / w0, (sum_all - s0) / w1);
-        let between = w0 * w1 * (m0 - m1).powi(2);
-        if between > best {
-            best = between;
-            cut = i + 1;
-        }
-    }
+    let cut = crate::volume::otsu::otsu_cut(&hist);
     let threshold = lo + (cut as f64 * width) as f32;
     let med = |mut c: Vec<f32>| -> f64 {
         if c.is_empty() {

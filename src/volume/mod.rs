@@ -6,6 +6,7 @@
 //! only when exporting physical units.
 
 pub mod io;
+pub mod otsu;
 
 use std::fmt;
 use std::ops::Range;
