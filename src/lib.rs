@@ -28,6 +28,8 @@ pub mod mesh;
 pub mod report;
 pub mod segment;
 pub mod synth;
+pub mod transport;
 pub mod volume;
+pub mod weave;
 
 pub use error::{Error, Result};

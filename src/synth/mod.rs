@@ -28,7 +28,8 @@ pub mod model;
 pub mod noise;
 pub mod render;
 pub mod truth;
-pub mod weave;
+/// The periodic weave geometry, shared with the transport stage (`crate::weave`).
+pub use crate::weave;
 
 use std::path::Path;
 

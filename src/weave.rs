@@ -1,4 +1,7 @@
-//! The cell's yarns and their lattice translates.
+//! The periodic weave: the cell's yarns and their lattice translates, with point queries.
+//!
+//! Shared by the generator (`synth`, which renders it) and the transport stage (which labels the
+//! real volume with the segmented cell's yarns).
 //!
 //! A yarn of the unit cell has a periodic centreline
 //!
@@ -546,10 +549,12 @@ fn floor_i64(x: f64) -> i64 {
 }
 
 /// The section's width and thickness axes `(e_u, e_v)` for the tangent direction `d`:
-/// `e_v` is y made normal to the tangent, `e_u = e_v × T`.
-fn section_axes(d: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+/// `e_v` is y made normal to the tangent (x when the tangent is along y), `e_u = e_v × T`, so that
+/// `(e_u, e_v, T)` is right-handed.
+pub fn section_axes(d: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let tangent = d.normalize();
-    let ev = (Vector3::y() - tangent * tangent.y).normalize();
+    let ev = Vector3::y() - tangent * tangent.y;
+    let ev = if ev.norm() > 1e-9 { ev.normalize() } else { (Vector3::x() - tangent * tangent.x).normalize() };
     (ev.cross(&tangent), ev)
 }
 

@@ -1,0 +1,227 @@
+//! Shrinking sections where yarns interpenetrate, so that FE meshing gets disjoint yarn bodies.
+//!
+//! Segmented sections are ellipses fitted to yarns that touch, so neighbouring yarns overlap a
+//! little where they press on each other. `--disjoint` shrinks each cell yarn's section by a
+//! factor `s_j(t) ∈ (0, 1]` along its centreline (both semi-axes alike), periodic in `t` like the
+//! yarn, so every copy of the yarn is shrunk the same way and the textile stays periodic.
+//!
+//! The work is done once, in the ideal configuration on one unit cell: the map `x ↦ x + u(x)` is
+//! one-to-one where the registration does not fold, so bodies disjoint there are disjoint in the
+//! real volume. A grid of sample points of spacing [`SAMPLE_SPACING`] over the cell (the lattice
+//! copies cover the rest) is tested against every yarn. A sample inside two yarns `A`, `B` at
+//! elliptical radii `r_A ≥ r_B` is removed at the least shrink: `A`, the yarn it is nearer the
+//! surface of, must satisfy `s_A(t_A) ≤ r_A − δ_A` (`δ_A` = [`CLEARANCE`] voxels over `A`'s smaller
+//! semi-axis). The demands `d_j(τ)` of a yarn are blended along it by a raised cosine of half-width
+//! `W_j` = [`BLEND_SEMI_AXES`] × its larger semi-axis (arc length):
+//!
+//! ```text
+//! s_j(t) = min(1, min_τ [1 − (1 − d_j(τ)) · w(ℓ(t, τ))]),     w(ℓ) = ½ (1 + cos(π ℓ / W_j)) for ℓ < W_j, else 0,
+//! ```
+//!
+//! so `s_j` is smooth, meets every demand, and is exactly 1 farther than `W_j` from every contact.
+//! The samples are then tested again with the shrunk sections and new demands added, until no sample
+//! lies in two yarns (at most [`MAX_PASSES`] passes; a remaining overlap is reported).
+
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+use super::tube::SectionScale;
+use crate::segment::yarn_model::CellModel;
+use crate::weave::YarnSet;
+
+/// Spacing of the sample grid over the unit cell, voxels.
+pub const SAMPLE_SPACING: f64 = 0.35;
+/// Gap left between shrunk sections, voxels.
+pub const CLEARANCE: f64 = 0.1;
+/// Half-width of the blend along the yarn, in units of the yarn's larger semi-axis.
+pub const BLEND_SEMI_AXES: f64 = 2.0;
+/// Bins of the shrink profile over one period.
+pub const PROFILE_BINS: usize = 512;
+/// Most passes of testing and shrinking.
+pub const MAX_PASSES: usize = 6;
+
+/// A section's shrink along one period of a cell yarn, periodic in `t`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShrinkProfile {
+    /// `s(t)` at `t = k / bins`, `k = 0..bins`.
+    pub values: Vec<f64>,
+}
+
+impl ShrinkProfile {
+    pub fn none() -> Self {
+        ShrinkProfile { values: vec![1.0; PROFILE_BINS] }
+    }
+    /// The smallest factor and the `t ∈ [0, 1)` where it is reached.
+    pub fn min(&self) -> (f64, f64) {
+        let (k, v) = self.values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).expect("bins");
+        (*v, k as f64 / self.values.len() as f64)
+    }
+    /// The intervals of `t ∈ [0, 1)` where the section is shrunk (`s < 1`), with their minimum.
+    pub fn shrunk_intervals(&self) -> Vec<(f64, f64, f64)> {
+        let n = self.values.len();
+        let shrunk: Vec<bool> = self.values.iter().map(|&v| v < 1.0).collect();
+        if shrunk.iter().all(|&s| s) {
+            return vec![(0.0, 1.0, self.min().0)];
+        }
+        // Start at a bin that is not shrunk so that intervals do not wrap around the start.
+        let first = shrunk.iter().position(|&s| !s).unwrap_or(0);
+        let mut out = Vec::new();
+        let mut k = 0;
+        while k < n {
+            let i = (first + k) % n;
+            if shrunk[i] {
+                let start = first + k;
+                let mut m = f64::INFINITY;
+                while k < n && shrunk[(first + k) % n] {
+                    m = m.min(self.values[(first + k) % n]);
+                    k += 1;
+                }
+                let (a, b) = (start as f64 / n as f64, (first + k) as f64 / n as f64);
+                out.push((a.rem_euclid(1.0), b.rem_euclid(1.0), m));
+            } else {
+                k += 1;
+            }
+        }
+        out
+    }
+}
+
+impl SectionScale for ShrinkProfile {
+    fn scale(&self, t: f64) -> f64 {
+        let n = self.values.len();
+        let s = t.rem_euclid(1.0) * n as f64;
+        let k = s.floor() as usize % n;
+        let f = s - s.floor();
+        self.values[k] * (1.0 - f) + self.values[(k + 1) % n] * f
+    }
+}
+
+/// What `--disjoint` did.
+#[derive(Debug, Clone)]
+pub struct DisjointResult {
+    /// One profile per cell yarn.
+    pub profiles: Vec<ShrinkProfile>,
+    /// Samples still inside two yarns after the last pass (0 when the bodies are disjoint).
+    pub overlapping_samples: usize,
+    /// Samples inside two yarns before any shrink.
+    pub initial_overlapping_samples: usize,
+    pub passes: usize,
+}
+
+/// The shrink profiles that make the cell yarns of `model` (all their lattice copies) disjoint.
+pub fn disjoint_profiles(model: &CellModel, weave: &YarnSet) -> DisjointResult {
+    let lattice = &model.lattice;
+    let dims: [usize; 3] = [0, 1, 2].map(|a| ((lattice.a(a).norm() / SAMPLE_SPACING).ceil() as usize).max(2));
+    let nj = model.yarns.len();
+    let speed: Vec<f64> =
+        model.yarns.iter().map(|y| (0..64).map(|k| y.derivative(k as f64 / 64.0).norm()).sum::<f64>() / 64.0).collect();
+    let mut demands: Vec<Vec<f64>> = vec![vec![1.0; PROFILE_BINS]; nj];
+    let mut profiles: Vec<ShrinkProfile> = (0..nj).map(|_| ShrinkProfile::none()).collect();
+    let mut initial = 0;
+    let mut remaining = 0;
+    let mut passes = 0;
+    for pass in 0..MAX_PASSES {
+        passes = pass + 1;
+        // (yarn, bin, demand) of every overlapping sample.
+        let found: Vec<(usize, usize, f64)> = (0..dims[2])
+            .into_par_iter()
+            .flat_map_iter(|k| {
+                let mut out = Vec::new();
+                let mut inside = Vec::with_capacity(4);
+                for j in 0..dims[1] {
+                    for i in 0..dims[0] {
+                        let s = Vector3::new(
+                            (i as f64 + 0.5) / dims[0] as f64,
+                            (j as f64 + 0.5) / dims[1] as f64,
+                            (k as f64 + 0.5) / dims[2] as f64,
+                        );
+                        let x = lattice.p_in_voxel(&s).coords;
+                        inside.clear();
+                        weave.for_each_hit(&x, |h| {
+                            if h.r <= profiles[h.yarn].scale(h.t) {
+                                inside.push(h);
+                            }
+                        });
+                        if inside.len() < 2 {
+                            continue;
+                        }
+                        // The yarn the sample is nearest the surface of (relative to its own
+                        // shrunk section) gives way.
+                        let h = *inside
+                            .iter()
+                            .max_by(|a, b| {
+                                (a.r / profiles[a.yarn].scale(a.t)).total_cmp(&(b.r / profiles[b.yarn].scale(b.t)))
+                            })
+                            .expect("two hits");
+                        let y = &model.yarns[h.yarn];
+                        let delta = CLEARANCE / y.semi_axes[0].min(y.semi_axes[1]);
+                        let bin = (h.t.rem_euclid(1.0) * PROFILE_BINS as f64).round() as usize % PROFILE_BINS;
+                        out.push((h.yarn, bin, (h.r - delta).max(0.05)));
+                    }
+                }
+                out.into_iter()
+            })
+            .collect();
+        if pass == 0 {
+            initial = found.len();
+        }
+        remaining = found.len();
+        if found.is_empty() {
+            break;
+        }
+        for (j, bin, d) in found {
+            demands[j][bin] = demands[j][bin].min(d);
+        }
+        for j in 0..nj {
+            let y = &model.yarns[j];
+            let w = BLEND_SEMI_AXES * y.semi_axes[0].max(y.semi_axes[1]);
+            let w_bins = w / speed[j].max(1e-9) * PROFILE_BINS as f64;
+            let reach = w_bins.ceil() as isize;
+            let mut values = vec![1.0f64; PROFILE_BINS];
+            for (b, &d) in demands[j].iter().enumerate() {
+                if d >= 1.0 {
+                    continue;
+                }
+                for off in -reach..=reach {
+                    let l = off.unsigned_abs() as f64;
+                    if l >= w_bins {
+                        continue;
+                    }
+                    let wgt = 0.5 * (1.0 + (std::f64::consts::PI * l / w_bins).cos());
+                    let k = (b as isize + off).rem_euclid(PROFILE_BINS as isize) as usize;
+                    values[k] = values[k].min(1.0 - (1.0 - d) * wgt);
+                }
+            }
+            profiles[j] = ShrinkProfile { values };
+        }
+    }
+    // The last pass may have changed the profiles: count what is left.
+    if remaining > 0 && passes == MAX_PASSES {
+        remaining = count_overlaps(model, weave, &profiles, dims);
+    }
+    DisjointResult { profiles, overlapping_samples: remaining, initial_overlapping_samples: initial, passes }
+}
+
+fn count_overlaps(model: &CellModel, weave: &YarnSet, profiles: &[ShrinkProfile], dims: [usize; 3]) -> usize {
+    let lattice = &model.lattice;
+    (0..dims[2])
+        .into_par_iter()
+        .map(|k| {
+            let mut n = 0;
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    let s = Vector3::new(
+                        (i as f64 + 0.5) / dims[0] as f64,
+                        (j as f64 + 0.5) / dims[1] as f64,
+                        (k as f64 + 0.5) / dims[2] as f64,
+                    );
+                    let x = lattice.p_in_voxel(&s).coords;
+                    let mut c = 0;
+                    weave.for_each_hit(&x, |h| c += (h.r <= profiles[h.yarn].scale(h.t)) as usize);
+                    n += (c > 1) as usize;
+                }
+            }
+            n
+        })
+        .sum()
+}

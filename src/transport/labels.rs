@@ -1,0 +1,151 @@
+//! The label volume of the real scan and the yarns' interpenetration.
+//!
+//! Each voxel centre `y` of the region is taken back to the ideal configuration by solving
+//! `x = y − u(x)` by fixed point ([`DisplacementField::inverse`], converged when a step is under
+//! [`INVERSE_TOLERANCE`] voxels); the model's inside test is then applied at `x`: `x` lies in a copy
+//! of cell yarn `j` when its elliptical radius `r = √((u/a)² + (v/b)²)` about the closest
+//! centreline point `c(t*)` satisfies `r ≤ s_j(t*)` (`s_j` the section's shrink, 1 without
+//! `--disjoint`). The voxel gets the id of that yarn, 0 between yarns; where `x` lies in several
+//! yarns it gets the one whose centreline is nearer (`√(u² + v²)`), and the voxel counts towards the
+//! overlap of every pair of them. A voxel whose fixed point does not converge keeps 0 and is
+//! counted and reported, never guessed.
+
+use std::collections::HashMap;
+
+use nalgebra::Vector3;
+use ndarray::{Array3, Axis};
+use rayon::prelude::*;
+
+use super::centreline::Region;
+use super::displacement_field::DisplacementField;
+use super::tube::SectionScale;
+use super::whole_yarns::WholeYarn;
+use crate::error::{Error, Result};
+use crate::weave::YarnSet;
+
+/// Convergence of the inverse map, voxels.
+pub const INVERSE_TOLERANCE: f64 = 1e-3;
+/// Most fixed-point steps per voxel.
+pub const INVERSE_MAX_ITER: usize = 100;
+
+/// Voxels inside two yarns at once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Overlap {
+    pub a: u32,
+    pub b: u32,
+    pub voxels: u64,
+}
+
+/// The labels and what the labelling found.
+#[derive(Debug, Clone)]
+pub struct Labels {
+    /// Yarn id per voxel, `[z][y][x]`.
+    pub labels: Array3<u16>,
+    /// Voxels inside each yarn (overlaps counted in every yarn), indexed by id (0 unused).
+    pub yarn_voxels: Vec<u64>,
+    /// Every pair of yarns that share voxels, `a < b`, sorted.
+    pub overlaps: Vec<Overlap>,
+    /// Voxels where the inverse map did not converge, and the first few of them (x, y, z).
+    pub not_converged: u64,
+    pub not_converged_at: Vec<[usize; 3]>,
+    /// Voxels inside a copy of a cell yarn that is not one of the region's yarns (none expected).
+    pub unassigned: u64,
+}
+
+#[derive(Default)]
+struct PlaneStats {
+    yarn_voxels: HashMap<u32, u64>,
+    overlaps: HashMap<(u32, u32), u64>,
+    not_converged: u64,
+    not_converged_at: Vec<[usize; 3]>,
+    unassigned: u64,
+}
+
+/// Labels every voxel of `region` with the id of the yarn of `yarns` it lies in.
+pub fn label_volume(
+    weave: &YarnSet,
+    yarns: &[WholeYarn],
+    field: &dyn DisplacementField,
+    region: &Region,
+    scales: &[&dyn SectionScale],
+) -> Result<Labels> {
+    if yarns.iter().any(|y| y.id > u16::MAX as u32) {
+        return Err(Error::InvalidInput(format!(
+            "the region holds {} yarns; the label volume is 16-bit (at most {})",
+            yarns.len(),
+            u16::MAX
+        )));
+    }
+    let ids: HashMap<(u32, [i32; 2]), u32> = yarns.iter().map(|y| ((y.cell_yarn, y.copy), y.id)).collect();
+    let [nx, ny, nz] = region.shape;
+    let mut labels = Array3::<u16>::zeros((nz, ny, nx));
+    let bar = crate::progress::bar(nz as u64, "labels");
+    let stats: Vec<PlaneStats> = labels
+        .axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .map(|(k, mut plane)| {
+            let mut st = PlaneStats::default();
+            let mut inside: Vec<(u32, f64)> = Vec::with_capacity(4);
+            for j in 0..ny {
+                for i in 0..nx {
+                    let y = Vector3::new(i as f64, j as f64, k as f64);
+                    let Some(x) = field.inverse(&y, INVERSE_TOLERANCE, INVERSE_MAX_ITER) else {
+                        st.not_converged += 1;
+                        if st.not_converged_at.len() < 8 {
+                            st.not_converged_at.push([i, j, k]);
+                        }
+                        continue;
+                    };
+                    inside.clear();
+                    let mut stray = false;
+                    weave.for_each_hit(&x, |h| {
+                        let s = scales.get(h.yarn).map_or(1.0, |s| s.scale(h.t));
+                        if h.r <= s {
+                            match ids.get(&(h.yarn as u32, h.m)) {
+                                Some(&id) => inside.push((id, h.u.hypot(h.v))),
+                                None => stray = true,
+                            }
+                        }
+                    });
+                    st.unassigned += stray as u64;
+                    if let Some(&(best, _)) = inside.iter().min_by(|a, b| a.1.total_cmp(&b.1)) {
+                        plane[[j, i]] = best as u16;
+                    }
+                    for (n, &(a, _)) in inside.iter().enumerate() {
+                        *st.yarn_voxels.entry(a).or_default() += 1;
+                        for &(b, _) in &inside[n + 1..] {
+                            *st.overlaps.entry((a.min(b), a.max(b))).or_default() += 1;
+                        }
+                    }
+                }
+            }
+            bar.inc(1);
+            st
+        })
+        .collect();
+    bar.finish_and_clear();
+    let n_ids = yarns.iter().map(|y| y.id as usize).max().unwrap_or(0) + 1;
+    let mut yarn_voxels = vec![0u64; n_ids];
+    let mut overlaps: HashMap<(u32, u32), u64> = HashMap::new();
+    let (mut not_converged, mut unassigned) = (0, 0);
+    let mut not_converged_at = Vec::new();
+    for st in stats {
+        for (id, v) in st.yarn_voxels {
+            yarn_voxels[id as usize] += v;
+        }
+        for (p, v) in st.overlaps {
+            *overlaps.entry(p).or_default() += v;
+        }
+        not_converged += st.not_converged;
+        unassigned += st.unassigned;
+        for at in st.not_converged_at {
+            if not_converged_at.len() < 8 {
+                not_converged_at.push(at);
+            }
+        }
+    }
+    let mut overlaps: Vec<Overlap> = overlaps.into_iter().map(|((a, b), voxels)| Overlap { a, b, voxels }).collect();
+    overlaps.sort_by_key(|o| (o.a, o.b));
+    Ok(Labels { labels, yarn_voxels, overlaps, not_converged, not_converged_at, unassigned })
+}
