@@ -22,6 +22,7 @@ pub mod yarns;
 
 pub mod cell;
 pub mod dvc;
+pub mod export;
 pub mod interp;
 pub mod lattice;
 pub mod mesh;

@@ -12,12 +12,14 @@
 //!   and clipped exactly at the region's faces;
 //! - [`tube`]: the yarn's surface, each model section point carried by `u`, capped on the faces;
 //! - [`labels`]: the label volume of the scan by the inverse map, and the yarns' overlaps;
-//! - [`disjoint`]: sections shrunk smoothly where yarns interpenetrate (`--disjoint`).
+//! - [`disjoint`]: sections shrunk smoothly where yarns interpenetrate (`--disjoint`);
+//! - [`record`]: `transport.json`, the stage's record.
 
 pub mod centreline;
 pub mod disjoint;
 pub mod displacement_field;
 pub mod labels;
+pub mod record;
 pub mod tube;
 pub mod whole_yarns;
 

@@ -9,7 +9,8 @@
 //! ```
 //!
 //! A section sheared or compacted by the registration is therefore sheared or compacted in the
-//! tube. The vertex `k` of every ring is the same angle of the same model frame, so the tube has no
+//! tube. Rings sit on centreline samples at most [`RING_SPACING`] apart, closer where the
+//! centreline bends away from the chord between two rings by more than [`RING_TOLERANCE`]. The vertex `k` of every ring is the same angle of the same model frame, so the tube has no
 //! twist, and since `(e_u, e_v, T)` is right-handed the side triangles `(k, k+1, k')`,
 //! `(k+1, (k+1)', k')` (primes on the next ring) face outwards wherever `det(I + ∇u) > 0`.
 //!
@@ -138,6 +139,41 @@ fn end_ring(
     (ring, ts)
 }
 
+/// The centreline samples that carry a ring: from the last ring, the farthest sample such that
+/// the samples between lie within [`RING_TOLERANCE`] of the chord and the arc is at most
+/// [`RING_SPACING`].
+fn ring_parameters(piece: &CentrelinePiece) -> Vec<f64> {
+    let p = &piece.points;
+    let mut out = Vec::new();
+    let mut a = 0;
+    while a + 1 < p.len() {
+        let mut b = a + 1;
+        let mut arc = (p[b] - p[a]).norm();
+        while b + 1 < p.len() {
+            let next_arc = arc + (p[b + 1] - p[b]).norm();
+            let chord = p[b + 1] - p[a];
+            let fits = (a + 1..=b).all(|i| {
+                let d = p[i] - p[a];
+                let s = (d.dot(&chord) / chord.norm_squared().max(1e-300)).clamp(0.0, 1.0);
+                (d - chord * s).norm() <= RING_TOLERANCE
+            });
+            if next_arc > RING_SPACING || !fits {
+                break;
+            }
+            arc = next_arc;
+            b += 1;
+        }
+        out.push(piece.t[b]);
+        a = b;
+    }
+    out
+}
+
+/// Largest distance between a tube's rings along the yarn, voxels.
+pub const RING_SPACING: f64 = 3.0;
+/// Largest distance of the centreline from the segment between two consecutive rings, voxels.
+pub const RING_TOLERANCE: f64 = 0.02;
+
 /// The closed tube of `piece` (a piece of `copy`) with `n` points per section; `None` when the
 /// piece is too short for its two end rings not to cross.
 pub fn tube(
@@ -161,7 +197,7 @@ pub fn tube(
     }
     let gap = 1e-6 * (t_last - t_first).abs().max(1e-9);
     let mut rings: Vec<Vec<Vector3<f64>>> = vec![start];
-    for &t in &piece.t {
+    for t in ring_parameters(piece) {
         if t > lo + gap && t < hi - gap {
             rings.push(
                 (0..n)

@@ -57,6 +57,9 @@ def tally(path):
                 if key == "ELEMENT":
                     etypes.append(params.get("TYPE", "").upper())
                     if "ELSET" in params:
+                        if params["ELSET"] in esets:
+                            problems.append(f"line {lineno}: elset {params['ELSET']} on a second *Element block "
+                                            f"(meshio keeps only one of them)")
                         current = ("elem", params["ELSET"], False)
                         esets.setdefault(params["ELSET"], set())
                 elif key in ("ELSET", "NSET"):
@@ -68,7 +71,7 @@ def tally(path):
                         problems.append(f"line {lineno}: instance= sets (keep the file flat, no parts)")
                     target = esets if key == "ELSET" else nsets
                     if name in target:
-                        problems.append(f"line {lineno}: set {name} defined twice (meshio keeps the last one)")
+                        problems.append(f"line {lineno}: set {name} defined twice (meshio mixes the definitions up)")
                     target[name] = set()
                     current = (key, name, "GENERATE" in params)
                 continue
@@ -123,7 +126,8 @@ def chain_ends(segments):
 def check(path, report, problems):
     esets_decl, nsets_decl, etypes, tally_problems = tally(path)
     problems.extend(tally_problems)
-    mesh = meshio.read(path, file_format="abaqus")
+    # meshio.read() prints and calls sys.exit(1) on a read error; the format reader raises instead
+    mesh = meshio.abaqus.read(path)
     report["n_points"] = int(len(mesh.points))
     report["cell_blocks"] = [{"type": c.type, "count": int(len(c.data))} for c in mesh.cells]
     report["element_types"] = sorted(set(etypes))

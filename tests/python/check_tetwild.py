@@ -109,7 +109,8 @@ def mesh_mode(args, report, problems):
 
 
 def compare_mode(args, report, problems):
-    ref = meshio.read(args.compare)
+    # meshio.read() prints and calls sys.exit(1) on a read error; the format reader raises instead
+    ref = meshio.vtu.read(args.compare)
     blocks = [c for c in ref.cells if c.type == "tetra"]
     others = sorted({c.type for c in ref.cells if c.type != "tetra"})
     if not blocks:

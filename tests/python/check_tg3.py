@@ -36,7 +36,7 @@ import sys
 import tempfile
 import xml.etree.ElementTree as ET
 
-import pytexgen  # a missing tool is an error, never a skip  # noqa: F401
+import pytexgen  # noqa: F401  (a missing tool is an error, never a skip; the work runs in a child)
 
 
 def lint(path):
@@ -101,7 +101,7 @@ def section_size(sec, CSection):
 
 def texgen_child(path, names, out_path, stl_path):
     """Runs in a child process: TexGen reads the file, the reconstruction goes to out_path."""
-    from pytexgen import CMesh, CSection, CYarn, GetTextile, ReadFromXML  # noqa: F401
+    from pytexgen import CMesh, CSection, GetTextile, ReadFromXML
     res = {"read_ok": bool(ReadFromXML(path))}
     textiles = []
     for name in names:

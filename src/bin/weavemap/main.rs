@@ -1,6 +1,7 @@
 //! The `weavemap` command line: one subcommand per pipeline stage.
 
 mod cell;
+mod export;
 mod info;
 mod input;
 mod lattice;
@@ -8,6 +9,7 @@ mod register;
 mod run;
 mod segment;
 mod synth;
+mod transport;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -48,6 +50,12 @@ enum Command {
     Segment(segment::Args),
     /// Register a reference volume onto a real one by finite-element DVC.
     Register(register::Args),
+    /// Carry the cell's yarns into the real volume with the registered displacement: whole
+    /// yarns, labels, overlaps.
+    Transport(transport::Args),
+    /// Write the transported yarns for FE preprocessors and viewers (CSV, VTK, STL, OBJ, glTF,
+    /// Abaqus, TexGen, labels).
+    Export(export::Args),
 }
 
 /// A reader that closes the pipe early (`weavemap info v.tif | head -1`) ends the program quietly
@@ -87,6 +95,8 @@ fn main() {
         Command::Cell(a) => cell::run(a),
         Command::Segment(a) => segment::run(a),
         Command::Register(a) => register::run(a),
+        Command::Transport(a) => transport::run(a),
+        Command::Export(a) => export::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -7,13 +7,16 @@
 //! DIR/cell/      weavemap cell VOLUME --lattice DIR/lattice/lattice.json --out DIR/cell
 //! DIR/register/  weavemap register DIR/cell/ideal.tif VOLUME --out DIR/register --phase-mask dark
 //! DIR/segment/   weavemap segment DIR/cell --out DIR/segment
+//! DIR/transport/ weavemap transport DIR/segment/cell_yarns.json DIR/register --out DIR/transport
+//! DIR/export/    weavemap export DIR/transport --out DIR/export
 //! ```
 //!
 //! and then `DIR/overview_normal_y.png` and `DIR/overview_normal_x.png`: f, g and the corrected g̃ on
 //! the mid planes, over the initial difference f − g and the residual R on one signed scale.
 //!
-//! Options of a stage are passed through with `--lattice-args`, `--cell-args`, `--register-args`
-//! and `--segment-args` (one quoted string each, parsed exactly as that subcommand's options).
+//! Options of a stage are passed through with `--lattice-args`, `--cell-args`, `--register-args`,
+//! `--segment-args`, `--transport-args` and `--export-args` (one quoted string each, parsed exactly
+//! as that subcommand's options).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -25,7 +28,7 @@ use weavemap::report::overview::{registration_overview, Plane, RegistrationVolum
 use weavemap::volume::io::{read_volume, ReadOptions};
 use weavemap::volume::Volume;
 
-use crate::{cell, lattice, register, segment, synth};
+use crate::{cell, export, lattice, register, segment, synth, transport};
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
@@ -52,6 +55,12 @@ pub struct Args {
     /// Extra options of the register stage, e.g. "--element-size 16 --lengths 200,100,50".
     #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
     pub register_args: String,
+    /// Extra options of the transport stage, e.g. "--disjoint".
+    #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
+    pub transport_args: String,
+    /// Extra options of the export stage, e.g. "--units mm --format vtp,stl".
+    #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
+    pub export_args: String,
 }
 
 /// A stage's options parsed from an argument list, as its subcommand would parse them.
@@ -128,6 +137,7 @@ pub fn run(args: Args) -> Result<()> {
     let volume = args.volume.clone().unwrap_or_else(|| synth_dir.join("real.tif"));
     let (lattice_dir, cell_dir) = (out.join("lattice"), out.join("cell"));
     let (register_dir, segment_dir) = (out.join("register"), out.join("segment"));
+    let (transport_dir, export_dir) = (out.join("transport"), out.join("export"));
     let lattice_json = lattice_dir.join("lattice.json");
     let roi: Vec<String> = args.roi.iter().flat_map(|r| ["--roi".to_string(), r.clone()]).collect();
     // Every stage's options are checked before any work starts.
@@ -156,16 +166,23 @@ pub fn run(args: Args) -> Result<()> {
     let register_args: register::Args = stage_args("register", register_fixed, &args.register_args)?;
     let segment_args: segment::Args =
         stage_args("segment", vec![s(&cell_dir), "--out".into(), s(&segment_dir)], &args.segment_args)?;
+    let transport_args: transport::Args = stage_args(
+        "transport",
+        vec![s(&segment_dir.join("cell_yarns.json")), s(&register_dir), "--out".into(), s(&transport_dir)],
+        &args.transport_args,
+    )?;
+    let export_args: export::Args =
+        stage_args("export", vec![s(&transport_dir), "--out".into(), s(&export_dir)], &args.export_args)?;
 
     if let Some(a) = synth_args {
-        eprintln!("[1/5] synth: preset {} → {}", args.preset, synth_dir.display());
+        eprintln!("[1/7] synth: preset {} → {}", args.preset, synth_dir.display());
         synth::run(a)?;
     }
-    eprintln!("[2/5] lattice: {} → {}", volume.display(), lattice_dir.display());
+    eprintln!("[2/7] lattice: {} → {}", volume.display(), lattice_dir.display());
     lattice::run(lattice_args)?;
-    eprintln!("[3/5] cell → {}", cell_dir.display());
+    eprintln!("[3/7] cell → {}", cell_dir.display());
     cell::run(cell_args)?;
-    eprintln!("[4/5] register → {}", register_dir.display());
+    eprintln!("[4/7] register → {}", register_dir.display());
     let real_opts = register_args.input.options()?;
     register::run(register_args)?;
     if let Some(line) = convergence_summary(&register_dir) {
@@ -175,8 +192,12 @@ pub fn run(args: Args) -> Result<()> {
     for p in &pictures {
         eprintln!("overview    {}", p.display());
     }
-    eprintln!("[5/5] segment → {}", segment_dir.display());
+    eprintln!("[5/7] segment → {}", segment_dir.display());
     segment::run(segment_args)?;
+    eprintln!("[6/7] transport → {}", transport_dir.display());
+    transport::run(transport_args)?;
+    eprintln!("[7/7] export → {}", export_dir.display());
+    export::run(export_args)?;
     eprintln!("done in {:.1} s: results in {}", t0.elapsed().as_secs_f64(), out.display());
     Ok(())
 }

@@ -1,0 +1,274 @@
+//! `weavemap transport CELL_YARNS REGISTRATION_DIR --out DIR`: the cell's yarns carried into the
+//! real volume by the registered displacement.
+//!
+//! Reads `cell_yarns.json` (the segmentation's model) and `REGISTRATION_DIR/mesh.vtu` (the mesh
+//! with `u`); writes into DIR `transport.json` (the yarn table, overlaps, shrink, warnings; see
+//! `weavemap::transport::record`), `yarns.csv` (the transported centrelines, voxels) and
+//! `labels.tif` (the yarn id of every voxel of the real volume, u16). `weavemap export DIR` turns
+//! the result into files for FE preprocessors and viewers.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args as ClapArgs;
+use weavemap::atomic::create_dir;
+use weavemap::segment::yarn_model::CellModel;
+use weavemap::transport::record::{
+    DisjointRecord, InputFile, Inputs, LabelRecord, Options, OverlapRecord, RegionRecord, ShrinkRecord,
+    TransportRecord, YarnRecord, RECORD_VERSION,
+};
+use weavemap::transport::{
+    self, check_model_fits_region, disjoint_profiles, label_volume, whole_yarns, MeshDisplacement, Region,
+    SectionScale, ShrinkProfile, WholeYarn, DEFAULT_SECTION_POINTS,
+};
+use weavemap::volume::io::{probe, write_volume, ReadOptions};
+use weavemap::volume::{Volume, VolumeMeta};
+
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// The cell yarn model, `cell_yarns.json` of `weavemap segment`.
+    pub cell_yarns: PathBuf,
+    /// The registration's output folder (holds `mesh.vtu` with point data `u`).
+    pub registration: PathBuf,
+    /// Output folder (created if needed).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Shrink sections smoothly where yarns interpenetrate until no two yarns intersect (FE
+    /// meshing of yarn volumes needs disjoint bodies).
+    #[arg(long)]
+    pub disjoint: bool,
+    /// Points per tube section.
+    #[arg(long, default_value_t = DEFAULT_SECTION_POINTS as u32, value_parser = clap::value_parser!(u32).range(3..=256))]
+    pub section_points: u32,
+    /// Voxel size of the real volume in mm (one value or x,y,z), for `--units mm` exports; by
+    /// default the registration's volumes' own.
+    #[arg(long, value_name = "MM", value_parser = parse_size)]
+    pub voxel_size: Option<[f64; 3]>,
+}
+
+fn parse_size(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().map_err(|_| format!("`{p}` is not a number")))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [a] if a > 0.0 && a.is_finite() => Ok([a; 3]),
+        [x, y, z] if [x, y, z].iter().all(|v| *v > 0.0 && v.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("`{s}` must be one positive number or three, x,y,z")),
+    }
+}
+
+/// The voxel size in mm of `meta`, when it has one in a known unit.
+fn voxel_size_mm(meta: &VolumeMeta) -> Option<[f64; 3]> {
+    let vs = meta.voxel_size?;
+    let scale = match meta.unit.as_deref().map(str::trim) {
+        None | Some("") | Some("mm") => 1.0,
+        Some("um") | Some("µm") | Some("micron") | Some("microns") => 1e-3,
+        Some("cm") => 10.0,
+        Some("m") => 1e3,
+        Some(_) => return None,
+    };
+    Some(vs.map(|v| v * scale))
+}
+
+/// The registration's region (from its residual volume, else the mesh box) and voxel size.
+pub fn registration_region(dir: &Path, field: &MeshDisplacement) -> Result<(Region, Option<[f64; 3]>)> {
+    let (lo, hi) = field.mesh.bounds();
+    let from_mesh = [0, 1, 2].map(|a| (hi[a] - lo[a]).round() as usize + 1);
+    if lo.iter().any(|v| v.abs() > 1e-6) {
+        bail!(
+            "{}: the mesh starts at {lo:?}, not at voxel (0, 0, 0): not a registration mesh",
+            dir.join("mesh.vtu").display()
+        );
+    }
+    let residual = dir.join("residual.tif");
+    if residual.exists() {
+        let info =
+            probe(&residual, &ReadOptions::default()).with_context(|| format!("cannot read {}", residual.display()))?;
+        if info.shape != from_mesh {
+            bail!(
+                "{}: the mesh covers {from_mesh:?} voxels but {} has {:?}",
+                dir.join("mesh.vtu").display(),
+                residual.display(),
+                info.shape
+            );
+        }
+        return Ok((Region { shape: info.shape }, voxel_size_mm(&info.meta)));
+    }
+    Ok((Region { shape: from_mesh }, None))
+}
+
+/// The yarns of a finished transport, recomputed from its inputs (for `export`).
+pub struct Geometry {
+    pub model: CellModel,
+    pub field: MeshDisplacement,
+    pub region: Region,
+    pub yarns: Vec<WholeYarn>,
+    pub profiles: Vec<ShrinkProfile>,
+}
+
+/// Reads the inputs and carries the yarns.
+pub fn geometry(
+    cell_yarns: &Path,
+    registration: &Path,
+    profiles: Option<Vec<ShrinkProfile>>,
+) -> Result<(Geometry, Option<[f64; 3]>)> {
+    let model = CellModel::read_json(cell_yarns).context("cannot read the cell yarn model")?;
+    let mesh_path = registration.join("mesh.vtu");
+    if !mesh_path.exists() {
+        bail!("{}: no mesh.vtu in the registration folder", registration.display());
+    }
+    let field = MeshDisplacement::read(&mesh_path).context("cannot read the registration's displacement")?;
+    let (region, voxel_size) = registration_region(registration, &field)?;
+    check_model_fits_region(&model, &region)
+        .with_context(|| format!("{} does not fit {}", cell_yarns.display(), mesh_path.display()))?;
+    let weave =
+        transport::weave_of(&model).with_context(|| format!("{}: the yarns cannot be used", cell_yarns.display()))?;
+    let profiles = profiles.unwrap_or_else(|| vec![ShrinkProfile::none(); model.yarns.len()]);
+    let reach = field.max_norm();
+    let yarns = whole_yarns(&model, &weave, &field, &region, reach);
+    Ok((Geometry { model, field, region, yarns, profiles }, voxel_size))
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let t0 = Instant::now();
+    create_dir(&args.out)?;
+    let (mut geo, vs_file) = geometry(&args.cell_yarns, &args.registration, None)?;
+    let voxel_size = args.voxel_size.or(vs_file);
+    let weave = transport::weave_of(&geo.model)?;
+    let mut disjoint = None;
+    if args.disjoint {
+        let d = disjoint_profiles(&geo.model, &weave);
+        eprintln!(
+            "disjoint    {} overlapping samples of the cell before, {} after ({} passes)",
+            d.initial_overlapping_samples, d.overlapping_samples, d.passes
+        );
+        geo.profiles = d.profiles.clone();
+        disjoint = Some(d);
+    }
+    let mut warnings = Vec::new();
+    for f in transport::folds(&geo.model, &geo.yarns, &geo.field) {
+        warnings.push(format!(
+            "yarn {} passes through a folded part of the displacement at ({:.1}, {:.1}, {:.1}): det(I + ∇u) = {:.3}",
+            f.yarn_id, f.at[0], f.at[1], f.at[2], f.jacobian
+        ));
+    }
+    let scales: Vec<&dyn SectionScale> = geo.profiles.iter().map(|p| p as &dyn SectionScale).collect();
+    let labels = label_volume(&weave, &geo.yarns, &geo.field, &geo.region, &scales)?;
+    if labels.not_converged > 0 {
+        warnings.push(format!(
+            "{} voxels where x = y − u(x) did not converge (left 0), first at {:?}",
+            labels.not_converged, labels.not_converged_at
+        ));
+    }
+    let meta = VolumeMeta { voxel_size, unit: voxel_size.map(|_| "mm".to_string()), origin: [0.0; 3] };
+    write_volume(&args.out.join("labels.tif"), &Volume { data: labels.labels.clone(), meta })?;
+    let lines: Vec<_> = geo
+        .yarns
+        .iter()
+        .flat_map(|y| {
+            y.pieces.iter().map(move |p| weavemap::yarns::Polyline {
+                yarn_id: y.id,
+                kind: y.kind,
+                points: p.points.clone(),
+            })
+        })
+        .collect();
+    weavemap::yarns::write_csv(&args.out.join("yarns.csv"), &lines)?;
+
+    let overlap_of =
+        |id: u32| -> u64 { labels.overlaps.iter().filter(|o| o.a == id || o.b == id).map(|o| o.voxels).sum() };
+    let vol = |id: u32| labels.yarn_voxels.get(id as usize).copied().unwrap_or(0);
+    let yarn_records: Vec<YarnRecord> = geo
+        .yarns
+        .iter()
+        .map(|y| {
+            let shrink = disjoint.as_ref().and_then(|_| {
+                let p = &geo.profiles[y.cell_yarn as usize];
+                let (m, t) = p.min();
+                (m < 1.0).then(|| {
+                    let copy = transport::copy_of(&geo.model, y);
+                    let x = copy.ideal(t);
+                    let at = x + weavemap::transport::DisplacementField::u(&geo.field, &x);
+                    let at = geo.region.contains(&at).then(|| at.into());
+                    ShrinkRecord {
+                        min_scale: m,
+                        at,
+                        intervals: p.shrunk_intervals().into_iter().map(|(a, b, m)| [a, b, m]).collect(),
+                    }
+                })
+            });
+            let v = vol(y.id);
+            let o = overlap_of(y.id);
+            YarnRecord {
+                id: y.id,
+                kind: y.kind,
+                cell_yarn: y.cell_yarn,
+                offset: y.offset,
+                pieces: y.pieces.len(),
+                length: y.length(),
+                volume: v,
+                overlap: o,
+                overlap_fraction: if v > 0 { o as f64 / v as f64 } else { 0.0 },
+                shrink,
+            }
+        })
+        .collect();
+    let overlaps = labels
+        .overlaps
+        .iter()
+        .map(|o| OverlapRecord {
+            a: o.a,
+            b: o.b,
+            voxels: o.voxels,
+            fraction_a: o.voxels as f64 / vol(o.a).max(1) as f64,
+            fraction_b: o.voxels as f64 / vol(o.b).max(1) as f64,
+        })
+        .collect();
+    for w in &warnings {
+        log::warn!("{w}");
+        eprintln!("warning: {w}");
+    }
+    let record = TransportRecord {
+        version: RECORD_VERSION,
+        inputs: Inputs {
+            cell_yarns: InputFile::of(&args.cell_yarns)?,
+            mesh: InputFile::of(&args.registration.join("mesh.vtu"))?,
+        },
+        region: RegionRecord {
+            shape_xyz: geo.region.shape,
+            box_lo: geo.region.lo().into(),
+            box_hi: geo.region.hi().into(),
+        },
+        voxel_size_mm: voxel_size,
+        options: Options { disjoint: args.disjoint, section_points: args.section_points as usize },
+        yarns: yarn_records,
+        overlaps,
+        labels: LabelRecord {
+            not_converged: labels.not_converged,
+            not_converged_at: labels.not_converged_at.clone(),
+            unassigned: labels.unassigned,
+        },
+        shrink: if args.disjoint { geo.profiles.iter().map(|p| p.values.clone()).collect() } else { vec![] },
+        disjoint: disjoint.map(|d| DisjointRecord {
+            initial_overlapping_samples: d.initial_overlapping_samples,
+            overlapping_samples: d.overlapping_samples,
+            passes: d.passes,
+        }),
+        warnings,
+    };
+    record.write(&args.out.join("transport.json"))?;
+    let warps = geo.yarns.iter().filter(|y| y.kind == weavemap::yarns::YarnKind::Warp).count();
+    let total_overlap: u64 = labels.overlaps.iter().map(|o| o.voxels).sum();
+    let yarn_voxels = labels.labels.iter().filter(|&&l| l > 0).count();
+    eprintln!(
+        "transport   {} yarns ({warps} warps, {} wefts) in {:?} voxels; {yarn_voxels} yarn voxels, {} touching pairs sharing {total_overlap} voxels; {:.1} s",
+        geo.yarns.len(),
+        geo.yarns.len() - warps,
+        geo.region.shape,
+        labels.overlaps.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
