@@ -5,7 +5,7 @@
 //! `WEFT`):
 //!
 //! ```text
-//! *Element, type=SFM3D3, elset=YARN_<id>_<KIND>     the tube's triangles (surface elements)
+//! *Element, type=S3, elset=YARN_<id>_<KIND>     the tube's triangles (surface elements)
 //! *Element, type=T3D2, elset=LINE_<id>_<KIND>       the centreline's segments
 //! *Nset, nset=YARN_<id>_<KIND>, generate            its tube nodes: first, last, 1
 //! *Nset, nset=LINE_<id>_<KIND>, generate            its centreline nodes
@@ -29,7 +29,7 @@ fn set_name(prefix: &str, id: u32, kind: YarnKind) -> String {
 pub fn write_inp(path: &Path, set: &ExportSet) -> Result<()> {
     write_atomic(path, |w| {
         let io = |e| Error::io(path, e);
-        writeln!(w, "*Heading\nweavemap yarns: tube surfaces (SFM3D3) and centrelines (T3D2); units: {}", set.unit)
+        writeln!(w, "*Heading\nweavemap yarns: tube surfaces (S3) and centrelines (T3D2); units: {}", set.unit)
             .map_err(io)?;
         writeln!(w, "*Node").map_err(io)?;
         // Node ranges per yarn: (tube first, tube last, line first, line last).
@@ -55,7 +55,7 @@ pub fn write_inp(path: &Path, set: &ExportSet) -> Result<()> {
         let mut element = 1usize;
         for (y, &(tube_first, line_first, end)) in set.yarns.iter().zip(&ranges) {
             if line_first > tube_first {
-                writeln!(w, "*Element, type=SFM3D3, elset={}", set_name("YARN", y.id, y.kind)).map_err(io)?;
+                writeln!(w, "*Element, type=S3, elset={}", set_name("YARN", y.id, y.kind)).map_err(io)?;
                 let mut base = tube_first;
                 for t in set.tubes.iter().filter(|t| t.yarn_id == y.id) {
                     for tri in &t.triangles {

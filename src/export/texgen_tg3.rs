@@ -65,7 +65,11 @@ pub fn write_tg3(path: &Path, set: &ExportSet) -> Result<()> {
             set.unit
         )
         .map_err(io)?;
-        writeln!(w, "    <Textile name=\"weavemap\" GeometryScale=\"mm\" type=\"CTextile\" NeedsBuilding=\"1\">")
+        // TexGen refuses a second textile of the same name in one session: the file's stem.
+        let name = path.file_stem().map_or("weavemap".to_string(), |s| {
+            s.to_string_lossy().chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect()
+        });
+        writeln!(w, "    <Textile name=\"{name}\" GeometryScale=\"mm\" type=\"CTextile\" NeedsBuilding=\"1\">")
             .map_err(io)?;
         writeln!(w, "        <Domain type=\"CDomainPlanes\">").map_err(io)?;
         for a in 0..3 {

@@ -27,6 +27,7 @@ pub mod interlock;
 pub mod model;
 pub mod noise;
 pub mod render;
+pub mod score;
 pub mod truth;
 /// The periodic weave geometry, shared with the transport stage (`crate::weave`).
 pub use crate::weave;

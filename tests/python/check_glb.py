@@ -15,12 +15,14 @@ usage: check_glb.py TUBES.glb OUT.json
   default ~/.cache/weavemap-npm, where .ci/run installs it.
 
 Contract checked (each failure is a problem): one node named yarn_<id> per yarn, names unique,
-each with its own mesh; every primitive is triangles (mode 4) with indices and a material that has
-a baseColorFactor.
+each with its own mesh, all reachable from the scene; nodes without a mesh are allowed only as
+group nodes (with children, e.g. one root carrying a z-up -> y-up rotation; reported in
+group_nodes); every primitive is triangles (mode 4) with indices and a material that has a
+baseColorFactor.
 
-JSON keys: ok, problems, asset, n_nodes, n_meshes, n_materials, node_names, nodes
+JSON keys: ok, problems, asset, n_nodes (mesh nodes), n_meshes, n_materials, node_names, nodes
 {name: {mesh, triangles, vertices, material, color, transform}}, meshes [...], materials [...],
-trimesh {node: triangles}, validator {errors, warnings, infos, hints, messages}.
+group_nodes {name: {index, children, transform}}, trimesh {node: triangles}, validator {errors, warnings, infos, hints, messages}.
 Exit status: 0 passed, 1 read but some check failed, 2 unreadable file or missing tool.
 """
 import json
@@ -141,16 +143,23 @@ def check(path, report, problems):
                        "triangles": sum(p.get("triangles", 0) for p in prims)})
     report["meshes"] = meshes
     report["n_meshes"] = len(meshes)
-    nodes, names, mesh_users = {}, [], {}
+    nodes, names, mesh_users, groups = {}, [], {}, {}
     for ni, node in enumerate(gltf.nodes):
         name = node.name
-        names.append(name)
         transform = bool(node.matrix is not None and list(node.matrix) != [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]
                          or node.translation not in (None, [0, 0, 0])
                          or node.rotation not in (None, [0, 0, 0, 1])
                          or node.scale not in (None, [1, 1, 1]))
+        if node.mesh is None:
+            # a group node (e.g. one root carrying a z-up -> y-up rotation): allowed, reported
+            groups[name if name is not None else f"#{ni}"] = {"index": ni, "children": list(node.children or []),
+                                                              "transform": transform}
+            if not node.children:
+                problems.append(f"node {ni} ({name}): neither a mesh nor children")
+            continue
+        names.append(name)
         entry = {"index": ni, "mesh": node.mesh, "transform": transform, "extras": node.extras or None}
-        if node.mesh is not None and node.mesh < len(meshes):
+        if node.mesh < len(meshes):
             mesh_users.setdefault(node.mesh, []).append(name)
             m = meshes[node.mesh]
             entry["triangles"] = m["triangles"]
@@ -158,27 +167,32 @@ def check(path, report, problems):
             mats = sorted({p["material"] for p in m["primitives"] if p.get("material") is not None})
             entry["material"] = mats[0] if len(mats) == 1 else mats
             entry["color"] = materials[mats[0]]["baseColorFactor"] if len(mats) == 1 and mats[0] < len(materials) else None
+        else:
+            problems.append(f"node {ni} ({name}): mesh {node.mesh} does not exist")
         if name is None or not re.fullmatch(r"yarn_\d+", name):
             problems.append(f"node {ni}: name {name!r} is not yarn_<id>")
-        if node.mesh is None:
-            problems.append(f"node {ni} ({name}): no mesh")
         if name in nodes:
             problems.append(f"node name {name} used twice")
         nodes[name if name is not None else f"#{ni}"] = entry
     for mi, users in mesh_users.items():
         if len(users) > 1:
             problems.append(f"mesh {mi} shared by nodes {users} (expected one mesh per yarn)")
-    if len(meshes) != len(gltf.nodes):
-        problems.append(f"{len(meshes)} meshes for {len(gltf.nodes)} nodes (expected one mesh per yarn node)")
-    scene_nodes = set()
-    for sc in gltf.scenes:
-        scene_nodes.update(sc.nodes or [])
+    if len(meshes) != len(names):
+        problems.append(f"{len(meshes)} meshes for {len(names)} mesh nodes (expected one mesh per yarn node)")
     if gltf.scene is None and gltf.scenes:
         problems.append("no default scene (glTF 'scene')")
-    missing = [n for n in range(len(gltf.nodes)) if n not in scene_nodes]
+    reached, stack = set(), [n for sc in gltf.scenes for n in (sc.nodes or [])]
+    while stack:
+        n = stack.pop()
+        if n in reached or n >= len(gltf.nodes):
+            continue
+        reached.add(n)
+        stack.extend(gltf.nodes[n].children or [])
+    missing = [n for n in range(len(gltf.nodes)) if n not in reached]
     if missing:
         problems.append(f"nodes {missing} are in no scene (viewers will not show them)")
     report["nodes"] = nodes
+    report["group_nodes"] = groups
     report["node_names"] = names
     report["n_nodes"] = len(names)
 
