@@ -4,7 +4,7 @@
 //! - `tubes.stl`: every triangle of every tube, facet normals from the right-hand rule;
 //! - `tubes.obj`: per yarn an object and a group `yarn_<id>` (`o` and `g`), its vertices and
 //!   1-based triangles;
-//! - `tubes.glb`: one mesh and one node `yarn_<id>` per yarn (a primitive per piece), a material
+//! - `tubes.glb`: one mesh and one node `yarn_<id>` per yarn (its pieces in one primitive), a material
 //!   per cell yarn so that the copies of one cell yarn share a colour (the paper's Figure 15).
 
 use std::io::Write;
@@ -113,8 +113,10 @@ pub fn write_glb(path: &Path, set: &ExportSet) -> Result<()> {
         if tubes.is_empty() {
             continue;
         }
+        // One primitive per yarn: its pieces in one vertex and index buffer.
+        let merged = merge_tubes(&tubes);
         let mut primitives = Vec::new();
-        for t in tubes {
+        for t in [&merged] {
             let mut lo = [f32::INFINITY; 3];
             let mut hi = [f32::NEG_INFINITY; 3];
             let pos_offset = bin.len();
@@ -218,6 +220,17 @@ pub fn write_glb(path: &Path, set: &ExportSet) -> Result<()> {
     };
     let bytes = glb.to_vec().map_err(|e| Error::InvalidInput(format!("{}: cannot write glTF: {e}", path.display())))?;
     write_bytes_atomic(path, &bytes)
+}
+
+/// The pieces of one yarn as one triangle list.
+fn merge_tubes(tubes: &[&TubeMesh]) -> TubeMesh {
+    let mut out = TubeMesh { yarn_id: tubes[0].yarn_id, piece: 0, vertices: Vec::new(), triangles: Vec::new() };
+    for t in tubes {
+        let base = out.vertices.len() as u32;
+        out.vertices.extend(t.vertices.iter().copied());
+        out.triangles.extend(t.triangles.iter().map(|tr| tr.map(|i| i + base)));
+    }
+    out
 }
 
 impl YarnInfo {

@@ -110,7 +110,8 @@ pub fn score_transport(
     let grid = SegmentGrid::new(ours, 4.0);
     let (nz, ny, nx) = truth_labels.dim();
     let shape = [nx as f64, ny as f64, nz as f64];
-    let scored = |p: &Point3<f64>| (0..3).all(|a| p[a] >= -0.5 + BOUNDARY_BAND && p[a] <= shape[a] - 0.5 - BOUNDARY_BAND);
+    let scored =
+        |p: &Point3<f64>| (0..3).all(|a| p[a] >= -0.5 + BOUNDARY_BAND && p[a] <= shape[a] - 0.5 - BOUNDARY_BAND);
     let (mut sum2, mut n, mut worst, mut recovered, mut min_cov) = (0.0, 0usize, 0.0f64, 0, 1.0f64);
     let mut per_yarn = Vec::new();
     let mut scored_yarns = 0;

@@ -240,7 +240,51 @@ pub fn tube(
     for k in 0..n {
         triangles.push([last_centre, v(last, k), v(last, k + 1)]);
     }
-    Some(TubeMesh { yarn_id, piece: piece_index, vertices, triangles })
+    Some(weld(TubeMesh { yarn_id, piece: piece_index, vertices, triangles }))
+}
+
+/// Merges vertices that coincide (end vertices clamped onto the same corner of the region) and
+/// drops the triangles this collapses, so that no face has zero area; a collapsed edge of a closed
+/// surface leaves it closed.
+fn weld(mut t: TubeMesh) -> TubeMesh {
+    let mut map: Vec<u32> = (0..t.vertices.len() as u32).collect();
+    let mut seen: std::collections::HashMap<[u64; 3], u32> = std::collections::HashMap::new();
+    let mut any = false;
+    for (i, p) in t.vertices.iter().enumerate() {
+        let key = [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
+        match seen.get(&key) {
+            Some(&j) => {
+                map[i] = j;
+                any = true;
+            }
+            None => {
+                seen.insert(key, i as u32);
+            }
+        }
+    }
+    if !any {
+        return t;
+    }
+    t.triangles = t
+        .triangles
+        .iter()
+        .map(|tr| tr.map(|i| map[i as usize]))
+        .filter(|tr| tr[0] != tr[1] && tr[1] != tr[2] && tr[0] != tr[2])
+        .collect();
+    // Renumber the vertices still used.
+    let mut new_index = vec![u32::MAX; t.vertices.len()];
+    let mut vertices = Vec::with_capacity(t.vertices.len());
+    for tr in &mut t.triangles {
+        for i in tr.iter_mut() {
+            if new_index[*i as usize] == u32::MAX {
+                new_index[*i as usize] = vertices.len() as u32;
+                vertices.push(t.vertices[*i as usize]);
+            }
+            *i = new_index[*i as usize];
+        }
+    }
+    t.vertices = vertices;
+    t
 }
 
 impl TubeMesh {

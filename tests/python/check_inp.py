@@ -16,13 +16,13 @@ Contract (INP_FORMAT.md), each failure a problem:
   their nodes), the same ids and kinds in both;
 - each YARN_ set: triangles only, a closed surface (every edge in two triangles, by node id),
   consistent winding, positive enclosed volume (outward normals; Abaqus' SPOS side);
-- each LINE_ set: line elements only, one open chain (2 ends, no branch);
+- each LINE_ set: line elements only, open chains (one per centreline piece; no branch, no loop);
 - every set as meshio read it has the size the file declares.
 
 JSON keys: ok, problems, n_points, cell_blocks [{type, count}], element_sets {name: size},
 node_sets {name: size}, declared_element_sets {name: size}, declared_node_sets {name: size},
 yarns {id: {kind, tube_triangles, tube_nodes, watertight, winding_consistent, volume,
-line_elements, line_nodes, chain_ends}}, element_types [..].
+line_elements, line_nodes, line_chains, chain_ends}}, element_types [..].
 Exit status: 0 passed, 1 read but some check failed, 2 unreadable (meshio failed).
 """
 import json
@@ -101,7 +101,8 @@ def tally(path):
 
 
 def chain_ends(segments):
-    """Number of chain ends (degree-1 nodes); -1 when the segments branch or are not one chain."""
+    """(chains, ends): the connected open chains and their ends (degree-1 nodes); (-1, -1) when the
+    segments branch or a component is closed."""
     deg = {}
     adj = {}
     for a, b in segments:
@@ -110,17 +111,22 @@ def chain_ends(segments):
         adj.setdefault(a, []).append(b)
         adj.setdefault(b, []).append(a)
     if not deg or max(deg.values()) > 2:
-        return -1
-    start = next(iter(deg))
-    seen, stack = {start}, [start]
-    while stack:
-        for n in adj[stack.pop()]:
-            if n not in seen:
-                seen.add(n)
-                stack.append(n)
-    if len(seen) != len(deg):
-        return -1
-    return sum(1 for d in deg.values() if d == 1)
+        return -1, -1
+    seen, chains = set(), 0
+    for start in deg:
+        if start in seen:
+            continue
+        chains += 1
+        comp, stack = {start}, [start]
+        while stack:
+            for n in adj[stack.pop()]:
+                if n not in comp:
+                    comp.add(n)
+                    stack.append(n)
+        seen |= comp
+        if sum(1 for n in comp if deg[n] == 1) != 2:
+            return -1, -1
+    return chains, sum(1 for d in deg.values() if d == 1)
 
 
 def check(path, report, problems):
@@ -215,9 +221,10 @@ def check(path, report, problems):
             entry["line_elements"] = int(len(segs))
             used = np.unique(segs)
             entry["line_nodes"] = int(len(used))
-            entry["chain_ends"] = chain_ends([tuple(s) for s in segs.tolist()])
-            if entry["chain_ends"] != 2:
-                problems.append(f"{line}: the segments are not one open chain (ends: {entry['chain_ends']})")
+            # A yarn cut into pieces by the region's faces has one open chain per piece.
+            entry["line_chains"], entry["chain_ends"] = chain_ends([tuple(s) for s in segs.tolist()])
+            if entry["line_chains"] < 1:
+                problems.append(f"{line}: the segments are not open chains (a branch or a loop)")
             if line in mesh.point_sets and set(mesh.point_sets[line].tolist()) != set(used.tolist()):
                 problems.append(f"node set {line} is not the nodes of its segments")
         out[str(yid)] = entry

@@ -75,10 +75,12 @@ def mesh_mode(args, report, problems):
     t0 = time.time()
     pts, tets = pytetwild.tetrahedralize(np.asarray(surf.vertices, dtype=np.float64),
                                          np.asarray(surf.faces, dtype=np.int32),
-                                         edge_length_fac=args.edge_length_fac, num_threads=2,
+                                         edge_length_fac=args.edge_length_fac, epsilon=args.epsilon,
+                                         num_threads=2,
                                          vtk_ordering=True, quiet=True)
     report["seconds"] = round(time.time() - t0, 2)
     report["edge_length_fac"] = args.edge_length_fac
+    report["epsilon"] = args.epsilon
     pts, tets = np.asarray(pts, dtype=np.float64), np.asarray(tets, dtype=np.int64)
     vols = tet_volumes(pts, tets) if len(tets) else np.zeros(0)
     report["tet"] = {"points": int(len(pts)), "tets": int(len(tets)), "volume": float(vols.sum()),
@@ -167,6 +169,9 @@ def main():
     p.add_argument("--save", metavar="MESH.vtu")
     p.add_argument("--edge-length-fac", type=float, default=0.05)
     p.add_argument("--tol", type=float, default=0.02)
+    # fTetWild's envelope, relative to the bounding-box diagonal: a thin tube needs it well under
+    # the default 1e-3 (at 1e-3 a 4-voxel-thick yarn 170 voxels long loses 2 % of its volume).
+    p.add_argument("--epsilon", type=float, default=1e-3)
     p.add_argument("--dist-tol", type=float, default=None)
     args = p.parse_args()
     report = {"mode": "compare" if args.compare else "mesh", "group": args.group, "obj": args.obj}

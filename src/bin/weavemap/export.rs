@@ -97,11 +97,16 @@ pub fn run(args: Args) -> Result<()> {
             }
         })
         .collect();
+    // A piece too short for its two end caps not to cross (a corner of the region grazed) has no
+    // tube; its centreline is left out too, so that every file holds the same pieces.
+    let with_tube: std::collections::HashSet<(u32, usize)> = tubes.iter().map(|t| (t.yarn_id, t.piece)).collect();
+    let dropped = geo.yarns.iter().map(|y| y.pieces.len()).sum::<usize>() - with_tube.len();
     let lines: Vec<LinePiece> = geo
         .yarns
         .iter()
         .flat_map(|y| {
-            y.pieces.iter().map(move |p| {
+            let with_tube = &with_tube;
+            y.pieces.iter().enumerate().filter(move |(k, _)| with_tube.contains(&(y.id, *k))).map(move |(_, p)| {
                 let points: Vec<Point3<f64>> = p.points.iter().map(scale).collect();
                 LinePiece {
                     yarn_id: y.id,
@@ -142,6 +147,11 @@ pub fn run(args: Args) -> Result<()> {
         };
         result.with_context(|| format!("cannot write {name}"))?;
         written.push(name);
+    }
+    if dropped > 0 {
+        eprintln!(
+            "export      {dropped} centreline pieces too short for a closed tube left out (corners of the region)"
+        );
     }
     eprintln!(
         "export      {} yarns, {} tubes ({} triangles), units {}: {} in {} ({:.1} s)",
