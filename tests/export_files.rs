@@ -33,15 +33,15 @@ fn run_dir() -> &'static Path {
 fn check(script: &str, args: &[&str], paraview: bool) -> Value {
     let out_json = tempfile::NamedTempFile::new().unwrap().into_temp_path().keep().unwrap();
     let script = python_dir().join(script);
-    let mut cmd = if paraview {
-        let mut c = Command::new(python_dir().join("pvrun.sh"));
-        c.arg(&script);
-        c
+    // Every checker is bounded in time (`timeout`), so a tool that hangs fails the test.
+    let mut cmd = Command::new("timeout");
+    cmd.arg("600");
+    if paraview {
+        cmd.arg(python_dir().join("pvrun.sh"));
     } else {
-        let mut c = Command::new("python3");
-        c.arg(&script);
-        c
-    };
+        cmd.arg("python3");
+    }
+    cmd.arg(&script);
     let out_arg = out_json.display().to_string();
     let mut args: Vec<&str> = args.iter().map(|a| if *a == "OUT" { out_arg.as_str() } else { a }).collect();
     if !args.contains(&out_arg.as_str()) {

@@ -91,3 +91,22 @@ pub fn same_copy(a: [i32; 3], b: [i32; 3], n: [i32; 3]) -> bool {
     let k = (d.dot(&nv) / nv.norm_squared()).round();
     (d - nv * k).norm() < 1e-9
 }
+
+/// The tube of whole yarn `id` of the `demo` preset carried by the generator's own displacement:
+/// the surface of the reference mesh `meshes/demo_yarn_100.vtu`.
+pub fn reference_tube(id: u32) -> weavemap::transport::TubeMesh {
+    use weavemap::synth::{Model, Preset, SynthConfig};
+    use weavemap::transport::{self, whole_yarns, Region, ShrinkProfile, DEFAULT_SECTION_POINTS};
+    let cfg = SynthConfig::preset(Preset::Demo);
+    let model = Model::new(&cfg).expect("demo");
+    let truth = Truth::new(&model);
+    let cell = cell_model_of(&truth);
+    let weave = transport::weave_of(&cell).expect("weave");
+    let field = |x: &Vector3<f64>| truth.u(x);
+    let region = Region { shape: cfg.shape };
+    let yarns = whole_yarns(&cell, &weave, &field, &region, model.reach);
+    let y = yarns.iter().find(|y| y.id == id).expect("the yarn id exists");
+    let profiles = vec![ShrinkProfile::none(); cell.yarns.len()];
+    let tubes = transport::tubes(&cell, std::slice::from_ref(y), &field, &region, &profiles, DEFAULT_SECTION_POINTS);
+    tubes.into_iter().next().expect("the yarn has a tube")
+}
