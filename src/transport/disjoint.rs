@@ -225,3 +225,63 @@ fn count_overlaps(model: &CellModel, weave: &YarnSet, profiles: &[ShrinkProfile]
         })
         .sum()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lattice::Lattice;
+    use crate::segment::yarn_model::{CellModel, YarnModel, YarnSource, FRAME, MODEL_VERSION};
+    use crate::yarns::YarnKind;
+
+    fn straight(id: u32, kind: YarnKind, period: [i32; 3], pv: [f64; 3], start: [f64; 3], semi: [f64; 2]) -> YarnModel {
+        YarnModel {
+            id,
+            kind,
+            period,
+            period_vector: pv,
+            start,
+            harmonics: vec![],
+            semi_axes: semi,
+            fit_rms: 0.0,
+            points: 0,
+            source: YarnSource::Tracked,
+        }
+    }
+
+    /// A weft along x and a warp along z cross with 0.6 voxel of their thicknesses overlapping.
+    /// After the shrink no sample is in both, the weft (the one the overlap is nearer the surface
+    /// of, being the thicker) or the warp is shrunk only near the crossing, and by little.
+    #[test]
+    fn crossing_yarns_are_shrunk_at_the_crossing_only() {
+        let lattice = Lattice::new([[80.0, 0.0, 0.0], [0.0, 20.0, 0.0], [0.0, 0.0, 80.0]], [0.0; 3]).unwrap();
+        let weft = straight(0, YarnKind::Weft, [1, 0, 0], [80.0, 0.0, 0.0], [0.0, 10.0, 40.0], [6.0, 2.0]);
+        let warp = straight(1, YarnKind::Warp, [0, 0, 1], [0.0, 0.0, 80.0], [40.0, 12.9, 0.0], [5.0, 1.5]);
+        let model = CellModel {
+            version: MODEL_VERSION,
+            frame: FRAME.into(),
+            lattice,
+            warp_direction: [0.0, 0.0, 1.0],
+            weft_direction: [1.0, 0.0, 0.0],
+            yarns: vec![weft, warp],
+            parameters: None,
+        };
+        let weave = crate::transport::weave_of(&model).unwrap();
+        let r = disjoint_profiles(&model, &weave);
+        assert!(r.initial_overlapping_samples > 100, "{} overlapping samples", r.initial_overlapping_samples);
+        assert_eq!(r.overlapping_samples, 0);
+        // Away from the crossing (weft: x = 80 t near 40; warp: z = 80 t near 40) nothing shrinks:
+        // beyond the other yarn's half-width plus the blend of 2 larger semi-axes.
+        for (j, reach) in [(0usize, 5.0 + 12.0 + 1.0), (1, 6.0 + 10.0 + 1.0)] {
+            let p = &r.profiles[j];
+            for k in 0..PROFILE_BINS {
+                let along = 80.0 * k as f64 / PROFILE_BINS as f64;
+                if (along - 40.0).abs() > reach {
+                    assert_eq!(p.values[k], 1.0, "yarn {j} shrunk at {along}");
+                }
+            }
+            assert!(p.min().0 > 0.6, "yarn {j} shrunk to {}", p.min().0);
+        }
+        // Something did shrink at the crossing.
+        assert!(r.profiles.iter().any(|p| p.scale(0.5) < 0.95));
+    }
+}
