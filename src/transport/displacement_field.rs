@@ -29,7 +29,13 @@ pub trait DisplacementField: Sync {
     /// The ideal point `x` with `x + u(x) = y`, by the fixed point `x ← y − u(x)` from `y − u(y)`,
     /// until a step is under `tol` voxels (`None` after `max_iter` steps: not converged).
     fn inverse(&self, y: &Vector3<f64>, tol: f64, max_iter: usize) -> Option<Vector3<f64>> {
-        let mut x = y - self.u(y);
+        self.inverse_from(y, &(y - self.u(y)), tol, max_iter)
+    }
+
+    /// The same from the start `x` (for instance the previous voxel's solution shifted by one
+    /// voxel: a start near the answer saves steps).
+    fn inverse_from(&self, y: &Vector3<f64>, x: &Vector3<f64>, tol: f64, max_iter: usize) -> Option<Vector3<f64>> {
+        let mut x = *x;
         for _ in 0..max_iter {
             let next = y - self.u(&x);
             let step = (next - x).norm();

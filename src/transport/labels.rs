@@ -2,7 +2,8 @@
 //!
 //! Each voxel centre `y` of the region is taken back to the ideal configuration by solving
 //! `x = y − u(x)` by fixed point ([`DisplacementField::inverse`], converged when a step is under
-//! [`INVERSE_TOLERANCE`] voxels); the model's inside test is then applied at `x`: `x` lies in a copy
+//! [`INVERSE_TOLERANCE`] voxels; along a row of voxels from the previous voxel's solution shifted by
+//! one voxel); the model's inside test is then applied at `x`: `x` lies in a copy
 //! of cell yarn `j` when its elliptical radius `r = √((u/a)² + (v/b)²)` about the closest
 //! centreline point `c(t*)` satisfies `r ≤ s_j(t*)` (`s_j` the section's shrink, 1 without
 //! `--disjoint`). The voxel gets the id of that yarn, 0 between yarns; where `x` lies in several
@@ -88,9 +89,15 @@ pub fn label_volume(
             let mut st = PlaneStats::default();
             let mut inside: Vec<(u32, f64)> = Vec::with_capacity(4);
             for j in 0..ny {
+                let mut previous: Option<Vector3<f64>> = None;
                 for i in 0..nx {
                     let y = Vector3::new(i as f64, j as f64, k as f64);
-                    let Some(x) = field.inverse(&y, INVERSE_TOLERANCE, INVERSE_MAX_ITER) else {
+                    let x = match previous {
+                        Some(p) => field.inverse_from(&y, &(p + Vector3::x()), INVERSE_TOLERANCE, INVERSE_MAX_ITER),
+                        None => field.inverse(&y, INVERSE_TOLERANCE, INVERSE_MAX_ITER),
+                    };
+                    previous = x;
+                    let Some(x) = x else {
                         st.not_converged += 1;
                         if st.not_converged_at.len() < 8 {
                             st.not_converged_at.push([i, j, k]);

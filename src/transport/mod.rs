@@ -37,8 +37,9 @@ use crate::error::{Error, Result};
 use crate::segment::yarn_model::CellModel;
 use crate::weave::{self, YarnSet};
 
-/// How far outside a yarn's surface the yarn set's queries report it, voxels.
-const QUERY_MARGIN: f64 = 0.5;
+/// How far outside a yarn's surface the yarn set's queries report it, voxels: the inside tests
+/// need none; a little covers the first-order signed distance's error.
+const QUERY_MARGIN: f64 = 0.05;
 
 /// The cell yarns of `model` as the periodic weave, for point queries over all their copies.
 pub fn weave_of(model: &CellModel) -> Result<YarnSet> {

@@ -12,6 +12,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::Args as ClapArgs;
 use nalgebra::Point3;
+use rayon::prelude::*;
 use weavemap::atomic::{create_dir, write_bytes_atomic};
 use weavemap::export::{
     abaqus_inp, polyline_tangents, surface_files, texgen_tg3, write_tubes_vtp, write_yarns_vtp, ExportSet, LinePiece,
@@ -126,8 +127,8 @@ pub fn run(args: Args) -> Result<()> {
         region: (scale(&Point3::from(lo)), scale(&Point3::from(hi))),
         voxel_length: mean_scale,
     };
-    let mut written = Vec::new();
-    for f in formats {
+    // The writers are independent: they run side by side.
+    let write_one = |f: &str| -> Result<&'static str> {
         let (name, result) = match f {
             "csv" => ("yarns.csv", weavemap::yarns::write_csv(&args.out.join("yarns.csv"), &set.polylines())),
             "vtp" => ("yarns.vtp", write_yarns_vtp(&args.out.join("yarns.vtp"), &set)),
@@ -146,8 +147,9 @@ pub fn run(args: Args) -> Result<()> {
             _ => unreachable!("formats are checked above"),
         };
         result.with_context(|| format!("cannot write {name}"))?;
-        written.push(name);
-    }
+        Ok(name)
+    };
+    let written: Vec<&str> = formats.par_iter().map(|f| write_one(f)).collect::<Result<_>>()?;
     if dropped > 0 {
         eprintln!(
             "export      {dropped} centreline pieces too short for a closed tube left out (corners of the region)"

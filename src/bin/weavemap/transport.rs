@@ -154,8 +154,11 @@ pub fn run(args: Args) -> Result<()> {
             f.yarn_id, f.at[0], f.at[1], f.at[2], f.jacobian
         ));
     }
+    log::info!("{} yarns carried in {:.2} s", geo.yarns.len(), t0.elapsed().as_secs_f64());
+    let t_labels = Instant::now();
     let scales: Vec<&dyn SectionScale> = geo.profiles.iter().map(|p| p as &dyn SectionScale).collect();
     let labels = label_volume(&weave, &geo.yarns, &geo.field, &geo.region, &scales)?;
+    log::info!("labels in {:.2} s", t_labels.elapsed().as_secs_f64());
     if labels.not_converged > 0 {
         warnings.push(format!(
             "{} voxels where x = y − u(x) did not converge (left 0), first at {:?}",
