@@ -10,7 +10,6 @@ use std::path::PathBuf;
 use weavemap::export::{surface_files::write_obj, ExportSet, YarnInfo};
 
 #[path = "../tests/common/transport_truth.rs"]
-#[allow(dead_code)]
 mod transport_truth;
 
 fn main() {

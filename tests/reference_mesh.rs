@@ -2,7 +2,6 @@
 //! mesh kept in `meshes/` (see `meshes/README.md`) still matches the tube the code writes.
 
 #[path = "common/transport_truth.rs"]
-#[allow(dead_code)]
 mod transport_truth;
 
 use std::path::Path;

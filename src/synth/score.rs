@@ -152,7 +152,7 @@ pub fn score_transport(
         for m in &per_vertex {
             let d = m.get(&matched).copied().unwrap_or(8.0);
             ds.push(d);
-            let nearest = m.iter().map(|(_, d)| *d).fold(f64::INFINITY, f64::min);
+            let nearest = m.values().copied().fold(f64::INFINITY, f64::min);
             held += (d <= RECOVERY_RADIUS && d <= nearest + 1e-12) as usize;
             s2 += d * d;
         }

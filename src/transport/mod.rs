@@ -126,8 +126,8 @@ pub fn tubes(
     jobs.par_iter()
         .filter_map(|&(y, p)| {
             let copy = copy_of(model, y);
-            let scale: &dyn SectionScale = &profiles[y.cell_yarn as usize];
-            tube::tube(&copy, field, scale, region, &y.pieces[p], section_points, y.id, p)
+            let sweep = tube::Sweep { copy: &copy, field, scale: &profiles[y.cell_yarn as usize], region };
+            tube::tube(&sweep, &y.pieces[p], section_points, y.id, p)
         })
         .collect()
 }

@@ -55,32 +55,31 @@ impl SectionScale for FullSection {
     }
 }
 
-/// The ideal section point `k` at `t`.
-fn section_point(copy: &YarnCopy, scale: &dyn SectionScale, t: f64, theta: f64) -> Vector3<f64> {
-    let (eu, ev) = section_axes(&copy.yarn.derivative(t));
-    let s = scale.scale(t);
-    let [a, b] = copy.yarn.semi_axes;
-    copy.ideal(t) + (eu * (a * theta.cos()) + ev * (b * theta.sin())) * s
+/// What a tube is swept from: a copy of a cell yarn, the displacement carrying it, its sections'
+/// shrink and the region it is cut by.
+pub struct Sweep<'a> {
+    pub copy: &'a YarnCopy<'a>,
+    pub field: &'a dyn DisplacementField,
+    pub scale: &'a dyn SectionScale,
+    pub region: &'a Region,
 }
 
-fn transported(field: &dyn DisplacementField, x: Vector3<f64>) -> Vector3<f64> {
-    x + field.u(&x)
+impl Sweep<'_> {
+    /// `S(t, θ)`: the section point at angle `θ` of the section at `t`, carried by `u`.
+    pub fn point(&self, t: f64, theta: f64) -> Vector3<f64> {
+        let copy = self.copy;
+        let (eu, ev) = section_axes(&copy.yarn.derivative(t));
+        let s = self.scale.scale(t);
+        let [a, b] = copy.yarn.semi_axes;
+        let x = copy.ideal(t) + (eu * (a * theta.cos()) + ev * (b * theta.sin())) * s;
+        x + self.field.u(&x)
+    }
 }
 
 /// The parameter near `t0` where section point `θ` crosses `face`, entering the region as `t`
 /// grows when `entering`, leaving it otherwise; `None` when no crossing lies within `window`.
-fn vertex_crossing(
-    copy: &YarnCopy,
-    field: &dyn DisplacementField,
-    scale: &dyn SectionScale,
-    region: &Region,
-    face: Face,
-    theta: f64,
-    t0: f64,
-    window: f64,
-    entering: bool,
-) -> Option<f64> {
-    let f = |t: f64| face.inside_distance(region, &transported(field, section_point(copy, scale, t, theta)));
+fn vertex_crossing(sweep: &Sweep, face: Face, theta: f64, t0: f64, window: f64, entering: bool) -> Option<f64> {
+    let f = |t: f64| face.inside_distance(sweep.region, &sweep.point(t, theta));
     let steps = 64;
     let mut best: Option<(f64, f64)> = None;
     let mut prev = (t0 - window, f(t0 - window));
@@ -109,16 +108,8 @@ fn vertex_crossing(
 }
 
 /// An end ring: for a face end, each vertex on the face at its own crossing; else the ring at `t`.
-fn end_ring(
-    copy: &YarnCopy,
-    field: &dyn DisplacementField,
-    scale: &dyn SectionScale,
-    region: &Region,
-    face: Option<Face>,
-    t: f64,
-    n: usize,
-    entering: bool,
-) -> (Vec<Vector3<f64>>, Vec<f64>) {
+fn end_ring(sweep: &Sweep, face: Option<Face>, t: f64, n: usize, entering: bool) -> (Vec<Vector3<f64>>, Vec<f64>) {
+    let (copy, region) = (sweep.copy, sweep.region);
     let speed = copy.yarn.derivative(t).norm().max(1e-9);
     let semi = copy.yarn.semi_axes[0].max(copy.yarn.semi_axes[1]);
     let window = (4.0 * semi + 4.0) / speed;
@@ -126,9 +117,9 @@ fn end_ring(
     let mut ts = Vec::with_capacity(n);
     for k in 0..n {
         let theta = std::f64::consts::TAU * k as f64 / n as f64;
-        let tk = face.and_then(|f| vertex_crossing(copy, field, scale, region, f, theta, t, window, entering));
+        let tk = face.and_then(|f| vertex_crossing(sweep, f, theta, t, window, entering));
         let tk = tk.unwrap_or(t);
-        let mut p = transported(field, section_point(copy, scale, tk, theta));
+        let mut p = sweep.point(tk, theta);
         if let Some(f) = face {
             p = region.clamp(&p);
             p[f.axis] = f.level(region);
@@ -176,20 +167,12 @@ pub const RING_TOLERANCE: f64 = 0.02;
 
 /// The closed tube of `piece` (a piece of `copy`) with `n` points per section; `None` when the
 /// piece is too short for its two end rings not to cross.
-pub fn tube(
-    copy: &YarnCopy,
-    field: &dyn DisplacementField,
-    scale: &dyn SectionScale,
-    region: &Region,
-    piece: &CentrelinePiece,
-    n: usize,
-    yarn_id: u32,
-    piece_index: usize,
-) -> Option<TubeMesh> {
+pub fn tube(sweep: &Sweep, piece: &CentrelinePiece, n: usize, yarn_id: u32, piece_index: usize) -> Option<TubeMesh> {
+    let region = sweep.region;
     let n = n.max(3);
     let (t_first, t_last) = (*piece.t.first()?, *piece.t.last()?);
-    let (start, ts_start) = end_ring(copy, field, scale, region, piece.start_face, t_first, n, true);
-    let (end, ts_end) = end_ring(copy, field, scale, region, piece.end_face, t_last, n, false);
+    let (start, ts_start) = end_ring(sweep, piece.start_face, t_first, n, true);
+    let (end, ts_end) = end_ring(sweep, piece.end_face, t_last, n, false);
     let lo = ts_start.iter().copied().fold(t_first, f64::max);
     let hi = ts_end.iter().copied().fold(t_last, f64::min);
     if ts_start.iter().zip(&ts_end).any(|(a, b)| a >= b) {
@@ -199,14 +182,7 @@ pub fn tube(
     let mut rings: Vec<Vec<Vector3<f64>>> = vec![start];
     for t in ring_parameters(piece) {
         if t > lo + gap && t < hi - gap {
-            rings.push(
-                (0..n)
-                    .map(|k| {
-                        let theta = std::f64::consts::TAU * k as f64 / n as f64;
-                        transported(field, section_point(copy, scale, t, theta))
-                    })
-                    .collect(),
-            );
+            rings.push((0..n).map(|k| sweep.point(t, std::f64::consts::TAU * k as f64 / n as f64)).collect());
         }
     }
     rings.push(end);
@@ -336,7 +312,8 @@ mod tests {
         let samples = sample_transported(&copy, &field, -0.5, 1.5);
         let pieces = clip_to_region(&copy, &field, &region, &samples);
         let n = 24;
-        let tube = tube(&copy, &field, &FullSection, &region, &pieces[0], n, 1, 0).unwrap();
+        let sweep = Sweep { copy: &copy, field: &field, scale: &FullSection, region: &region };
+        let tube = tube(&sweep, &pieces[0], n, 1, 0).unwrap();
         let area = 0.5 * n as f64 * 4.0 * 2.0 * (std::f64::consts::TAU / n as f64).sin();
         assert!((tube.volume() - area * 20.0).abs() < 1e-6 * area * 20.0, "{} vs {}", tube.volume(), area * 20.0);
         let mut edges = std::collections::HashMap::new();
@@ -365,7 +342,8 @@ mod tests {
         let samples = sample_transported(&copy, &field, -1.0, 2.0);
         let pieces = clip_to_region(&copy, &field, &region, &samples);
         assert_eq!(pieces.len(), 1);
-        let t = tube(&copy, &field, &FullSection, &region, &pieces[0], 16, 1, 0).unwrap();
+        let sweep = Sweep { copy: &copy, field: &field, scale: &FullSection, region: &region };
+        let t = tube(&sweep, &pieces[0], 16, 1, 0).unwrap();
         assert!(t.volume() > 0.0);
         let f0 = pieces[0].start_face.unwrap();
         let on = t.vertices.iter().filter(|p| p.coords[f0.axis] == f0.level(&region)).count();
