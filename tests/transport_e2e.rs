@@ -46,13 +46,13 @@ fn paper_yarns_are_recovered_within_the_issue_bounds() {
     assert!(s.dice >= 0.85, "Dice {}", s.dice);
 }
 
-/// `hard`: the labels meet the bound (Dice ≥ 0.75); the centrelines are at 0.69 voxel RMS, above
-/// the 0.6 aimed at, from the segmentation of the noisy averaged cell (BENCHMARKS.md): this test
-/// holds what is reached so that it does not get worse.
+/// `hard`: the issue's bounds (centreline RMS ≤ 0.6, Dice ≥ 0.75); one yarn of 266 runs along the
+/// region's edge where the bend of the displacement is strongest and is not recovered over 95 %
+/// of its length (BENCHMARKS.md), hence 98 % of the yarns.
 #[test]
-fn hard_yarns_are_recovered_and_labelled() {
+fn hard_yarns_are_recovered_within_the_issue_bounds() {
     let s = run_and_score("hard");
     assert!(s.recovered as f64 >= 0.98 * s.truth_yarns as f64, "{s:?}");
-    assert!(s.centreline_rms <= 0.75, "centreline RMS {}", s.centreline_rms);
+    assert!(s.centreline_rms <= 0.6, "centreline RMS {}", s.centreline_rms);
     assert!(s.dice >= 0.75, "Dice {}", s.dice);
 }

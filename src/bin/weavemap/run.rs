@@ -127,8 +127,9 @@ fn convergence_summary(register_dir: &Path) -> Option<String> {
 }
 
 /// The cells `run` averages by default: [`DEFAULT_AVERAGE`], or as many whole cells as the region
-/// holds when fewer. One cell of a noisy scan segments worse than the mean of its neighbours (on
-/// the `demo` preset the transported centrelines' RMS error goes from 0.31 to 0.22 voxel).
+/// holds when fewer. One cell of a noisy scan segments worse than the mean of its neighbours: the
+/// transported centrelines' RMS error from the truth is 0.31, 0.21 and 0.18 voxel with 1, 4 and 8
+/// cells on the `demo` preset, 0.69 and 0.53 with 4 and 8 on `hard` (BENCHMARKS.md).
 fn default_average(cell_args: &cell::Args, lattice_json: &Path) -> Result<usize> {
     let lattice = cell::read_lattice(lattice_json)?;
     let info = weavemap::volume::io::probe(&cell_args.volume, &cell_args.input.options()?)
@@ -139,7 +140,7 @@ fn default_average(cell_args: &cell::Args, lattice_json: &Path) -> Result<usize>
 }
 
 /// Cells averaged into the unit cell by default.
-pub const DEFAULT_AVERAGE: usize = 4;
+pub const DEFAULT_AVERAGE: usize = 8;
 
 fn s(p: &Path) -> String {
     p.display().to_string()
