@@ -20,7 +20,9 @@ fn python_dir() -> PathBuf {
 fn run_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = tempfile::Builder::new().prefix("weavemap-export-").tempdir().unwrap().keep();
+        // One fixed folder under the target directory: each run of the tests replaces it.
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("export_files_tiny");
+        let _ = std::fs::remove_dir_all(&dir);
         let out = Command::new(bin()).args(["-q", "run", "--preset", "tiny", "--out"]).arg(&dir).output().unwrap();
         assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
         dir
@@ -31,7 +33,8 @@ fn run_dir() -> &'static Path {
 /// JSON report's path, last when absent) and returns its JSON; panics with its problems when it
 /// fails.
 fn check(script: &str, args: &[&str], paraview: bool) -> Value {
-    let out_json = tempfile::NamedTempFile::new().unwrap().into_temp_path().keep().unwrap();
+    let report = tempfile::NamedTempFile::new().unwrap().into_temp_path();
+    let out_json = report.to_path_buf();
     let script = python_dir().join(script);
     // Every checker is bounded in time (`timeout`), so a tool that hangs fails the test.
     let mut cmd = Command::new("timeout");

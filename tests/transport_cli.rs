@@ -22,7 +22,9 @@ fn s(p: &Path) -> &str {
 /// `weavemap run --preset P` into a kept temporary folder, once per preset.
 fn run_of(preset: &'static str, cell: &'static OnceLock<PathBuf>) -> &'static Path {
     cell.get_or_init(|| {
-        let dir = tempfile::Builder::new().prefix("weavemap-cli-").tempdir().unwrap().keep();
+        // One fixed folder per preset under the target directory: each run of the tests replaces it.
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("transport_cli_{preset}"));
+        let _ = std::fs::remove_dir_all(&dir);
         let out = weavemap(&["-q", "run", "--preset", preset, "--out", s(&dir)]);
         assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
         dir
