@@ -11,7 +11,8 @@
 //! DIR/export/    weavemap export DIR/transport --out DIR/export
 //! ```
 //!
-//! and then `DIR/overview_normal_y.png` and `DIR/overview_normal_x.png`: f, g and the corrected g̃ on
+//! and then `DIR/overview_normal_y.png` and `DIR/overview_normal_x.png`, and (on the embedded
+//! synthetic volume) how close the transported yarns came to its truth; f, g and the corrected g̃ on
 //! the mid planes, over the initial difference f − g and the residual R on one signed scale.
 //!
 //! Options of a stage are passed through with `--lattice-args`, `--cell-args`, `--register-args`,
@@ -142,6 +143,26 @@ fn default_average(cell_args: &cell::Args, lattice_json: &Path) -> Result<usize>
 /// Cells averaged into the unit cell by default.
 pub const DEFAULT_AVERAGE: usize = 8;
 
+/// How close the transported yarns came to the synthetic volume's truth (`weavemap::synth::score`).
+fn accuracy_summary(synth_dir: &Path, transport_dir: &Path) -> Result<String> {
+    let labels = |p: &Path| -> Result<ndarray::Array3<u16>> {
+        let v = read_volume(p, &ReadOptions::default()).with_context(|| format!("cannot read {}", p.display()))?;
+        Ok(v.into_f32().data.mapv(|x| x as u16))
+    };
+    let truth = weavemap::yarns::read_csv(&synth_dir.join("yarns.csv"))?;
+    let ours = weavemap::yarns::read_csv(&transport_dir.join("yarns.csv"))?;
+    let s = weavemap::synth::score::score_transport(
+        &truth,
+        &labels(&synth_dir.join("labels.tif"))?,
+        &ours,
+        &labels(&transport_dir.join("labels.tif"))?,
+    );
+    Ok(format!(
+        "accuracy    {}/{} true yarns recovered, centreline RMS {:.3} voxel (worst yarn {:.3}), label Dice {:.3}",
+        s.recovered, s.truth_yarns, s.centreline_rms, s.worst_yarn_rms, s.dice
+    ))
+}
+
 fn s(p: &Path) -> String {
     p.display().to_string()
 }
@@ -217,6 +238,9 @@ pub fn run(args: Args) -> Result<()> {
     transport::run(transport_args)?;
     eprintln!("[7/7] export → {}", export_dir.display());
     export::run(export_args)?;
+    if args.volume.is_none() {
+        eprintln!("{}", accuracy_summary(&synth_dir, &transport_dir)?);
+    }
     eprintln!("done in {:.1} s: results in {}", t0.elapsed().as_secs_f64(), out.display());
     Ok(())
 }
