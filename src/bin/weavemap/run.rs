@@ -11,9 +11,9 @@
 //! DIR/export/    weavemap export DIR/transport --out DIR/export
 //! ```
 //!
-//! and then `DIR/overview_normal_y.png` and `DIR/overview_normal_x.png`, and (on the embedded
-//! synthetic volume) how close the transported yarns came to its truth; f, g and the corrected g̃ on
-//! the mid planes, over the initial difference f − g and the residual R on one signed scale.
+//! and then `DIR/overview_normal_y.png` and `DIR/overview_normal_x.png` (f, g and the corrected g̃ on
+//! the mid planes, over the initial difference f − g and the residual R on one signed scale) and, on
+//! the embedded synthetic volume, how close the transported yarns came to its truth.
 //!
 //! Options of a stage are passed through with `--lattice-args`, `--cell-args`, `--register-args`,
 //! `--segment-args`, `--transport-args` and `--export-args` (one quoted string each, parsed exactly
