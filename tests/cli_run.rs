@@ -111,3 +111,28 @@ fn stage_options_are_checked_before_any_work() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("register stage"));
     assert!(!out.join("synth").exists(), "the synthetic stage ran before the options were checked");
 }
+
+/// `run VOLUME --roi`: every stage works on the ROI (the registration on the ROI of the real
+/// volume), and the labels match the truth's labels cut to the same ROI.
+#[test]
+fn run_on_a_roi_labels_the_roi() {
+    let dir = tempfile::tempdir().unwrap();
+    let synth = dir.path().join("synth");
+    let out = weavemap(&["-q", "synth", "--preset", "demo", "--out", synth.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let run = dir.path().join("run");
+    let real = synth.join("real.tif");
+    let out =
+        weavemap(&["-q", "run", real.to_str().unwrap(), "--roi", "20:150,0:80,30:160", "--out", run.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let read = |p: &Path| {
+        weavemap::volume::io::read_volume(p, &Default::default()).unwrap().into_f32().data.mapv(|v| v as u16)
+    };
+    let truth = read(&synth.join("labels.tif"));
+    let truth = truth.slice(ndarray::s![30..160, 0..80, 20..150]).to_owned();
+    let ours = read(&run.join("export/labels.tif"));
+    assert_eq!(truth.dim(), ours.dim());
+    let dice = weavemap::synth::score::label_dice(&truth, &ours);
+    eprintln!("ROI label Dice {dice:.3}");
+    assert!(dice > 0.85, "Dice {dice}");
+}

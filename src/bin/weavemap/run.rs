@@ -6,6 +6,7 @@
 //! DIR/lattice/   weavemap lattice VOLUME --out DIR/lattice
 //! DIR/cell/      weavemap cell VOLUME --lattice DIR/lattice/lattice.json --out DIR/cell
 //! DIR/register/  weavemap register DIR/cell/ideal.tif VOLUME --out DIR/register --phase-mask dark
+//!                (with --roi: DIR/region.tif, the ROI of VOLUME, in place of VOLUME)
 //! DIR/segment/   weavemap segment DIR/cell --out DIR/segment
 //! DIR/transport/ weavemap transport DIR/segment/cell_yarns.json DIR/register --out DIR/transport
 //! DIR/export/    weavemap export DIR/transport --out DIR/export
@@ -196,7 +197,11 @@ pub fn run(args: Args) -> Result<()> {
     )?;
     // The averaged cell's yarns are uniform: the sums keep the matrix phase of the reference
     // (see `weavemap register --phase-mask`), unless the register options say otherwise.
-    let mut register_fixed = vec![s(&cell_dir.join("ideal.tif")), s(&volume), "--out".into(), s(&register_dir)];
+    // With a ROI the ideal volume covers the ROI only: the registration gets the ROI of the real
+    // volume, written once as DIR/region.tif (the register command's --roi would cut both).
+    let registered_real = if args.roi.is_some() { out.join("region.tif") } else { volume.clone() };
+    let mut register_fixed =
+        vec![s(&cell_dir.join("ideal.tif")), s(&registered_real), "--out".into(), s(&register_dir)];
     if !args.register_args.split_whitespace().any(|a| a.starts_with("--phase-mask")) {
         register_fixed.extend(["--phase-mask".to_string(), "dark".to_string()]);
     }
@@ -221,14 +226,21 @@ pub fn run(args: Args) -> Result<()> {
         cell_args.average = default_average(&cell_args, &lattice_json)?;
     }
     eprintln!("[3/7] cell → {} (averaged over {} cells)", cell_dir.display(), cell_args.average);
+    let region_input = cell_args.input.clone();
     cell::run(cell_args)?;
+    if args.roi.is_some() {
+        let region = region_input.read(&volume)?;
+        let region = weavemap::volume::Volume { meta: region.meta().clone(), data: region.into_f32().data };
+        weavemap::volume::io::write_volume(&registered_real, &region)
+            .with_context(|| format!("cannot write {}", registered_real.display()))?;
+    }
     eprintln!("[4/7] register → {}", register_dir.display());
     let real_opts = register_args.input.options()?;
     register::run(register_args)?;
     if let Some(line) = convergence_summary(&register_dir) {
         eprintln!("{line}");
     }
-    let pictures = write_overview(&register_dir, &cell_dir.join("ideal.tif"), &volume, &real_opts, out)?;
+    let pictures = write_overview(&register_dir, &cell_dir.join("ideal.tif"), &registered_real, &real_opts, out)?;
     for p in &pictures {
         eprintln!("overview    {}", p.display());
     }
