@@ -184,9 +184,12 @@ def main():
         problems.extend(lint_problems)
         with tempfile.TemporaryDirectory() as tmp:
             child_out = os.path.join(tmp, "texgen.json")
-            proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--texgen-child", path,
-                                   json.dumps(info["textile_names"]), child_out, stl_path],
-                                  capture_output=True, text=True, timeout=1800)
+            # TexGen writes scratch files (__tracked_surface.stl) into its working folder: the
+            # temporary one, never the caller's.
+            proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--texgen-child", os.path.abspath(path),
+                                   json.dumps(info["textile_names"]), child_out,
+                                   os.path.abspath(stl_path) if stl_path else stl_path],
+                                  capture_output=True, text=True, timeout=1800, cwd=tmp)
             report["texgen_log_tail"] = (proc.stdout + proc.stderr).strip().splitlines()[-15:]
             if proc.returncode != 0 or not os.path.exists(child_out):
                 raise RuntimeError(f"TexGen child exited with status {proc.returncode} "
