@@ -363,6 +363,16 @@ fn cell_command_writes_its_outputs_and_reports_errors() {
     assert!(err.contains("lattice.json") && err.contains("dependent"), "{err}");
     let err = fails_with(r#"{"vectors": [[70,0,0],[0,10,0],[0,0,10]], "origin": [0,0,0]}"#);
     assert!(err.contains("does not fit"), "{err}");
+    // A sliver cell (a3 → a1 + 0.01 a3 of a sane basis), a sub-voxel repeat and a left-handed
+    // basis are refused at once, before any work.
+    let t0 = std::time::Instant::now();
+    let err = fails_with(r#"{"vectors": [[20,0,8],[0,12,0],[20.08,0,8.2]]}"#);
+    assert!(err.contains("nearly dependent") && err.contains("sliver"), "{err}");
+    let err = fails_with(r#"{"vectors": [[20,0,8],[0,1.5,0],[-4,0,20]]}"#);
+    assert!(err.contains("shorter than"), "{err}");
+    let err = fails_with(r#"{"vectors": [[20,0,8],[0,-12,0],[-4,0,20]]}"#);
+    assert!(err.contains("left-handed"), "{err}");
+    assert!(t0.elapsed().as_secs_f64() < 3.0, "three refusals took {:?}", t0.elapsed());
     let err = fails_with(r#"{"basis": [[70,0,0]]}"#);
     assert!(err.contains("no `vectors` key"), "{err}");
 }

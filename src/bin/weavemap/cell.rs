@@ -81,7 +81,9 @@ pub fn read_lattice(path: &Path) -> Result<Lattice> {
     };
     let l: Lattice = serde_json::from_value(obj)
         .with_context(|| format!("lattice {}: `vectors` must be three [x, y, z] rows, `origin` one", path.display()))?;
-    Lattice::new(l.vectors, l.origin).with_context(|| format!("lattice {}", path.display()))
+    let l = Lattice::new(l.vectors, l.origin).with_context(|| format!("lattice {}", path.display()))?;
+    l.check_usable().with_context(|| format!("lattice {}", path.display()))?;
+    Ok(l)
 }
 
 pub fn run(args: Args) -> Result<()> {
