@@ -35,6 +35,8 @@ Exit status: 0 passed, 1 read but some check failed, 2 unreadable input or missi
 """
 import argparse
 import json
+import os
+import tempfile
 import re
 import sys
 import time
@@ -174,6 +176,13 @@ def main():
     p.add_argument("--epsilon", type=float, default=1e-3)
     p.add_argument("--dist-tol", type=float, default=None)
     args = p.parse_args()
+    # fTetWild writes a scratch file (__tracked_surface.stl) into the working folder: work in a
+    # temporary one, every path made absolute first.
+    for name in ("compare", "obj", "out", "save"):
+        if getattr(args, name):
+            setattr(args, name, os.path.abspath(getattr(args, name)))
+    scratch = tempfile.TemporaryDirectory()
+    os.chdir(scratch.name)
     report = {"mode": "compare" if args.compare else "mesh", "group": args.group, "obj": args.obj}
     problems, status = [], 0
     try:
