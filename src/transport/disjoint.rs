@@ -27,7 +27,7 @@ use rayon::prelude::*;
 
 use super::tube::SectionScale;
 use crate::segment::yarn_model::CellModel;
-use crate::weave::YarnSet;
+use crate::weave::{Hit, YarnSet};
 
 /// Spacing of the sample grid over the unit cell, voxels.
 pub const SAMPLE_SPACING: f64 = 0.35;
@@ -123,43 +123,13 @@ pub fn disjoint_profiles(model: &CellModel, weave: &YarnSet) -> DisjointResult {
     for pass in 0..MAX_PASSES {
         passes = pass + 1;
         // (yarn, bin, demand) of every overlapping sample.
-        let found: Vec<(usize, usize, f64)> = (0..dims[2])
-            .into_par_iter()
-            .flat_map_iter(|k| {
-                let mut out = Vec::new();
-                let mut inside = Vec::with_capacity(4);
-                for j in 0..dims[1] {
-                    for i in 0..dims[0] {
-                        let s = Vector3::new(
-                            (i as f64 + 0.5) / dims[0] as f64,
-                            (j as f64 + 0.5) / dims[1] as f64,
-                            (k as f64 + 0.5) / dims[2] as f64,
-                        );
-                        let x = lattice.p_in_voxel(&s).coords;
-                        inside.clear();
-                        weave.for_each_hit(&x, |h| {
-                            if h.r <= profiles[h.yarn].scale(h.t) {
-                                inside.push(h);
-                            }
-                        });
-                        if inside.len() < 2 {
-                            continue;
-                        }
-                        // The yarn the sample is nearest the surface of (relative to its own
-                        // shrunk section) gives way.
-                        let h = *inside
-                            .iter()
-                            .max_by(|a, b| {
-                                (a.r / profiles[a.yarn].scale(a.t)).total_cmp(&(b.r / profiles[b.yarn].scale(b.t)))
-                            })
-                            .expect("two hits");
-                        let y = &model.yarns[h.yarn];
-                        let delta = CLEARANCE / y.semi_axes[0].min(y.semi_axes[1]);
-                        let bin = (h.t.rem_euclid(1.0) * PROFILE_BINS as f64).round() as usize % PROFILE_BINS;
-                        out.push((h.yarn, bin, (h.r - delta).max(0.05)));
-                    }
-                }
-                out.into_iter()
+        let found: Vec<(usize, usize, f64)> = giving_way(model, weave, &profiles, dims)
+            .into_iter()
+            .map(|h| {
+                let y = &model.yarns[h.yarn];
+                let delta = CLEARANCE / y.semi_axes[0].min(y.semi_axes[1]);
+                let bin = (h.t.rem_euclid(1.0) * PROFILE_BINS as f64).round() as usize % PROFILE_BINS;
+                (h.yarn, bin, (h.r - delta).max(0.05))
             })
             .collect();
         if pass == 0 {
@@ -197,17 +167,22 @@ pub fn disjoint_profiles(model: &CellModel, weave: &YarnSet) -> DisjointResult {
     }
     // The last pass may have changed the profiles: count what is left.
     if remaining > 0 && passes == MAX_PASSES {
-        remaining = count_overlaps(model, weave, &profiles, dims);
+        remaining = giving_way(model, weave, &profiles, dims).len();
     }
     DisjointResult { profiles, overlapping_samples: remaining, initial_overlapping_samples: initial, passes }
 }
 
-fn count_overlaps(model: &CellModel, weave: &YarnSet, profiles: &[ShrinkProfile], dims: [usize; 3]) -> usize {
+/// For every sample of the cell grid inside two yarns or more (sections scaled by `profiles`),
+/// the hit of the yarn that gives way: the one the sample is nearest the surface of, relative to its
+/// own shrunk section.
+fn giving_way(model: &CellModel, weave: &YarnSet, profiles: &[ShrinkProfile], dims: [usize; 3]) -> Vec<Hit> {
     let lattice = &model.lattice;
+    let relative = |h: &Hit| h.r / profiles[h.yarn].scale(h.t);
     (0..dims[2])
         .into_par_iter()
-        .map(|k| {
-            let mut n = 0;
+        .flat_map_iter(|k| {
+            let mut out = Vec::new();
+            let mut inside = Vec::with_capacity(4);
             for j in 0..dims[1] {
                 for i in 0..dims[0] {
                     let s = Vector3::new(
@@ -215,15 +190,20 @@ fn count_overlaps(model: &CellModel, weave: &YarnSet, profiles: &[ShrinkProfile]
                         (j as f64 + 0.5) / dims[1] as f64,
                         (k as f64 + 0.5) / dims[2] as f64,
                     );
-                    let x = lattice.p_in_voxel(&s).coords;
-                    let mut c = 0;
-                    weave.for_each_hit(&x, |h| c += (h.r <= profiles[h.yarn].scale(h.t)) as usize);
-                    n += (c > 1) as usize;
+                    inside.clear();
+                    weave.for_each_hit(&lattice.p_in_voxel(&s).coords, |h| {
+                        if relative(&h) <= 1.0 {
+                            inside.push(h);
+                        }
+                    });
+                    if inside.len() > 1 {
+                        out.extend(inside.iter().max_by(|a, b| relative(a).total_cmp(&relative(b))).copied());
+                    }
                 }
             }
-            n
+            out.into_iter()
         })
-        .sum()
+        .collect()
 }
 
 #[cfg(test)]
