@@ -74,7 +74,7 @@ pub fn parse_floats<const N: usize>(s: &str) -> Result<[f64; N], String> {
     }
 }
 
-fn parse_voxel_size(s: &str) -> Result<[f64; 3], String> {
+pub fn parse_voxel_size(s: &str) -> Result<[f64; 3], String> {
     let v: Vec<f64> = s
         .split(',')
         .map(|p| p.trim().parse::<f64>().map_err(|_| format!("`{p}` is not a number")))

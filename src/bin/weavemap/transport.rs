@@ -24,6 +24,7 @@ use weavemap::transport::{
 };
 use weavemap::volume::io::{probe, write_volume, ReadOptions};
 use weavemap::volume::{Volume, VolumeMeta};
+use weavemap::weave::YarnSet;
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
@@ -43,20 +44,8 @@ pub struct Args {
     pub section_points: u32,
     /// Voxel size of the real volume in mm (one value or x,y,z), for `--units mm` exports; by
     /// default the registration's volumes' own.
-    #[arg(long, value_name = "MM", value_parser = parse_size)]
+    #[arg(long, value_name = "MM", value_parser = crate::input::parse_voxel_size)]
     pub voxel_size: Option<[f64; 3]>,
-}
-
-fn parse_size(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f64>().map_err(|_| format!("`{p}` is not a number")))
-        .collect::<Result<_, _>>()?;
-    match v[..] {
-        [a] if a > 0.0 && a.is_finite() => Ok([a; 3]),
-        [x, y, z] if [x, y, z].iter().all(|v| *v > 0.0 && v.is_finite()) => Ok([x, y, z]),
-        _ => Err(format!("`{s}` must be one positive number or three, x,y,z")),
-    }
 }
 
 /// The voxel size in mm of `meta`, when it has one in a known unit.
@@ -102,6 +91,8 @@ pub fn registration_region(dir: &Path, field: &MeshDisplacement) -> Result<(Regi
 /// The yarns of a finished transport, recomputed from its inputs (for `export`).
 pub struct Geometry {
     pub model: CellModel,
+    /// The model's yarns as the periodic weave, for point queries.
+    pub weave: YarnSet,
     pub field: MeshDisplacement,
     pub region: Region,
     pub yarns: Vec<WholeYarn>,
@@ -128,7 +119,7 @@ pub fn geometry(
     let profiles = profiles.unwrap_or_else(|| vec![ShrinkProfile::none(); model.yarns.len()]);
     let reach = field.max_norm();
     let yarns = whole_yarns(&model, &weave, &field, &region, reach);
-    Ok((Geometry { model, field, region, yarns, profiles }, voxel_size))
+    Ok((Geometry { model, weave, field, region, yarns, profiles }, voxel_size))
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -136,10 +127,9 @@ pub fn run(args: Args) -> Result<()> {
     create_dir(&args.out)?;
     let (mut geo, vs_file) = geometry(&args.cell_yarns, &args.registration, None)?;
     let voxel_size = args.voxel_size.or(vs_file);
-    let weave = transport::weave_of(&geo.model)?;
     let mut disjoint = None;
     if args.disjoint {
-        let d = disjoint_profiles(&geo.model, &weave);
+        let d = disjoint_profiles(&geo.model, &geo.weave);
         eprintln!(
             "disjoint    {} overlapping samples of the cell before, {} after ({} passes)",
             d.initial_overlapping_samples, d.overlapping_samples, d.passes
@@ -157,7 +147,7 @@ pub fn run(args: Args) -> Result<()> {
     log::info!("{} yarns carried in {:.2} s", geo.yarns.len(), t0.elapsed().as_secs_f64());
     let t_labels = Instant::now();
     let scales: Vec<&dyn SectionScale> = geo.profiles.iter().map(|p| p as &dyn SectionScale).collect();
-    let labels = label_volume(&weave, &geo.yarns, &geo.field, &geo.region, &scales)?;
+    let labels = label_volume(&geo.weave, &geo.yarns, &geo.field, &geo.region, &scales)?;
     log::info!("labels in {:.2} s", t_labels.elapsed().as_secs_f64());
     if labels.not_converged > 0 {
         warnings.push(format!(
