@@ -11,6 +11,7 @@ use nalgebra::Point3;
 
 use crate::atomic::write_atomic;
 use crate::error::{Error, Result};
+use crate::mesh::vtu::check_array_sizes;
 
 /// The values of a data array.
 #[derive(Debug, Clone, Copy)]
@@ -59,19 +60,8 @@ pub fn write_vtp(
         Cells::Lines { offsets, .. } => offsets.len(),
         Cells::Triangles(t) => t.len(),
     };
-    for (arrays, n, what) in [(point_data, points.len(), "point"), (cell_data, n_cells, "cell")] {
-        for a in arrays {
-            if a.components == 0 || a.values.len() != n * a.components {
-                return Err(Error::InvalidInput(format!(
-                    "{}: {what} array `{}` has {} values for {n} × {}",
-                    path.display(),
-                    a.name,
-                    a.values.len(),
-                    a.components
-                )));
-            }
-        }
-    }
+    check_array_sizes(path, "point", points.len(), point_data.iter().map(|a| (a.name, a.components, a.values.len())))?;
+    check_array_sizes(path, "cell", n_cells, cell_data.iter().map(|a| (a.name, a.components, a.values.len())))?;
     write_atomic(path, |w| {
         let io = |e| Error::io(path, e);
         writeln!(w, "<?xml version=\"1.0\"?>").map_err(io)?;

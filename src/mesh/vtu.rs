@@ -20,6 +20,25 @@ pub struct DataArray<'a> {
     pub values: &'a [f64],
 }
 
+/// Checks that every array `(name, components, values)` holds `n` tuples of at least one
+/// component, for a VTK writer of `path`.
+pub fn check_array_sizes<'a>(
+    path: &Path,
+    what: &str,
+    n: usize,
+    arrays: impl IntoIterator<Item = (&'a str, usize, usize)>,
+) -> Result<()> {
+    for (name, components, values) in arrays {
+        if components == 0 || values != n * components {
+            return Err(Error::InvalidInput(format!(
+                "{}: {what} array `{name}` has {values} values, expected {n} × {components}",
+                path.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Writes `mesh` to `path` with `point_data` (one tuple per node) and `cell_data` (one tuple per
 /// tetrahedron), atomically.
 pub fn write_vtu(
@@ -29,20 +48,8 @@ pub fn write_vtu(
     cell_data: &[DataArray],
 ) -> Result<()> {
     let (np, ne) = (mesh.n_nodes(), mesh.n_elements());
-    for (arrays, n, what) in [(point_data, np, "point"), (cell_data, ne, "cell")] {
-        for a in arrays {
-            if a.components == 0 || a.values.len() != n * a.components {
-                return Err(Error::InvalidInput(format!(
-                    "{}: {what} array `{}` has {} values, expected {} × {}",
-                    path.display(),
-                    a.name,
-                    a.values.len(),
-                    n,
-                    a.components
-                )));
-            }
-        }
-    }
+    check_array_sizes(path, "point", np, point_data.iter().map(|a| (a.name, a.components, a.values.len())))?;
+    check_array_sizes(path, "cell", ne, cell_data.iter().map(|a| (a.name, a.components, a.values.len())))?;
     write_atomic(path, |w| {
         let io = |e| Error::io(path, e);
         writeln!(w, "<?xml version=\"1.0\"?>").map_err(io)?;
