@@ -31,6 +31,8 @@ import re
 import subprocess
 import sys
 
+from report_file import finish
+
 import numpy as np
 import pygltflib  # a missing tool is an error, never a skip
 import trimesh
@@ -223,15 +225,7 @@ def main():
     except Exception as e:
         report["error"] = f"{type(e).__name__}: {e}"
         status = 2
-    report["problems"] = problems
-    report["ok"] = status == 0 and not problems
-    if status == 0 and problems:
-        status = 1
-    with open(out_path, "w") as f:
-        json.dump(report, f, indent=1)
-    for p in problems + ([report["error"]] if "error" in report else []):
-        print(p, file=sys.stderr)
-    sys.exit(status)
+    finish(out_path, report, problems, status)
 
 
 if __name__ == "__main__":

@@ -25,9 +25,10 @@ yarns {id: {kind, tube_triangles, tube_nodes, watertight, winding_consistent, vo
 line_elements, line_nodes, line_chains, chain_ends}}, element_types [..].
 Exit status: 0 passed, 1 read but some check failed, 2 unreadable (meshio failed).
 """
-import json
 import re
 import sys
+
+from report_file import finish
 
 import meshio  # a missing tool is an error, never a skip
 import numpy as np
@@ -244,15 +245,7 @@ def main():
     except Exception as e:
         report["error"] = f"{type(e).__name__}: {e}"
         status = 2
-    report["problems"] = problems
-    report["ok"] = status == 0 and not problems
-    if status == 0 and problems:
-        status = 1
-    with open(out_path, "w") as f:
-        json.dump(report, f, indent=1)
-    for m in problems + ([report["error"]] if "error" in report else []):
-        print(m, file=sys.stderr)
-    sys.exit(status)
+    finish(out_path, report, problems, status)
 
 
 if __name__ == "__main__":

@@ -34,12 +34,12 @@ boundary_faces, boundary_points}, surface {faces, vertices, volume, bbox}, ref_t
 Exit status: 0 passed, 1 read but some check failed, 2 unreadable input or missing group.
 """
 import argparse
-import json
 import os
 import tempfile
 import re
-import sys
 import time
+
+from report_file import finish
 
 import meshio
 import numpy as np
@@ -193,15 +193,7 @@ def main():
     except Exception as e:
         report["error"] = f"{type(e).__name__}: {e}"
         status = 2
-    report["problems"] = problems
-    report["ok"] = status == 0 and not problems
-    if status == 0 and problems:
-        status = 1
-    with open(args.out, "w") as f:
-        json.dump(report, f, indent=1)
-    for m in problems + ([report["error"]] if "error" in report else []):
-        print(m, file=sys.stderr)
-    sys.exit(status)
+    finish(args.out, report, problems, status)
 
 
 if __name__ == "__main__":

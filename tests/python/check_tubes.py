@@ -23,9 +23,10 @@ stl {path, n_triangles, binary, volume, watertight_merged} (when given).
 Exit status: 0 all checks passed, 1 the file was read but some check failed (see problems),
 2 a file could not be read. The JSON is written in every case.
 """
-import json
 import re
 import sys
+
+from report_file import finish
 
 import numpy as np
 import trimesh  # a missing tool is an error, never a skip
@@ -180,15 +181,7 @@ def main():
     except Exception as e:  # unreadable file: report and fail
         report["error"] = f"{type(e).__name__}: {e}"
         status = 2
-    report["problems"] = problems
-    report["ok"] = status == 0 and not problems
-    if status == 0 and problems:
-        status = 1
-    with open(out_path, "w") as f:
-        json.dump(report, f, indent=1)
-    for p in problems + ([report["error"]] if "error" in report else []):
-        print(p, file=sys.stderr)
-    sys.exit(status)
+    finish(out_path, report, problems, status)
 
 
 if __name__ == "__main__":
