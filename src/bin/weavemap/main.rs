@@ -1,18 +1,21 @@
 //! The `weavemap` command line: one subcommand per pipeline stage.
 
 mod cell;
+mod config;
 mod export;
 mod info;
 mod input;
 mod lattice;
+mod paraview_script;
 mod register;
 mod run;
 mod segment;
+mod stage_record;
 mod synth;
 mod transport;
 
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 
 /// weavemap turns an X-ray CT volume of a 3D woven composite into its yarn architecture:
 /// the weave's lattice, an ideal periodic volume, the unit cell's yarns, a finite-element
@@ -35,9 +38,11 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Run the whole pipeline (lattice, cell, registration) on a volume, or on the embedded
-    /// synthetic default.
+    /// Run the whole pipeline (lattice, cell, registration, segmentation, transport, export) on a
+    /// volume, or on the embedded synthetic default; unchanged stages are reused.
     Run(run::Args),
+    /// Print the default configuration of `run` (every option of every stage) or check a file.
+    Config(config::Args),
     /// Print a volume's shape, dtype, voxel size and grey-level statistics.
     Info(info::Args),
     /// Generate a synthetic woven pseudo-CT volume with its ground truth.
@@ -56,6 +61,14 @@ enum Command {
     /// Write the transported yarns for FE preprocessors and viewers (CSV, VTK, STL, OBJ, glTF,
     /// Abaqus, TexGen, labels).
     Export(export::Args),
+}
+
+/// The one-line description of a subcommand, as `weavemap --help` gives it.
+pub(crate) fn stage_about(name: &str) -> String {
+    Cli::command()
+        .find_subcommand(name)
+        .and_then(|c| c.get_about().map(|a| a.to_string()))
+        .unwrap_or_default()
 }
 
 /// A reader that closes the pipe early (`weavemap info v.tif | head -1`) ends the program quietly
@@ -89,6 +102,7 @@ fn main() {
     }
     let result: Result<()> = match cli.command {
         Command::Run(a) => run::run(a),
+        Command::Config(a) => config::run(a),
         Command::Info(a) => info::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Lattice(a) => lattice::run(a),

@@ -1,36 +1,42 @@
-//! `weavemap run [VOLUME] --out DIR`: the whole pipeline, stage after stage, each stage exactly the
-//! subcommand of the same name writing into its own sub-folder of DIR:
+//! `weavemap run [VOLUME] --out DIR [--config weavemap.toml]`: the whole pipeline, stage after
+//! stage, each stage exactly the subcommand of the same name writing into its own sub-folder of DIR:
 //!
 //! ```text
 //! DIR/synth/     (only without VOLUME) the embedded default: a synthetic woven volume + truth
 //! DIR/lattice/   weavemap lattice VOLUME --out DIR/lattice
 //! DIR/cell/      weavemap cell VOLUME --lattice DIR/lattice/lattice.json --out DIR/cell
+//! DIR/region.tif (with --roi, or a volume read with [input] options) the region of VOLUME
 //! DIR/register/  weavemap register DIR/cell/ideal.tif VOLUME --out DIR/register --phase-mask dark
-//!                (with --roi: DIR/region.tif, the ROI of VOLUME, in place of VOLUME)
 //! DIR/segment/   weavemap segment DIR/cell --out DIR/segment
 //! DIR/transport/ weavemap transport DIR/segment/cell_yarns.json DIR/register --out DIR/transport
 //! DIR/export/    weavemap export DIR/transport --out DIR/export
 //! ```
 //!
-//! and then `DIR/overview_normal_y.png` and `DIR/overview_normal_x.png` (f, g and the corrected g̃ on
-//! the mid planes, over the initial difference f − g and the residual R on one signed scale) and, on
-//! the embedded synthetic volume, how close the transported yarns came to its truth.
+//! and then `DIR/overview_normal_y.png`, `DIR/overview_normal_x.png` (the registration at a
+//! glance), `DIR/open_in_paraview.py`, `DIR/summary.json` (per stage: reused or ran, time, peak
+//! memory and every option in force; the lattice, the yarns, the residual) and, on the embedded
+//! synthetic volume, how close the transported yarns came to its truth.
 //!
-//! Options of a stage are passed through with `--lattice-args`, `--cell-args`, `--register-args`,
-//! `--segment-args`, `--transport-args` and `--export-args` (one quoted string each, parsed exactly
-//! as that subcommand's options).
+//! Options of a stage come from the configuration file (`crate::config`) and from `--lattice-args`,
+//! `--cell-args`, `--register-args`, `--segment-args`, `--transport-args` and `--export-args` (one
+//! quoted string each, parsed exactly as that subcommand's options, after the file's). A stage
+//! whose inputs and options are those of its last successful run is reused, not redone
+//! (`crate::stage_record`); `--force` redoes every stage, `--force register,segment` those named.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
-use clap::{Args as ClapArgs, Parser};
+use anyhow::{bail, Context, Result};
+use clap::Args as ClapArgs;
+use serde_json::{json, Value};
 
 use weavemap::report::overview::{registration_overview, Plane, RegistrationVolumes};
 use weavemap::volume::io::{read_volume, ReadOptions};
 use weavemap::volume::Volume;
 
-use crate::{cell, export, lattice, register, segment, synth, transport};
+use crate::config::{merged, parse_stage, Config, Parsed, Stage};
+use crate::stage_record::{peak_memory_bytes, reset_peak_memory, Outputs, StageFiles};
+use crate::{cell, export, lattice, paraview_script, register, segment, synth, transport};
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
@@ -39,12 +45,21 @@ pub struct Args {
     /// Output folder; each stage writes into its own sub-folder.
     #[arg(long, default_value = "weavemap-demo")]
     pub out: PathBuf,
+    /// Every option of every stage in one TOML file (`weavemap config --print-default` writes one
+    /// with the defaults); the options below win over the file's.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Redo stages even when their inputs and options are unchanged: all (no value) or a list,
+    /// e.g. `--force register,transport`.
+    #[arg(long, value_name = "STAGES", num_args = 0..=1, require_equals = false, default_missing_value = "all")]
+    pub force: Option<String>,
     /// Region of interest of VOLUME, passed to every stage: x0:x1,y0:y1,z0:z1.
     #[arg(long, value_name = "x0:x1,y0:y1,z0:z1")]
     pub roi: Option<String>,
-    /// Synthetic preset used when no VOLUME is given: tiny, demo, paper, hard or near-symmetric.
-    #[arg(long, default_value = "demo")]
-    pub preset: String,
+    /// Synthetic preset used when no VOLUME is given: tiny, demo, paper, hard or near-symmetric
+    /// (default demo).
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Extra options of the lattice stage, e.g. "--downsample 2".
     #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
     pub lattice_args: String,
@@ -63,19 +78,6 @@ pub struct Args {
     /// Extra options of the export stage, e.g. "--units mm --format vtp,stl".
     #[arg(long, value_name = "OPTIONS", default_value = "", allow_hyphen_values = true)]
     pub export_args: String,
-}
-
-/// A stage's options parsed from an argument list, as its subcommand would parse them.
-#[derive(Debug, Parser)]
-#[command(no_binary_name = true)]
-struct StageArgs<T: ClapArgs> {
-    #[command(flatten)]
-    inner: T,
-}
-
-fn stage_args<T: ClapArgs>(stage: &str, fixed: Vec<String>, extra: &str) -> Result<T> {
-    let argv = fixed.into_iter().chain(extra.split_whitespace().map(str::to_string));
-    StageArgs::<T>::try_parse_from(argv).map(|a| a.inner).with_context(|| format!("bad options for the {stage} stage"))
 }
 
 /// The registration overview pictures (see `weavemap::report::overview`) of the finished run.
@@ -112,20 +114,25 @@ fn write_overview(
     Ok(written)
 }
 
-/// "residual RMS A → B in N iterations": the full-resolution residuals at the start and the end
-/// from `register.log`, the iterations (every pyramid level) from `convergence.csv`.
-fn convergence_summary(register_dir: &Path) -> Option<String> {
-    let csv = register_dir.join("convergence.csv");
-    let text = std::fs::read_to_string(&csv).ok()?;
+/// The registration's residual RMS at full resolution at the start and the end (`register.log`)
+/// and its Gauss–Newton iterations over every pyramid level (`convergence.csv`).
+struct Convergence {
+    initial_rms: f64,
+    final_rms: f64,
+    iterations: usize,
+}
+
+fn convergence(register_dir: &Path) -> Option<Convergence> {
+    let text = std::fs::read_to_string(register_dir.join("convergence.csv")).ok()?;
     // Columns: stage, length, iteration, update_norm (empty on a stage's closing row), ...
     let iterations = text.lines().skip(1).filter(|l| l.split(',').nth(3).is_some_and(|u| !u.is_empty())).count();
     let log = std::fs::read_to_string(register_dir.join("register.log")).ok()?;
     // "residual RMS at full resolution: A at the start, B at the end"
     let line = log.lines().find_map(|l| l.split_once("residual RMS at full resolution: ").map(|(_, r)| r))?;
     let mut words = line.split_whitespace();
-    let first: f64 = words.next()?.parse().ok()?;
-    let best: f64 = words.nth(3)?.trim_end_matches(',').parse().ok()?;
-    Some(format!("residual    RMS {first:.4} → {best:.4} in {iterations} Gauss–Newton iterations ({})", csv.display()))
+    let initial_rms: f64 = words.next()?.parse().ok()?;
+    let final_rms: f64 = words.nth(3)?.trim_end_matches(',').parse().ok()?;
+    Some(Convergence { initial_rms, final_rms, iterations })
 }
 
 /// The cells `run` averages by default: [`DEFAULT_AVERAGE`], or as many whole cells as the region
@@ -145,22 +152,18 @@ fn default_average(cell_args: &cell::Args, lattice_json: &Path) -> Result<usize>
 pub const DEFAULT_AVERAGE: usize = 8;
 
 /// How close the transported yarns came to the synthetic volume's truth (`weavemap::synth::score`).
-fn accuracy_summary(synth_dir: &Path, transport_dir: &Path) -> Result<String> {
+fn accuracy(synth_dir: &Path, transport_dir: &Path) -> Result<weavemap::synth::score::TransportScore> {
     let labels = |p: &Path| -> Result<ndarray::Array3<u16>> {
         let v = read_volume(p, &ReadOptions::default()).with_context(|| format!("cannot read {}", p.display()))?;
         Ok(v.into_f32().data.mapv(|x| x as u16))
     };
     let truth = weavemap::yarns::read_csv(&synth_dir.join("yarns.csv"))?;
     let ours = weavemap::yarns::read_csv(&transport_dir.join("yarns.csv"))?;
-    let s = weavemap::synth::score::score_transport(
+    Ok(weavemap::synth::score::score_transport(
         &truth,
         &labels(&synth_dir.join("labels.tif"))?,
         &ours,
         &labels(&transport_dir.join("labels.tif"))?,
-    );
-    Ok(format!(
-        "accuracy    {}/{} true yarns recovered, centreline RMS {:.3} voxel (worst yarn {:.3}), label Dice {:.3}",
-        s.recovered, s.truth_yarns, s.centreline_rms, s.worst_yarn_rms, s.dice
     ))
 }
 
@@ -168,91 +171,350 @@ fn s(p: &Path) -> String {
     p.display().to_string()
 }
 
+fn words(text: &str) -> Vec<String> {
+    text.split_whitespace().map(str::to_string).collect()
+}
+
+/// What happened to one stage in this run.
+struct StageReport {
+    stage: Stage,
+    folder: String,
+    reused: bool,
+    seconds: f64,
+    recorded_seconds: f64,
+    peak_memory_bytes: Option<u64>,
+    words: Vec<String>,
+    options: serde_json::Map<String, Value>,
+}
+
+/// The stages of one run: numbering, the reuse decision, timing and memory.
+struct Pipeline {
+    out: PathBuf,
+    total: usize,
+    done: usize,
+    force: Vec<Stage>,
+    reports: Vec<StageReport>,
+}
+
+impl Pipeline {
+    /// Runs `body` unless the stage is up to date; records what happened.
+    fn stage<T>(
+        &mut self,
+        stage: Stage,
+        fixed: &[String],
+        parsed: Parsed<T>,
+        files: StageFiles,
+        body: impl FnOnce(T) -> Result<()>,
+    ) -> Result<bool> {
+        self.done += 1;
+        let prefix = format!("[{}/{}] {}", self.done, self.total, stage.name());
+        // The record's key: the fixed words (paths in and out) and every option in force, so the
+        // same options spelled otherwise (file or command line) are the same stage.
+        let key: Vec<String> = fixed
+            .iter()
+            .cloned()
+            .chain(parsed.options.iter().map(|(k, v)| format!("--{k}={}", option_text(v))))
+            .collect();
+        let folder = match &files.outputs {
+            Outputs::Folder(d) => d.strip_prefix(&self.out).unwrap_or(d).display().to_string(),
+            Outputs::Files(f) => f.first().map(|p| p.strip_prefix(&self.out).unwrap_or(p).display().to_string()).unwrap_or_default(),
+        };
+        let options: serde_json::Map<String, Value> = parsed.options.clone().into_iter().collect();
+        if !self.force.contains(&stage) {
+            if let Some(record) = files.up_to_date(&key) {
+                weavemap::progress::println(&format!(
+                    "{prefix}: unchanged, reused ({} from its run of {:.1} s; --force {} redoes it)",
+                    folder,
+                    record.seconds,
+                    stage.name()
+                ));
+                self.reports.push(StageReport {
+                    stage,
+                    folder,
+                    reused: true,
+                    seconds: 0.0,
+                    recorded_seconds: record.seconds,
+                    peak_memory_bytes: record.peak_memory_bytes,
+                    words: parsed.words,
+                    options,
+                });
+                return Ok(false);
+            }
+        }
+        files.invalidate()?;
+        weavemap::progress::println(&format!("{prefix} → {folder}"));
+        let spinner = weavemap::progress::stage_spinner(&prefix);
+        reset_peak_memory();
+        let t = Instant::now();
+        let result = body(parsed.args);
+        let seconds = t.elapsed().as_secs_f64();
+        let peak = peak_memory_bytes();
+        spinner.finish_and_clear();
+        result.with_context(|| format!("the {} stage failed", stage.name()))?;
+        files.write(stage.name(), &key, seconds, peak)?;
+        self.reports.push(StageReport {
+            stage,
+            folder,
+            reused: false,
+            seconds,
+            recorded_seconds: seconds,
+            peak_memory_bytes: peak,
+            words: parsed.words,
+            options,
+        });
+        Ok(true)
+    }
+}
+
+fn option_text(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        Value::Null => String::new(),
+        other => other.to_string(),
+    }
+}
+
+/// `--force`'s stages.
+fn forced(force: Option<&str>) -> Result<Vec<Stage>> {
+    let Some(list) = force else { return Ok(Vec::new()) };
+    let mut stages = Vec::new();
+    for name in list.split(',').map(str::trim).filter(|n| !n.is_empty()) {
+        if name == "all" {
+            return Ok(Stage::ALL.to_vec());
+        }
+        match Stage::from_name(name) {
+            Some(s) => stages.push(s),
+            None => bail!(
+                "--force: unknown stage `{name}`; the stages are {} (or all)",
+                Stage::ALL.map(Stage::name).join(", ")
+            ),
+        }
+    }
+    Ok(stages)
+}
+
 pub fn run(args: Args) -> Result<()> {
     let t0 = Instant::now();
+    let config = match &args.config {
+        Some(path) => Config::read(path)?,
+        None => Config::default(),
+    };
+    let force = forced(args.force.as_deref())?;
+    let preset = args.preset.clone().or_else(|| config.preset.clone()).unwrap_or_else(|| "demo".into());
+    let roi_text = args.roi.clone().or_else(|| config.roi.clone());
     let out = &args.out;
     let synth_dir = out.join("synth");
     let volume = args.volume.clone().unwrap_or_else(|| synth_dir.join("real.tif"));
+    if let Some(v) = &args.volume {
+        if !v.exists() {
+            bail!("{}: no such file", v.display());
+        }
+    }
     let (lattice_dir, cell_dir) = (out.join("lattice"), out.join("cell"));
     let (register_dir, segment_dir) = (out.join("register"), out.join("segment"));
     let (transport_dir, export_dir) = (out.join("transport"), out.join("export"));
     let lattice_json = lattice_dir.join("lattice.json");
-    let roi: Vec<String> = args.roi.iter().flat_map(|r| ["--roi".to_string(), r.clone()]).collect();
-    // Every stage's options are checked before any work starts.
-    let synth_args: Option<synth::Args> = match args.volume {
-        Some(_) => None,
-        None => {
-            Some(stage_args("synth", vec!["--preset".into(), args.preset.clone(), "--out".into(), s(&synth_dir)], "")?)
-        }
-    };
-    let lattice_args: lattice::Args = stage_args(
-        "lattice",
-        [vec![s(&volume), "--out".into(), s(&lattice_dir)], roi.clone()].concat(),
-        &args.lattice_args,
-    )?;
-    let mut cell_args: cell::Args = stage_args(
-        "cell",
-        [vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)], roi.clone()].concat(),
-        &args.cell_args,
-    )?;
-    // The averaged cell's yarns are uniform: the sums keep the matrix phase of the reference
-    // (see `weavemap register --phase-mask`), unless the register options say otherwise.
-    // With a ROI the ideal volume covers the ROI only: the registration gets the ROI of the real
-    // volume, written once as DIR/region.tif (the register command's --roi would cut both).
-    let registered_real = if args.roi.is_some() { out.join("region.tif") } else { volume.clone() };
-    let mut register_fixed =
-        vec![s(&cell_dir.join("ideal.tif")), s(&registered_real), "--out".into(), s(&register_dir)];
-    if !args.register_args.split_whitespace().any(|a| a.starts_with("--phase-mask")) {
-        register_fixed.extend(["--phase-mask".to_string(), "dark".to_string()]);
-    }
-    let register_args: register::Args = stage_args("register", register_fixed, &args.register_args)?;
-    let segment_args: segment::Args =
-        stage_args("segment", vec![s(&cell_dir), "--out".into(), s(&segment_dir)], &args.segment_args)?;
-    let transport_args: transport::Args = stage_args(
-        "transport",
-        vec![s(&segment_dir.join("cell_yarns.json")), s(&register_dir), "--out".into(), s(&transport_dir)],
-        &args.transport_args,
-    )?;
-    let export_args: export::Args =
-        stage_args("export", vec![s(&transport_dir), "--out".into(), s(&export_dir)], &args.export_args)?;
+    // The options every stage reading VOLUME gets: the ROI and the [input] table.
+    let mut volume_words: Vec<String> = roi_text.iter().map(|r| format!("--roi={r}")).collect();
+    volume_words.extend(config.input.iter().cloned());
+    let stage_words = |stage: Stage, cli: &str| -> Vec<String> { merged(&config.words(stage), &words(cli)) };
 
-    if let Some(a) = synth_args {
-        eprintln!("[1/7] synth: preset {} → {}", args.preset, synth_dir.display());
-        synth::run(a)?;
+    // Every stage's options are checked before any work starts.
+    let synth_fixed = vec!["--preset".to_string(), preset.clone(), "--out".into(), s(&synth_dir)];
+    let synth_parsed: Option<Parsed<synth::Args>> = match args.volume {
+        Some(_) => None,
+        None => Some(parse_stage(Stage::Synth, &synth_fixed, &config.words(Stage::Synth))?),
+    };
+    let lattice_fixed = [vec![s(&volume), "--out".into(), s(&lattice_dir)], volume_words.clone()].concat();
+    let lattice_parsed: Parsed<lattice::Args> =
+        parse_stage(Stage::Lattice, &lattice_fixed, &stage_words(Stage::Lattice, &args.lattice_args))?;
+    let cell_fixed = [
+        vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)],
+        volume_words.clone(),
+    ]
+    .concat();
+    let mut cell_words = stage_words(Stage::Cell, &args.cell_args);
+    let cell_check: Parsed<cell::Args> = parse_stage(Stage::Cell, &cell_fixed, &cell_words)?;
+    let average_given = cell_words.iter().any(|w| w.starts_with("--average"));
+    // The averaged cell's yarns are uniform: the sums keep the matrix phase of the reference
+    // (see `weavemap register --phase-mask`), unless the options say otherwise. With a ROI (or a
+    // volume that needs read options) the ideal volume covers the region only: the registration
+    // gets the region of the real volume, written once as DIR/region.tif.
+    let region_tif = out.join("region.tif");
+    let registered_real = if volume_words.is_empty() { volume.clone() } else { region_tif.clone() };
+    let register_fixed = vec![s(&cell_dir.join("ideal.tif")), s(&registered_real), "--out".into(), s(&register_dir)];
+    let mut register_words = stage_words(Stage::Register, &args.register_args);
+    if !register_words.iter().any(|a| a.starts_with("--phase-mask")) {
+        register_words.insert(0, "--phase-mask=dark".into());
     }
-    eprintln!("[2/7] lattice: {} → {}", volume.display(), lattice_dir.display());
-    lattice::run(lattice_args)?;
-    if !args.cell_args.split_whitespace().any(|a| a.starts_with("--average")) {
-        cell_args.average = default_average(&cell_args, &lattice_json)?;
+    let register_parsed: Parsed<register::Args> = parse_stage(Stage::Register, &register_fixed, &register_words)?;
+    let segment_fixed = vec![s(&cell_dir), "--out".into(), s(&segment_dir)];
+    let segment_parsed: Parsed<segment::Args> =
+        parse_stage(Stage::Segment, &segment_fixed, &stage_words(Stage::Segment, &args.segment_args))?;
+    let transport_fixed =
+        vec![s(&segment_dir.join("cell_yarns.json")), s(&register_dir), "--out".into(), s(&transport_dir)];
+    let transport_parsed: Parsed<transport::Args> =
+        parse_stage(Stage::Transport, &transport_fixed, &stage_words(Stage::Transport, &args.transport_args))?;
+    let export_fixed = vec![s(&transport_dir), "--out".into(), s(&export_dir)];
+    let export_parsed: Parsed<export::Args> =
+        parse_stage(Stage::Export, &export_fixed, &stage_words(Stage::Export, &args.export_args))?;
+    let real_opts = register_parsed.args.input.options()?;
+    let export_units = export_parsed.args.units.clone();
+
+    weavemap::atomic::create_dir(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let total = if synth_parsed.is_some() { 7 } else { 6 };
+    let mut p = Pipeline { out: out.clone(), total, done: 0, force, reports: Vec::new() };
+    if let Some(parsed) = synth_parsed {
+        p.stage(Stage::Synth, &synth_fixed, parsed, StageFiles::folder(&synth_dir), synth::run)?;
     }
-    eprintln!("[3/7] cell → {} (averaged over {} cells)", cell_dir.display(), cell_args.average);
-    let region_input = cell_args.input.clone();
-    cell::run(cell_args)?;
-    if args.roi.is_some() {
-        let region = region_input.read(&volume)?;
-        let region = weavemap::volume::Volume { meta: region.meta().clone(), data: region.into_f32().data };
-        weavemap::volume::io::write_volume(&registered_real, &region)
-            .with_context(|| format!("cannot write {}", registered_real.display()))?;
+    p.stage(Stage::Lattice, &lattice_fixed, lattice_parsed, StageFiles::folder(&lattice_dir), lattice::run)?;
+    if !average_given {
+        let n = default_average(&cell_check.args, &lattice_json)?;
+        cell_words.push(format!("--average={n}"));
     }
-    eprintln!("[4/7] register → {}", register_dir.display());
-    let real_opts = register_args.input.options()?;
-    register::run(register_args)?;
-    if let Some(line) = convergence_summary(&register_dir) {
-        eprintln!("{line}");
+    let cell_parsed: Parsed<cell::Args> = parse_stage(Stage::Cell, &cell_fixed, &cell_words)?;
+    let region_input = cell_parsed.args.input.clone();
+    p.stage(Stage::Cell, &cell_fixed, cell_parsed, StageFiles::folder(&cell_dir), cell::run)?;
+    if registered_real == region_tif {
+        write_region(&region_input, &volume, &region_tif, &volume_words)?;
     }
-    let pictures = write_overview(&register_dir, &cell_dir.join("ideal.tif"), &registered_real, &real_opts, out)?;
-    for p in &pictures {
-        eprintln!("overview    {}", p.display());
+    let registered = p.stage(Stage::Register, &register_fixed, register_parsed, StageFiles::folder(&register_dir), register::run)?;
+    let conv = convergence(&register_dir);
+    if let Some(c) = &conv {
+        weavemap::progress::println(&format!(
+            "residual    RMS {:.4} → {:.4} in {} Gauss–Newton iterations ({})",
+            c.initial_rms,
+            c.final_rms,
+            c.iterations,
+            register_dir.join("convergence.csv").display()
+        ));
     }
-    eprintln!("[5/7] segment → {}", segment_dir.display());
-    segment::run(segment_args)?;
-    eprintln!("[6/7] transport → {}", transport_dir.display());
-    transport::run(transport_args)?;
-    eprintln!("[7/7] export → {}", export_dir.display());
-    export::run(export_args)?;
-    if args.volume.is_none() {
-        eprintln!("{}", accuracy_summary(&synth_dir, &transport_dir)?);
+    let overview_missing = !out.join("overview_normal_y.png").exists() || !out.join("overview_normal_x.png").exists();
+    if registered || overview_missing {
+        for pic in write_overview(&register_dir, &cell_dir.join("ideal.tif"), &registered_real, &real_opts, out)? {
+            weavemap::progress::println(&format!("overview    {}", pic.display()));
+        }
     }
-    eprintln!("done in {:.1} s: results in {}", t0.elapsed().as_secs_f64(), out.display());
+    p.stage(Stage::Segment, &segment_fixed, segment_parsed, StageFiles::folder(&segment_dir), segment::run)?;
+    p.stage(Stage::Transport, &transport_fixed, transport_parsed, StageFiles::folder(&transport_dir), transport::run)?;
+    p.stage(Stage::Export, &export_fixed, export_parsed, StageFiles::folder(&export_dir), export::run)?;
+    let score = if args.volume.is_none() { Some(accuracy(&synth_dir, &transport_dir)?) } else { None };
+    let script = paraview_script::write(out, &registered_real, tube_scale(&transport_dir, &export_units)?)?;
+
+    // The summary: printed, and DIR/summary.json.
+    let lattice_vectors = read_json(&lattice_json).ok().and_then(|v| v.get("vectors").cloned()).unwrap_or(Value::Null);
+    let cell_yarns = count_kinds(&segment_dir.join("cell_yarns.json"));
+    let whole = read_json(&transport_dir.join("transport.json"))
+        .ok()
+        .and_then(|v| v.get("yarns").and_then(Value::as_array).map(Vec::len));
+    let seconds = t0.elapsed().as_secs_f64();
+    let summary = json!({
+        "weavemap_version": env!("CARGO_PKG_VERSION"),
+        "volume": args.volume.as_ref().map(|v| s(v)),
+        "preset": args.volume.is_none().then_some(preset.clone()),
+        "roi": roi_text,
+        "config": args.config.as_ref().map(|c| s(c)),
+        "registered_volume": s(&registered_real),
+        "voxel_size_mm": read_json(&transport_dir.join("transport.json")).ok().and_then(|v| v.get("voxel_size_mm").cloned()),
+        "stages": p.reports.iter().map(|r| json!({
+            "name": r.stage.name(),
+            "folder": r.folder,
+            "status": if r.reused { "reused" } else { "ran" },
+            "seconds": r.seconds,
+            "recorded_seconds": r.recorded_seconds,
+            "peak_memory_bytes": r.peak_memory_bytes,
+            "args": r.words,
+            "options": r.options,
+        })).collect::<Vec<_>>(),
+        "lattice": {"vectors": lattice_vectors},
+        "yarns": {"cell": cell_yarns, "whole": whole},
+        "residual": conv.as_ref().map(|c| json!({
+            "initial_rms": c.initial_rms, "final_rms": c.final_rms, "iterations": c.iterations})),
+        "accuracy": score.as_ref().map(|s| json!({
+            "truth_yarns": s.truth_yarns, "recovered": s.recovered, "centreline_rms": s.centreline_rms,
+            "worst_yarn_rms": s.worst_yarn_rms, "label_dice": s.dice})),
+        "paraview_script": s(&script),
+        "seconds": seconds,
+    });
+    let summary_path = out.join("summary.json");
+    weavemap::atomic::write_bytes_atomic(&summary_path, serde_json::to_string_pretty(&summary)?.as_bytes())
+        .with_context(|| format!("cannot write {}", summary_path.display()))?;
+
+    eprintln!("\nstage       status  time      peak memory");
+    for r in &p.reports {
+        let mem = r.peak_memory_bytes.map_or("-".to_string(), |b| format!("{:.0} MB", b as f64 / 1e6));
+        let (status, t) = if r.reused { ("reused", r.recorded_seconds) } else { ("ran", r.seconds) };
+        eprintln!("{:<11} {status:<7} {t:>6.1} s  {mem:>9}", r.stage.name());
+    }
+    if let Value::Object(kinds) = &cell_yarns {
+        let list: Vec<String> = kinds.iter().map(|(k, n)| format!("{n} {k}")).collect();
+        eprintln!("yarns       cell: {}; whole yarns in the region: {}", list.join(", "), whole.unwrap_or(0));
+    }
+    if let Some(s) = &score {
+        eprintln!(
+            "accuracy    {}/{} true yarns recovered, centreline RMS {:.3} voxel (worst yarn {:.3}), label Dice {:.3}",
+            s.recovered, s.truth_yarns, s.centreline_rms, s.worst_yarn_rms, s.dice
+        );
+    }
+    eprintln!("paraview    pvpython {}", script.display());
+    eprintln!("summary     {}", summary_path.display());
+    eprintln!("done in {seconds:.1} s: results in {}", out.display());
     Ok(())
 }
+
+/// DIR/region.tif: the region of VOLUME the registration reads, redone only when VOLUME or its
+/// read options change (record `DIR/region.stage.json`).
+fn write_region(
+    input: &crate::input::VolumeArgs,
+    volume: &Path,
+    region_tif: &Path,
+    volume_words: &[String],
+) -> Result<()> {
+    let files = StageFiles {
+        record: region_tif.with_extension("stage.json"),
+        outputs: Outputs::Files(vec![region_tif.to_path_buf()]),
+    };
+    let key = [vec![s(volume)], volume_words.to_vec()].concat();
+    if files.up_to_date(&key).is_some() {
+        return Ok(());
+    }
+    files.invalidate()?;
+    let t = Instant::now();
+    let region = input.read(volume)?;
+    let region = Volume { meta: region.meta().clone(), data: region.into_f32().data };
+    weavemap::volume::io::write_volume(region_tif, &region)
+        .with_context(|| format!("cannot write {}", region_tif.display()))?;
+    files.write("region", &key, t.elapsed().as_secs_f64(), None)?;
+    Ok(())
+}
+
+/// The factor from the exported tubes' units to voxels, per axis.
+fn tube_scale(transport_dir: &Path, units: &str) -> Result<[f64; 3]> {
+    if units != "mm" {
+        return Ok([1.0; 3]);
+    }
+    let record = read_json(&transport_dir.join("transport.json"))?;
+    let size: Option<[f64; 3]> = record.get("voxel_size_mm").and_then(|v| serde_json::from_value(v.clone()).ok());
+    let size = size.context("the tubes are in mm but transport.json has no voxel size")?;
+    Ok(size.map(|s| 1.0 / s))
+}
+
+fn read_json(path: &Path) -> Result<Value> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
+}
+
+/// `{"warp": 2, "weft": 2}` from a cell model.
+fn count_kinds(cell_yarns: &Path) -> Value {
+    let mut counts = serde_json::Map::new();
+    if let Ok(v) = read_json(cell_yarns) {
+        for y in v.get("yarns").and_then(Value::as_array).into_iter().flatten() {
+            if let Some(kind) = y.get("kind").and_then(Value::as_str) {
+                let n = counts.get(kind).and_then(Value::as_u64).unwrap_or(0) + 1;
+                counts.insert(kind.to_string(), json!(n));
+            }
+        }
+    }
+    Value::Object(counts)
+}
+
