@@ -148,10 +148,17 @@ pub struct Parsed<T> {
     pub words: Vec<String>,
     /// Every configurable option with the value in force (defaults included), for the record.
     pub options: BTreeMap<String, serde_json::Value>,
+    /// Every argument of the stage (inputs, outputs, options) with its value in force, one word
+    /// each: the same for the same stage however its options were spelled.
+    pub key: Vec<String>,
 }
 
 /// Parses a stage's argument list (`fixed` then `words`) as its subcommand would.
-pub fn parse_stage<T: ClapArgs + FromArgMatches>(stage: Stage, fixed: &[String], words: &[String]) -> Result<Parsed<T>> {
+pub fn parse_stage<T: ClapArgs + FromArgMatches>(
+    stage: Stage,
+    fixed: &[String],
+    words: &[String],
+) -> Result<Parsed<T>> {
     let argv: Vec<&String> = fixed.iter().chain(words).collect();
     let matches = stage
         .command()
@@ -176,7 +183,16 @@ pub fn parse_stage<T: ClapArgs + FromArgMatches>(stage: Stage, fixed: &[String],
         };
         options.insert(arg.get_long().unwrap_or(id).to_string(), value);
     }
-    Ok(Parsed { args, words: words.to_vec(), options })
+    let key = stage
+        .command()
+        .get_arguments()
+        .filter_map(|arg| {
+            let id = arg.get_id().as_str();
+            let raw: Vec<String> = matches.get_raw(id)?.map(|s| s.to_string_lossy().into_owned()).collect();
+            Some(format!("{id}={}", raw.join(",")))
+        })
+        .collect();
+    Ok(Parsed { args, words: words.to_vec(), options, key })
 }
 
 fn first_line(s: &str) -> String {
@@ -260,10 +276,13 @@ impl Config {
                         .find(|k| k.replace('-', "_") == key_name.replace('-', "_"))
                         .map(|k| format!(" (did you mean `{k}`?)"))
                         .unwrap_or_default();
-                    bail!("{here}: unknown key `{key_name}` in [{table_name}]{hint}; its keys are: {}", known.join(", "));
+                    bail!(
+                        "{here}: unknown key `{key_name}` in [{table_name}]{hint}; its keys are: {}",
+                        known.join(", ")
+                    );
                 };
-                let words =
-                    words_of(arg, value.get_ref()).map_err(|why| anyhow!("{here}: [{table_name}] {key_name}: {why}"))?;
+                let words = words_of(arg, value.get_ref())
+                    .map_err(|why| anyhow!("{here}: [{table_name}] {key_name}: {why}"))?;
                 // The stage's own parser judges the value (range, form), with the key's line.
                 let check_stages: Vec<Stage> = match stage {
                     Some(s) => vec![s],
@@ -385,12 +404,18 @@ const RUN_DEFAULTS: [(Stage, &str, &str, &str); 2] = [
 /// The commented configuration with every key and its default.
 pub fn default_toml() -> String {
     let mut out = String::new();
-    let _ = writeln!(out, "# weavemap {} configuration: `weavemap run [VOLUME] --config FILE`.", env!("CARGO_PKG_VERSION"));
+    let _ =
+        writeln!(out, "# weavemap {} configuration: `weavemap run [VOLUME] --config FILE`.", env!("CARGO_PKG_VERSION"));
     let _ = writeln!(out, "# Every option of every stage with its default; a key is the stage command's option");
     let _ = writeln!(out, "# (`weavemap <stage> --help`). Commented keys have no default. Command-line options win.");
-    let _ = writeln!(out, "\n[run]\n# Synthetic preset used without VOLUME: tiny, demo, paper, hard or near-symmetric.");
-    let _ = writeln!(out, "preset = \"demo\"\n# Region of interest of VOLUME, half-open voxel ranges.\n# roi = \"x0:x1,y0:y1,z0:z1\"");
-    let _ = writeln!(out, "\n[input]\n# How VOLUME is read (raw files, voxel size); used by every stage that reads it.");
+    let _ =
+        writeln!(out, "\n[run]\n# Synthetic preset used without VOLUME: tiny, demo, paper, hard or near-symmetric.");
+    let _ = writeln!(
+        out,
+        "preset = \"demo\"\n# Region of interest of VOLUME, half-open voxel ranges.\n# roi = \"x0:x1,y0:y1,z0:z1\""
+    );
+    let _ =
+        writeln!(out, "\n[input]\n# How VOLUME is read (raw files, voxel size); used by every stage that reads it.");
     for arg in input_arguments() {
         write_key(&mut out, &arg, None);
     }
@@ -447,10 +472,8 @@ fn write_key(out: &mut String, arg: &clap::Arg, special: Option<(&str, &str)>) {
 /// A default as TOML: a number stays a number, anything else is a quoted string.
 fn toml_scalar(s: &str) -> String {
     let numeric = s.parse::<f64>().is_ok_and(|v| v.is_finite()) && !s.contains(['_', 'x', 'X']) && !s.starts_with('+');
-    if numeric {
-        if s.contains(['.', 'e', 'E']) || s.parse::<i64>().is_ok() {
-            return s.to_string();
-        }
+    if numeric && (s.contains(['.', 'e', 'E']) || s.parse::<i64>().is_ok()) {
+        return s.to_string();
     }
     format!("{s:?}")
 }

@@ -65,10 +65,7 @@ enum Command {
 
 /// The one-line description of a subcommand, as `weavemap --help` gives it.
 pub(crate) fn stage_about(name: &str) -> String {
-    Cli::command()
-        .find_subcommand(name)
-        .and_then(|c| c.get_about().map(|a| a.to_string()))
-        .unwrap_or_default()
+    Cli::command().find_subcommand(name).and_then(|c| c.get_about().map(|a| a.to_string())).unwrap_or_default()
 }
 
 /// A reader that closes the pipe early (`weavemap info v.tif | head -1`) ends the program quietly

@@ -201,7 +201,6 @@ impl Pipeline {
     fn stage<T>(
         &mut self,
         stage: Stage,
-        fixed: &[String],
         parsed: Parsed<T>,
         files: StageFiles,
         body: impl FnOnce(T) -> Result<()>,
@@ -210,18 +209,16 @@ impl Pipeline {
         let prefix = format!("[{}/{}] {}", self.done, self.total, stage.name());
         // The record's key: the fixed words (paths in and out) and every option in force, so the
         // same options spelled otherwise (file or command line) are the same stage.
-        let key: Vec<String> = fixed
-            .iter()
-            .cloned()
-            .chain(parsed.options.iter().map(|(k, v)| format!("--{k}={}", option_text(v))))
-            .collect();
+        let key = &parsed.key;
         let folder = match &files.outputs {
             Outputs::Folder(d) => d.strip_prefix(&self.out).unwrap_or(d).display().to_string(),
-            Outputs::Files(f) => f.first().map(|p| p.strip_prefix(&self.out).unwrap_or(p).display().to_string()).unwrap_or_default(),
+            Outputs::Files(f) => {
+                f.first().map(|p| p.strip_prefix(&self.out).unwrap_or(p).display().to_string()).unwrap_or_default()
+            }
         };
         let options: serde_json::Map<String, Value> = parsed.options.clone().into_iter().collect();
         if !self.force.contains(&stage) {
-            if let Some(record) = files.up_to_date(&key) {
+            if let Some(record) = files.up_to_date(key) {
                 weavemap::progress::println(&format!(
                     "{prefix}: unchanged, reused ({} from its run of {:.1} s; --force {} redoes it)",
                     folder,
@@ -251,7 +248,7 @@ impl Pipeline {
         let peak = peak_memory_bytes();
         spinner.finish_and_clear();
         result.with_context(|| format!("the {} stage failed", stage.name()))?;
-        files.write(stage.name(), &key, seconds, peak)?;
+        files.write(stage.name(), key, seconds, peak)?;
         self.reports.push(StageReport {
             stage,
             folder,
@@ -263,14 +260,6 @@ impl Pipeline {
             options,
         });
         Ok(true)
-    }
-}
-
-fn option_text(v: &Value) -> String {
-    match v {
-        Value::String(s) => s.clone(),
-        Value::Null => String::new(),
-        other => other.to_string(),
     }
 }
 
@@ -328,11 +317,9 @@ pub fn run(args: Args) -> Result<()> {
     let lattice_fixed = [vec![s(&volume), "--out".into(), s(&lattice_dir)], volume_words.clone()].concat();
     let lattice_parsed: Parsed<lattice::Args> =
         parse_stage(Stage::Lattice, &lattice_fixed, &stage_words(Stage::Lattice, &args.lattice_args))?;
-    let cell_fixed = [
-        vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)],
-        volume_words.clone(),
-    ]
-    .concat();
+    let cell_fixed =
+        [vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)], volume_words.clone()]
+            .concat();
     let mut cell_words = stage_words(Stage::Cell, &args.cell_args);
     let cell_check: Parsed<cell::Args> = parse_stage(Stage::Cell, &cell_fixed, &cell_words)?;
     let average_given = cell_words.iter().any(|w| w.starts_with("--average"));
@@ -341,8 +328,15 @@ pub fn run(args: Args) -> Result<()> {
     // volume that needs read options) the ideal volume covers the region only: the registration
     // gets the region of the real volume, written once as DIR/region.tif.
     let region_tif = out.join("region.tif");
-    let registered_real = if volume_words.is_empty() { volume.clone() } else { region_tif.clone() };
-    let register_fixed = vec![s(&cell_dir.join("ideal.tif")), s(&registered_real), "--out".into(), s(&register_dir)];
+    let read_as = &lattice_parsed.args.input;
+    let needs_region = read_as.roi.is_some() || read_as.raw_shape.is_some() || read_as.raw_dtype.is_some();
+    let registered_real = if needs_region { region_tif.clone() } else { volume.clone() };
+    let mut register_fixed =
+        vec![s(&cell_dir.join("ideal.tif")), s(&registered_real), "--out".into(), s(&register_dir)];
+    if let (Some(size), false) = (read_as.voxel_size, needs_region) {
+        // A voxel size given for VOLUME: the registration's outputs carry it (region.tif does).
+        register_fixed.push(format!("--voxel-size={},{},{}", size[0], size[1], size[2]));
+    }
     let mut register_words = stage_words(Stage::Register, &args.register_args);
     if !register_words.iter().any(|a| a.starts_with("--phase-mask")) {
         register_words.insert(0, "--phase-mask=dark".into());
@@ -365,20 +359,20 @@ pub fn run(args: Args) -> Result<()> {
     let total = if synth_parsed.is_some() { 7 } else { 6 };
     let mut p = Pipeline { out: out.clone(), total, done: 0, force, reports: Vec::new() };
     if let Some(parsed) = synth_parsed {
-        p.stage(Stage::Synth, &synth_fixed, parsed, StageFiles::folder(&synth_dir), synth::run)?;
+        p.stage(Stage::Synth, parsed, StageFiles::folder(&synth_dir), synth::run)?;
     }
-    p.stage(Stage::Lattice, &lattice_fixed, lattice_parsed, StageFiles::folder(&lattice_dir), lattice::run)?;
+    p.stage(Stage::Lattice, lattice_parsed, StageFiles::folder(&lattice_dir), lattice::run)?;
     if !average_given {
         let n = default_average(&cell_check.args, &lattice_json)?;
         cell_words.push(format!("--average={n}"));
     }
     let cell_parsed: Parsed<cell::Args> = parse_stage(Stage::Cell, &cell_fixed, &cell_words)?;
     let region_input = cell_parsed.args.input.clone();
-    p.stage(Stage::Cell, &cell_fixed, cell_parsed, StageFiles::folder(&cell_dir), cell::run)?;
+    p.stage(Stage::Cell, cell_parsed, StageFiles::folder(&cell_dir), cell::run)?;
     if registered_real == region_tif {
         write_region(&region_input, &volume, &region_tif, &volume_words)?;
     }
-    let registered = p.stage(Stage::Register, &register_fixed, register_parsed, StageFiles::folder(&register_dir), register::run)?;
+    let registered = p.stage(Stage::Register, register_parsed, StageFiles::folder(&register_dir), register::run)?;
     let conv = convergence(&register_dir);
     if let Some(c) = &conv {
         weavemap::progress::println(&format!(
@@ -395,9 +389,9 @@ pub fn run(args: Args) -> Result<()> {
             weavemap::progress::println(&format!("overview    {}", pic.display()));
         }
     }
-    p.stage(Stage::Segment, &segment_fixed, segment_parsed, StageFiles::folder(&segment_dir), segment::run)?;
-    p.stage(Stage::Transport, &transport_fixed, transport_parsed, StageFiles::folder(&transport_dir), transport::run)?;
-    p.stage(Stage::Export, &export_fixed, export_parsed, StageFiles::folder(&export_dir), export::run)?;
+    p.stage(Stage::Segment, segment_parsed, StageFiles::folder(&segment_dir), segment::run)?;
+    p.stage(Stage::Transport, transport_parsed, StageFiles::folder(&transport_dir), transport::run)?;
+    p.stage(Stage::Export, export_parsed, StageFiles::folder(&export_dir), export::run)?;
     let score = if args.volume.is_none() { Some(accuracy(&synth_dir, &transport_dir)?) } else { None };
     let script = paraview_script::write(out, &registered_real, tube_scale(&transport_dir, &export_units)?)?;
 
@@ -517,4 +511,3 @@ fn count_kinds(cell_yarns: &Path) -> Value {
     }
     Value::Object(counts)
 }
-

@@ -125,7 +125,13 @@ impl StageFiles {
     }
 
     /// Writes the record of a stage that has just succeeded.
-    pub fn write(&self, stage: &str, argv: &[String], seconds: f64, peak_memory_bytes: Option<u64>) -> Result<StageRecord> {
+    pub fn write(
+        &self,
+        stage: &str,
+        argv: &[String],
+        seconds: f64,
+        peak_memory_bytes: Option<u64>,
+    ) -> Result<StageRecord> {
         let record = StageRecord {
             stage: stage.to_string(),
             weavemap_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -165,7 +171,8 @@ fn files_under(dir: &Path) -> Vec<PathBuf> {
 /// of `/proc/self/status`); `None` where the system does not say.
 pub fn peak_memory_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let kb: u64 = status.lines().find_map(|l| l.strip_prefix("VmHWM:"))?.trim().trim_end_matches("kB").trim().parse().ok()?;
+    let kb: u64 =
+        status.lines().find_map(|l| l.strip_prefix("VmHWM:"))?.trim().trim_end_matches("kB").trim().parse().ok()?;
     Some(kb * 1024)
 }
 
