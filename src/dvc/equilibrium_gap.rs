@@ -183,3 +183,71 @@ pub fn surface_operator(mesh: &StructuredTetMesh) -> NodalOperator {
     }
     op
 }
+
+/// The mean plane-wave energy `e(l)` of the bulk term `‖K u‖²` (interior rows), exactly, in double
+/// precision: the mean over the three axes and the three polarisations `p̂` of the energy of
+/// `p̂ cos(k·x)` plus that of `p̂ sin(k·x)`, `|k| = 2π/l` along the axis (the definition of
+/// [`super::laplacian::wave_energy`]).
+///
+/// Every interior row of the structured mesh has the same stencil `B_d` (one 3 × 3 block per
+/// 1-ring offset `d`), so a row's two phases together give `|S p̂|²` with the symbol
+/// `S(k) = Σ_d B_d exp(i k·d h)`, and `e(l) = N_interior / 9 · Σ_axes ‖S‖²_F`. For a wave along an
+/// axis of spacing `h` the symbol is that of a second difference, `(2 − 2 cos(k h)) / h²` times
+/// the elastic moduli, so `e ∝ (2 − 2 cos(kh))²`: `k⁴` for `l ≫ h`, saturating as `l` nears `2h`.
+/// Computed from the stencil rather than from the stored (single-precision) normal matrix, whose
+/// rounding would dominate the energy of long waves (`(kh)⁴` of its entries).
+pub fn bulk_wave_energy(mesh: &StructuredTetMesh, nu: f64, l: f64) -> f64 {
+    let interior: usize = mesh.cells.iter().map(|&c| c.saturating_sub(1)).product();
+    if interior == 0 {
+        return 0.0;
+    }
+    // One interior node's row: the centre node of a 2 × 2 × 2-cell mesh of the same spacing.
+    let Ok(patch) = StructuredTetMesh::over_box([0.0; 3], mesh.spacing.map(|h| 2.0 * h), mesh.spacing) else {
+        return 0.0;
+    };
+    let op = bulk_operator(&patch, nu);
+    let Some((centre, row)) = op.rows.first() else { return 0.0 };
+    let c = patch.node_ijk(*centre);
+    let k = 2.0 * std::f64::consts::PI / l;
+    let mut total = 0.0;
+    for axis in 0..3 {
+        // S = Σ_d B_d (cos θ_d + i sin θ_d), θ_d = k d_axis h_axis.
+        let (mut re, mut im) = ([[0.0f64; 3]; 3], [[0.0f64; 3]; 3]);
+        for (node, block) in row {
+            let d = patch.node_ijk(*node)[axis] as f64 - c[axis] as f64;
+            let theta = k * d * mesh.spacing[axis];
+            for i in 0..3 {
+                for j in 0..3 {
+                    re[i][j] += block[i][j] * theta.cos();
+                    im[i][j] += block[i][j] * theta.sin();
+                }
+            }
+        }
+        total += (0..3)
+            .flat_map(|i| (0..3).map(move |j| (i, j)))
+            .map(|(i, j)| re[i][j].powi(2) + im[i][j].powi(2))
+            .sum::<f64>();
+    }
+    interior as f64 * total / 9.0
+}
+
+/// The mean plane-wave energy `e(l)` of the free-surface term, exactly (see
+/// [`bulk_wave_energy`]): a wave along axis `d` reaches the rows of the boundary nodes that have
+/// `d` among their tangential axes (`N_d` of them), each with the second-difference symbol
+/// `s_d = (2 − 2 cos(k h_d)) / h_d²` on every polarisation, so `e(l) = Σ_d N_d s_d² / 3`.
+pub fn surface_wave_energy(mesh: &StructuredTetMesh, l: f64) -> f64 {
+    let k = 2.0 * std::f64::consts::PI / l;
+    let mut total = 0.0;
+    for d in 0..3 {
+        let n_d = (0..mesh.n_nodes())
+            .filter(|&c| {
+                let ijk = mesh.node_ijk(c);
+                mesh.is_boundary_node(c) && ijk[d] > 0 && ijk[d] < mesh.cells[d]
+            })
+            .count();
+        let h = mesh.spacing[d];
+        let s = (2.0 - 2.0 * (k * h).cos()) / (h * h);
+        total += n_d as f64 * s * s;
+    }
+    total / 3.0
+}

@@ -24,7 +24,7 @@
 use std::sync::Arc;
 
 use super::assemble::{assemble_matrix, assemble_rhs_into, RhsPass, RhsWorkspace, VoxelCells};
-use super::equilibrium_gap::{bulk_operator, surface_operator};
+use super::equilibrium_gap::{bulk_operator, bulk_wave_energy, surface_operator, surface_wave_energy};
 use super::functional::DvcImages;
 use super::laplacian::{laplacian_matrix, lumped_diagonal, wave_energy, wave_weight};
 use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor, SolveBuffers};
@@ -52,6 +52,9 @@ pub struct System {
     pub surface: Arc<Regulariser>,
     pub lap_b: Arc<Regulariser>,
     pub lap_c: Arc<Regulariser>,
+    /// The mesh the regularisers were built on (the full-resolution one; a pyramid level shares
+    /// them on its scaled copy of it).
+    reg_mesh: StructuredTetMesh,
     /// Image energy of unit plane waves on each regulariser's nodes (see [`super::laplacian`]).
     m_bulk: f64,
     m_surface: f64,
@@ -147,6 +150,7 @@ impl System {
             surface: single(surface),
             lap_b: single(lap_b),
             lap_c: single(lap_c),
+            reg_mesh: mesh.clone(),
             m_bulk,
             m_surface,
             m_b,
@@ -183,6 +187,7 @@ impl System {
             surface: Arc::clone(&self.surface),
             lap_b: Arc::clone(&self.lap_b),
             lap_c: Arc::clone(&self.lap_c),
+            reg_mesh: self.reg_mesh.clone(),
             m_bulk: bulk_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
             m_surface: surf_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
             m_b: (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 3]).sum(),
@@ -192,14 +197,19 @@ impl System {
         })
     }
 
-    /// The regulariser weights for displacement length `l` and grey-level length `l_bc`.
+    /// The regulariser weights for displacement length `l` and grey-level length `l_bc` (in this
+    /// system's voxels). The equilibrium-gap energies come from the operators' stencils in double
+    /// precision ([`bulk_wave_energy`], [`surface_wave_energy`]) on the mesh the regularisers were
+    /// built on, at the same nodal wave (a level's length times its scale); the Laplacians', of
+    /// second order, from their stored matrices.
     pub fn weights(&self, l: f64, l_bc: f64) -> StageWeights {
         let e = |reg: &Regulariser, comps: &[usize], len: f64| {
             wave_energy(&self.mesh, &self.pattern, &reg.dense(self.pattern.nnz()), comps, len)
         };
+        let to_reg = self.reg_mesh.spacing[0] / self.mesh.spacing[0];
         StageWeights {
-            bulk: wave_weight(self.m_bulk, e(&self.bulk, &[0, 1, 2], l)),
-            surface: wave_weight(self.m_surface, e(&self.surface, &[0, 1, 2], l)),
+            bulk: wave_weight(self.m_bulk, bulk_wave_energy(&self.reg_mesh, POISSON_RATIO, l * to_reg)),
+            surface: wave_weight(self.m_surface, surface_wave_energy(&self.reg_mesh, l * to_reg)),
             b: wave_weight(self.m_b, e(&self.lap_b, &[3], l_bc)),
             c: wave_weight(self.m_c, e(&self.lap_c, &[4], l_bc)),
         }

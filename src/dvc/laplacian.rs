@@ -13,6 +13,16 @@
 //! regulariser costs exactly what the image term does; shorter waves are damped as `(l/λ)⁴`
 //! (equilibrium gap) or `(l/λ)²` (Laplacian), longer ones are left to the images. A length thus
 //! means the same thing for every operator and every mesh, whatever the image contrast.
+//!
+//! **Growth with the length, and where it saturates.** On the structured mesh a wave along an axis
+//! of spacing `h` sees every operator through the second-difference symbol
+//! `s(l) = (2 − 2 cos(2π h / l)) / h²`: `e ∝ s²` for the equilibrium gap (bulk and surface), `e ∝ s`
+//! for the Laplacians (closed forms in `equilibrium_gap::bulk_wave_energy` and tested in
+//! `tests/dvc_regularisers.rs`). Well above the element size `s ≈ (2π/l)²`, so the weights grow as
+//! `l⁴` and `l²` (×16 and ×4 per doubling of `l`); as `l` nears the element size the symbol
+//! saturates (`s → 4/h²` at `l = 2h`), and so do the weights: a doubling from `l = 2h` multiplies
+//! the equilibrium-gap weight by 4 only, from `4h` by 11.7, from `8h` by 14.8. Lengths below about
+//! `4h` therefore regularise less than their `l⁴` reading says; the mesh cannot hold shorter waves.
 
 use std::f64::consts::PI;
 
