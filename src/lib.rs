@@ -30,6 +30,7 @@ pub mod report;
 pub mod segment;
 pub mod synth;
 pub mod transport;
+pub mod validate;
 pub mod volume;
 pub mod weave;
 

@@ -10,6 +10,7 @@ mod run;
 mod segment;
 mod synth;
 mod transport;
+mod validate;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -56,6 +57,9 @@ enum Command {
     /// Write the transported yarns for FE preprocessors and viewers (CSV, VTK, STL, OBJ, glTF,
     /// Abaqus, TexGen, labels).
     Export(export::Args),
+    /// Measure the registration's accuracy on a scan: warp it by a known displacement, register
+    /// it onto the warped copy, compare.
+    Validate(validate::Args),
 }
 
 /// A reader that closes the pipe early (`weavemap info v.tif | head -1`) ends the program quietly
@@ -97,6 +101,7 @@ fn main() {
         Command::Register(a) => register::run(a),
         Command::Transport(a) => transport::run(a),
         Command::Export(a) => export::run(a),
+        Command::Validate(a) => validate::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
