@@ -13,6 +13,7 @@ mod segment;
 mod stage_record;
 mod synth;
 mod transport;
+mod validate;
 
 use anyhow::Result;
 use clap::{CommandFactory, Parser, Subcommand};
@@ -61,6 +62,9 @@ enum Command {
     /// Write the transported yarns for FE preprocessors and viewers (CSV, VTK, STL, OBJ, glTF,
     /// Abaqus, TexGen, labels).
     Export(export::Args),
+    /// Measure the registration's accuracy on a scan: warp it by a known displacement, register
+    /// it onto the warped copy, compare.
+    Validate(validate::Args),
 }
 
 /// The one-line description of a subcommand, as `weavemap --help` gives it.
@@ -108,6 +112,7 @@ fn main() {
         Command::Register(a) => register::run(a),
         Command::Transport(a) => transport::run(a),
         Command::Export(a) => export::run(a),
+        Command::Validate(a) => validate::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
