@@ -637,3 +637,29 @@ fn register_command_takes_the_smoothing_and_the_phase_mask() {
         assert!(!p("bad").exists(), "nothing written for a refused option");
     }
 }
+
+/// The schedule runs every length it lists, in order, each stage on one factorisation of its
+/// matrix `M + R` (the modified Gauss–Newton matrix does not change within a stage).
+#[test]
+fn schedule_runs_each_listed_stage_on_one_factorisation() {
+    let shape = [56, 40, 48];
+    let tex = Texture::new(3, 60, 5.0, 16.0, 100.0, 20.0);
+    let w = |y: [f64; 3]| [0.8 + 0.01 * (y[2] - 24.0), -0.4, 0.3 + 0.005 * (y[0] - 28.0)];
+    let pair = make_pair(shape, &tex, &w, &|_| 0.0, &|_| 0.0, 0.0, 1);
+    let images = DvcImages::new(pair.f.view(), pair.g.view(), None).unwrap();
+    let mesh = StructuredTetMesh::over_box([4.0; 3], shape.map(|n| (n - 5) as f64), [10.0; 3]).unwrap();
+    for lengths in [vec![45.0, 30.0, 20.0], vec![40.0], vec![44.0, 35.0, 25.0, 15.0]] {
+        let opts = RegisterOptions { lengths: lengths.clone(), tolerance: 1e-3, ..Default::default() };
+        let reg = register(&images, &mesh, &NodalFields::translation(mesh.n_nodes(), [0.0; 3]), &opts).unwrap();
+        assert!(reg.stopped.is_none(), "{:?}", reg.stopped);
+        assert_eq!(reg.lengths, lengths, "the stages run are the lengths listed");
+        assert_eq!(reg.factorisations, lengths.len(), "one factorisation per stage");
+        for (stage, &l) in lengths.iter().enumerate() {
+            let records: Vec<_> = reg.log.iter().filter(|r| r.stage == stage).collect();
+            assert!(!records.is_empty(), "stage {stage} ran no iteration");
+            assert!(records.iter().all(|r| r.length == l), "stage {stage} at another length");
+        }
+        // Stages follow each other in the log.
+        assert!(reg.log.windows(2).all(|p| p[0].stage <= p[1].stage));
+    }
+}

@@ -123,6 +123,8 @@ pub struct Registration {
     /// RMS residual over all voxels at the initial field, at full resolution (the convergence
     /// log's first rows may be on a pyramid level).
     pub initial_residual_rms: f64,
+    /// Numeric factorisations of `M + R` made (one per stage run: a stage's matrix is fixed).
+    pub factorisations: usize,
 }
 
 /// The lengths to run on a region whose largest extent is `extent` voxels: lengths above it are
@@ -314,5 +316,6 @@ pub fn register_with_progress(
         element_residual,
         residual_rms: pass.rms(),
         initial_residual_rms,
+        factorisations: sys.analysis.factorisations(),
     })
 }

@@ -54,6 +54,9 @@ pub struct CholeskyAnalysis {
     pub ordering: Ordering,
     /// Stored entries of the factor under each order tried (nested dissection, AMD).
     pub factor_entries: [usize; 2],
+    /// Numeric factorisations made on this analysis (shared by its clones: a registration's
+    /// pyramid levels factorise on the full-resolution analysis).
+    factorisations: Arc<std::sync::atomic::AtomicUsize>,
 }
 
 /// Largest relative error `‖x̃ − x‖ / ‖x‖` of a single-precision test solve for the
@@ -152,7 +155,7 @@ impl CholeskyAnalysis {
         } else {
             (amd, Ordering::MinimumDegree)
         };
-        Ok(CholeskyAnalysis { symbolic: Arc::new(symbolic), ordering, factor_entries })
+        Ok(CholeskyAnalysis { symbolic: Arc::new(symbolic), ordering, factor_entries, factorisations: Arc::default() })
     }
 
     /// Bytes of a numeric factor's values (single precision).
@@ -170,6 +173,11 @@ impl CholeskyAnalysis {
         Ok(SolveBuffers { single: vec![0.0; self.symbolic.nrows()], stack })
     }
 
+    /// Numeric factorisations made so far on this analysis and its clones.
+    pub fn factorisations(&self) -> usize {
+        self.factorisations.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
     /// Factorises the symmetric matrix whose lower triangle on `pattern` is `single` (single
     /// precision); `double` gives the same matrix in double precision, asked for only when the
     /// single-precision factor fails or is not accurate enough (see the module documentation).
@@ -179,6 +187,7 @@ impl CholeskyAnalysis {
         single: Vec<f32>,
         double: impl FnOnce() -> Vec<f64>,
     ) -> Result<CholeskyFactor> {
+        self.factorisations.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let mut bufs = self.solve_buffers()?;
         match self.numeric::<f32>(pattern, &single) {
             Ok(l) => {
