@@ -13,12 +13,16 @@
 //! - [`tube`]: the yarn's surface, each model section point carried by `u`, capped on the faces;
 //! - [`labels`]: the label volume of the scan by the inverse map, and the yarns' overlaps;
 //! - [`disjoint`]: sections shrunk smoothly where yarns interpenetrate (`--disjoint`);
-//! - [`record`]: `transport.json`, the stage's record.
+//! - [`record`]: `transport.json`, the stage's record;
+//! - [`field_difference`], [`path_difference`]: two registrations' fields and transported yarns
+//!   compared (mesh convergence studies).
 
 pub mod centreline;
 pub mod disjoint;
 pub mod displacement_field;
+pub mod field_difference;
 pub mod labels;
+pub mod path_difference;
 pub mod record;
 pub mod tube;
 pub mod whole_yarns;

@@ -1,6 +1,7 @@
 //! The `weavemap` command line: one subcommand per pipeline stage.
 
 mod cell;
+mod convergence;
 mod export;
 mod info;
 mod input;
@@ -56,6 +57,9 @@ enum Command {
     /// Write the transported yarns for FE preprocessors and viewers (CSV, VTK, STL, OBJ, glTF,
     /// Abaqus, TexGen, labels).
     Export(export::Args),
+    /// Mesh convergence study: the same registration and transport on several element sizes,
+    /// each compared with the finest mesh.
+    Convergence(convergence::Args),
 }
 
 /// A reader that closes the pipe early (`weavemap info v.tif | head -1`) ends the program quietly
@@ -97,6 +101,7 @@ fn main() {
         Command::Register(a) => register::run(a),
         Command::Transport(a) => transport::run(a),
         Command::Export(a) => export::run(a),
+        Command::Convergence(a) => convergence::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

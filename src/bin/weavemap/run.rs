@@ -73,7 +73,7 @@ struct StageArgs<T: ClapArgs> {
     inner: T,
 }
 
-fn stage_args<T: ClapArgs>(stage: &str, fixed: Vec<String>, extra: &str) -> Result<T> {
+pub(crate) fn stage_args<T: ClapArgs>(stage: &str, fixed: Vec<String>, extra: &str) -> Result<T> {
     let argv = fixed.into_iter().chain(extra.split_whitespace().map(str::to_string));
     StageArgs::<T>::try_parse_from(argv).map(|a| a.inner).with_context(|| format!("bad options for the {stage} stage"))
 }
@@ -132,7 +132,7 @@ fn convergence_summary(register_dir: &Path) -> Option<String> {
 /// holds when fewer. One cell of a noisy scan segments worse than the mean of its neighbours: the
 /// transported centrelines' RMS error from the truth is 0.31, 0.21 and 0.18 voxel with 1, 4 and 8
 /// cells on the `demo` preset, 0.69 and 0.53 with 4 and 8 on `hard` (BENCHMARKS.md).
-fn default_average(cell_args: &cell::Args, lattice_json: &Path) -> Result<usize> {
+pub(crate) fn default_average(cell_args: &cell::Args, lattice_json: &Path) -> Result<usize> {
     let lattice = cell::read_lattice(lattice_json)?;
     let info = weavemap::volume::io::probe(&cell_args.volume, &cell_args.input.options()?)
         .with_context(|| format!("cannot read {}", cell_args.volume.display()))?;
@@ -164,7 +164,7 @@ fn accuracy_summary(synth_dir: &Path, transport_dir: &Path) -> Result<String> {
     ))
 }
 
-fn s(p: &Path) -> String {
+pub(crate) fn s(p: &Path) -> String {
     p.display().to_string()
 }
 
