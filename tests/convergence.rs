@@ -222,6 +222,34 @@ fn a_study_on_the_tiny_preset_compares_every_mesh_with_the_finest() {
 }
 
 #[test]
+fn a_study_on_a_roi_registers_on_the_region() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("roi");
+    let o = weavemap(&[
+        "-q",
+        "convergence",
+        "--preset",
+        "tiny",
+        "--roi",
+        "2:62,0:48,0:60",
+        "--out",
+        out.to_str().unwrap(),
+        "--element-sizes",
+        "8,12",
+        "--lengths",
+        "50",
+    ]);
+    assert!(o.status.success(), "convergence --roi failed: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("region.tif").is_file());
+    let study = json(&out.join("convergence/convergence.json"));
+    assert_eq!(study["region_shape_xyz"], serde_json::json!([60, 48, 60]));
+    assert!(study["real"].as_str().unwrap().ends_with("region.tif"), "{}", study["real"]);
+    let rows = study["meshes"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    assert!(rows[1]["displacement"]["rms"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
 fn bad_element_sizes_are_refused_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("study");

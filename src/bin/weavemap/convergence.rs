@@ -26,7 +26,7 @@ use serde::Serialize;
 use weavemap::atomic::{create_dir, write_atomic};
 use weavemap::report::plot::{line_plot, PlotSpec, Series};
 use weavemap::transport::field_difference::{field_difference, FieldDifference};
-use weavemap::transport::path_difference::{path_difference, read_transported_yarns, PathDifference};
+use weavemap::transport::path_difference::{path_difference, read_transported_yarns, PathDifference, TransportedYarn};
 use weavemap::transport::{MeshDisplacement, Region};
 
 use crate::run::{default_average, s, stage_args};
@@ -195,6 +195,18 @@ struct Row {
     transport_seconds: f64,
     displacement: FieldDifference,
     yarns: PathDifference,
+}
+
+/// What one mesh's registration and transport left behind.
+struct MeshResult {
+    name: String,
+    element_size: [f64; 3],
+    field: MeshDisplacement,
+    yarns: Vec<TransportedYarn>,
+    /// Full-resolution residual RMS at the start and the end.
+    residual: (f64, f64),
+    register_seconds: f64,
+    transport_seconds: f64,
 }
 
 /// The full-resolution residual RMS at the start and the end, from a registration's log.
@@ -450,31 +462,44 @@ pub fn run(args: Args) -> Result<()> {
             i + 1,
             field.mesh.n_nodes()
         );
-        measured.push((name, *h, field, yarns, (initial, last), register_seconds, transport_seconds));
+        measured.push(MeshResult {
+            name,
+            element_size: *h,
+            field,
+            yarns,
+            residual: (initial, last),
+            register_seconds,
+            transport_seconds,
+        });
     }
 
     let f = finest(sizes);
-    let finest_name = measured[f].0.clone();
-    let shape = region_shape(&measured[f].2);
+    let finest_name = measured[f].name.clone();
+    let shape = region_shape(&measured[f].field);
     let pb = weavemap::progress::bar(n as u64, "compare");
     let mut rows = Vec::with_capacity(n);
-    for (name, h, field, yarns, (initial, last), register_seconds, transport_seconds) in &measured {
-        if region_shape(field) != shape {
-            bail!("mesh {name} covers {:?} voxels, the finest mesh {finest_name} {shape:?}", region_shape(field));
+    for m in &measured {
+        if region_shape(&m.field) != shape {
+            bail!(
+                "mesh {} covers {:?} voxels, the finest mesh {finest_name} {shape:?}",
+                m.name,
+                region_shape(&m.field)
+            );
         }
-        pb.set_message(name.clone());
-        let displacement = field_difference(field, &measured[f].2, shape, args.sample_step as usize)?;
-        let yarns = path_difference(yarns, &measured[f].3, &Region { shape });
+        pb.set_message(m.name.clone());
+        let displacement = field_difference(&m.field, &measured[f].field, shape, args.sample_step as usize)?;
+        let yarns = path_difference(&m.yarns, &measured[f].yarns, &Region { shape });
         pb.inc(1);
+        let h = m.element_size;
         rows.push(Row {
-            mesh: name.clone(),
-            element_size: *h,
+            mesh: m.name.clone(),
+            element_size: h,
             element_volume: h[0] * h[1] * h[2],
-            nodes: field.mesh.n_nodes(),
-            initial_residual_rms: *initial,
-            final_residual_rms: *last,
-            register_seconds: *register_seconds,
-            transport_seconds: *transport_seconds,
+            nodes: m.field.mesh.n_nodes(),
+            initial_residual_rms: m.residual.0,
+            final_residual_rms: m.residual.1,
+            register_seconds: m.register_seconds,
+            transport_seconds: m.transport_seconds,
             displacement,
             yarns,
         });
