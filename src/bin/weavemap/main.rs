@@ -2,6 +2,7 @@
 
 mod cell;
 mod config;
+mod convergence;
 mod export;
 mod info;
 mod input;
@@ -65,6 +66,9 @@ enum Command {
     /// Measure the registration's accuracy on a scan: warp it by a known displacement, register
     /// it onto the warped copy, compare.
     Validate(validate::Args),
+    /// Mesh convergence study: the same registration and transport on several element sizes,
+    /// each compared with the finest mesh.
+    Convergence(convergence::Args),
 }
 
 /// The one-line description of a subcommand, as `weavemap --help` gives it.
@@ -113,6 +117,7 @@ fn main() {
         Command::Transport(a) => transport::run(a),
         Command::Export(a) => export::run(a),
         Command::Validate(a) => validate::run(a),
+        Command::Convergence(a) => convergence::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
