@@ -335,11 +335,17 @@ fn woven_hard_pair_on_the_matrix_phase_is_within_eighteen_hundredths() {
     assert_monotone_within_stages(&reg.log, 0.0);
 }
 
-/// Checks that the residual never rises within a stage (beyond a relative `slack`).
+/// Checks that the functional a stage minimises (image term plus regularisation) never rises
+/// within a stage (beyond a relative `slack`).
 fn assert_monotone_within_stages(log: &[weavemap::dvc::gauss_newton::IterationRecord], slack: f64) {
     for w in log.windows(2) {
         if w[0].stage == w[1].stage {
-            assert!(w[1].residual_rms <= w[0].residual_rms * (1.0 + slack), "residual grew: {:?} → {:?}", w[0], w[1]);
+            assert!(
+                w[1].functional_rms <= w[0].functional_rms * (1.0 + slack),
+                "functional grew: {:?} → {:?}",
+                w[0],
+                w[1]
+            );
         }
     }
 }

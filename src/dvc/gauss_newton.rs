@@ -14,12 +14,13 @@
 //!
 //! Step control: the reference gradient makes `δp` an approximate Newton step, which may
 //! overshoot where the real volume's contrast differs from the reference's (a strong gain `c`)
-//! or where the linearisation is poor. A step that raises the residual `Σ r²` is halved, up to
+//! or where the linearisation is poor. A step that raises the functional the stage minimises,
+//! `J(p) = Σ r² + pᵀ R p` (the image term and the regularisation together), is halved, up to
 //! [`StageOptions::backtracks`] times; if it still raises it, the stage ends there (no descent
-//! left along the Gauss–Newton direction; near the stage's solution that is where the
-//! regulariser starts trading residual for smoothness). The residual, whose lowest iterate the
-//! stage keeps, then decreases at every iteration; [`StageMonitor`] watches for divergence (with
-//! `backtracks = 0`, the plain iteration) and stalls.
+//! left along the Gauss–Newton direction). `J`, whose lowest iterate the stage keeps, then
+//! decreases at every iteration; the residual alone may rise a little where the regulariser
+//! trades it for smoothness. [`StageMonitor`] watches `J` for divergence (with `backtracks = 0`,
+//! the plain iteration) and stalls.
 
 use std::sync::Arc;
 
@@ -398,12 +399,15 @@ pub struct IterationRecord {
     pub residual_rms: f64,
     /// Downsampling factor of the images of the stage (1: full resolution).
     pub factor: usize,
+    /// The stage's functional at this iterate, `Σ r² + pᵀ R p`, as an RMS over the voxels
+    /// (`√(J / n)`, in grey levels like the residual): what the stage minimises.
+    pub functional_rms: f64,
 }
 
 /// How a stage ended.
 #[derive(Debug, Clone)]
 pub struct StageResult {
-    /// The iterate of lowest residual.
+    /// The iterate of lowest functional `J` (see the module documentation).
     pub best: Vec<f64>,
     pub best_pass: RhsPass,
     pub converged: bool,
@@ -504,6 +508,13 @@ pub fn run_stage(
     let where_ = |it: usize| format!("stage {stage} (l = {length}), iteration {it}");
     let (mesh, cells) = (&sys.mesh, &sys.cells);
     assemble_rhs_into(images, mesh, cells, p, rws, kernel, pass);
+    // J as an RMS over the pass's voxels: √((Σ r² + pᵀ R p) / n), with `r_p` = R p.
+    let functional_rms = |pass: &RhsPass, p: &[f64], r_p: &[f64]| {
+        let quad: f64 = p.iter().zip(r_p).map(|(a, b)| a * b).sum();
+        ((pass.r2 + quad.max(0.0)) / pass.count.max(1) as f64).sqrt()
+    };
+    sys.pattern.sym_matvec(&reg, p, rp);
+    let mut j_rms = functional_rms(pass, p, rp);
     let mut it = 0;
     loop {
         let rms = pass.rms();
@@ -520,8 +531,9 @@ pub fn run_stage(
             update_norm,
             residual_rms: rms,
             factor: opts.factor,
+            functional_rms: j_rms,
         };
-        match monitor.observe(rms, finite, outside) {
+        match monitor.observe(j_rms, finite, outside) {
             Observation::Diverged(why) => {
                 stopped = Some(format!("{}: {why}", where_(it)));
                 break;
@@ -540,8 +552,7 @@ pub fn run_stage(
             progress(&r);
             break;
         }
-        // δp = −(M + R)⁻¹ (Σ φ r + R p)
-        sys.pattern.sym_matvec(&reg, p, rp);
+        // δp = −(M + R)⁻¹ (Σ φ r + R p), `rp` holding R p.
         for (i, ((d, a), b)) in step.iter_mut().zip(&pass.rhs).zip(rp.iter()).enumerate() {
             *d = if opts.displacement_only && i % DOFS_PER_NODE >= 3 { 0.0 } else { -(a + b) };
         }
@@ -553,21 +564,25 @@ pub fn run_stage(
         if norm < opts.tolerance {
             converged = true;
         }
-        // Take the step, halving it while it raises the RMS residual (see the module
-        // documentation); a step that raises it even when halved ends the stage.
+        // Take the step, halving it while it raises the functional J (see the module
+        // documentation); a step that raises it even when halved ends the stage. `rp` now holds
+        // R trial (R p is recomputed for the accepted iterate).
         let mut t = 1.0;
         let mut halvings = 0;
+        let mut j_next;
         loop {
             trial.iter_mut().zip(p.iter()).zip(step.iter()).for_each(|((x, a), d)| *x = a + t * d);
             assemble_rhs_into(images, mesh, cells, trial, rws, kernel, next);
-            let rises = next.rms().is_finite() && next.rms() > pass.rms();
+            sys.pattern.sym_matvec(&reg, trial, rp);
+            j_next = functional_rms(next, trial, rp);
+            let rises = j_next.is_finite() && j_next > j_rms;
             if !rises || halvings == opts.backtracks {
                 break;
             }
             t *= 0.5;
             halvings += 1;
         }
-        if next.rms().is_finite() && next.rms() > pass.rms() && opts.backtracks > 0 {
+        if j_next.is_finite() && j_next > j_rms && opts.backtracks > 0 {
             log::debug!("{}: no descent along the Gauss-Newton step; the stage ends", where_(it));
             stalled = !converged;
             let r = record(None);
@@ -580,6 +595,7 @@ pub fn run_stage(
         }
         std::mem::swap(p, trial);
         std::mem::swap(pass, next);
+        j_rms = j_next;
         it += 1;
     }
     if !have_best {

@@ -5,9 +5,10 @@
 //! - `residual.tif`: `R(x) = f(x)(1 + c(x)) + b(x) − g(x + u(x))` after registration;
 //! - `initial_difference.tif`: `f(x) − g(x)` before it;
 //! - `corrected.tif`: the corrected real volume `g(x + u(x))` on the reference grid;
-//! - `convergence.csv` (`stage,length,iteration,update_norm,residual_rms,factor`: update norms
-//!   in voxels of the full-resolution volume, the residual on the stage's images, `factor` the
-//!   stage's image-pyramid factor) and `convergence.png`, the residual against the iteration
+//! - `convergence.csv` (`stage,length,iteration,update_norm,residual_rms,factor,functional_rms`:
+//!   update norms in voxels of the full-resolution volume, the residual on the stage's images,
+//!   `factor` the stage's image-pyramid factor, `functional_rms` the stage's functional
+//!   `√((Σ r² + pᵀ R p) / n)`, which decreases within a stage) and `convergence.png`, the residual against the iteration
 //!   coloured by stage.
 
 use std::io::Write;
@@ -88,10 +89,14 @@ pub fn field_volume(
 pub fn write_convergence_csv(path: &Path, log: &[IterationRecord]) -> Result<()> {
     write_atomic(path, |w| {
         let io = |e| Error::io(path, e);
-        writeln!(w, "stage,length,iteration,update_norm,residual_rms,factor").map_err(io)?;
+        writeln!(w, "stage,length,iteration,update_norm,residual_rms,factor,functional_rms").map_err(io)?;
         for r in log {
             let un = r.update_norm.map_or(String::new(), |v| format!("{v:.6e}"));
-            writeln!(w, "{},{},{},{},{:.6e},{}", r.stage, r.length, r.iteration, un, r.residual_rms, r.factor)
+            writeln!(
+                w,
+                "{},{},{},{},{:.6e},{},{:.6e}",
+                r.stage, r.length, r.iteration, un, r.residual_rms, r.factor, r.functional_rms
+            )
                 .map_err(io)?;
         }
         Ok(())

@@ -5,7 +5,7 @@
 //! 800, 600, 400, 200, 100 and 50 voxels. Lengths longer than the region (its largest extent) are
 //! replaced by the extent, keeping one stage at it, so that a small region starts at its own size
 //! and still ends at the requested fine lengths. Each stage starts from the best (lowest
-//! residual) field of the previous one. On divergence the registration stops with the reason
+//! functional, image term plus regularisation) field of the previous one. On divergence the registration stops with the reason
 //! and the best field so far.
 //!
 //! Image pyramid: a stage of length `l` runs on images block-averaged by the largest power of two

@@ -31,11 +31,12 @@ pub fn rms_about_mean(u: &[[f64; 3]]) -> (f64, [f64; 3]) {
     ((ss / n).sqrt(), mean)
 }
 
-/// Voxel centres of a region of `shape` (x, y, z) on a grid of about 32 points per axis (the
-/// field is smooth: its RMS over them is that over all voxels to well under a percent).
+/// Voxel centres of a region of `shape` (x, y, z): every voxel along an axis of up to 128, else
+/// about 128 evenly spaced ones (a coarser grid, which stops short of the far face by up to a step,
+/// missed the RMS over all voxels by 2 % on a 60 × 40 × 50 region).
 fn sample_points(shape: [usize; 3]) -> Vec<Vector3<f64>> {
     let axis = |n: usize| -> Vec<f64> {
-        let step = n.div_ceil(32).max(1);
+        let step = n.div_ceil(128).max(1);
         (0..n).step_by(step).map(|i| i as f64).collect()
     };
     let (xs, ys, zs) = (axis(shape[0]), axis(shape[1]), axis(shape[2]));
