@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 # Debian packages for the export checkers: ParaView 5.11 (pvpython, its own Python 3.11 with
 # Debian's numpy) run under a virtual X server (xvfb-run needs xauth). Skipped when all are
 # installed; on a fresh machine about 2 to 2.5 minutes (apt-get update included, ~230 MB).
-APT_PACKAGES="paraview python3-paraview python3-numpy xvfb xauth"
+APT_PACKAGES="paraview python3-paraview python3-numpy xvfb xauth chromium"
 missing=""
 for p in $APT_PACKAGES; do
     status=$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null || true)

@@ -139,6 +139,16 @@ impl Picture {
         }
     }
 
+    /// The picture as 8-bit RGB PNG bytes.
+    pub fn png_bytes(&self) -> Result<Vec<u8>> {
+        use image::ImageEncoder;
+        let mut png = Vec::new();
+        image::codecs::png::PngEncoder::new(&mut png)
+            .write_image(&self.rgb, self.width as u32, self.height as u32, image::ExtendedColorType::Rgb8)
+            .map_err(|e| Error::InvalidInput(format!("cannot encode a PNG picture: {e}")))?;
+        Ok(png)
+    }
+
     /// Saves the picture as an 8-bit RGB PNG, atomically.
     pub fn save_png(&self, path: &Path) -> Result<()> {
         use image::ImageEncoder;

@@ -49,6 +49,12 @@ pub(crate) const PALETTE: [RGBColor; 8] = [
 
 /// Plots `series` as lines with markers, one colour each, with a legend, into a PNG at `path`.
 pub fn line_plot(path: &Path, series: &[Series], spec: &PlotSpec) -> Result<()> {
+    let png = line_plot_png(series, spec).map_err(|e| Error::format(path, e.to_string()))?;
+    write_bytes_atomic(path, &png)
+}
+
+/// [`line_plot`] as PNG bytes.
+pub fn line_plot_png(series: &[Series], spec: &PlotSpec) -> Result<Vec<u8>> {
     register_font();
     let (w, h) = (900u32, 560u32);
     let mut buf = vec![0u8; (w * h * 3) as usize];
@@ -59,7 +65,7 @@ pub fn line_plot(path: &Path, series: &[Series], spec: &PlotSpec) -> Result<()> 
         (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
     }
     if !x0.is_finite() {
-        return Err(Error::InvalidInput(format!("{}: nothing to plot", path.display())));
+        return Err(Error::InvalidInput(format!("plot `{}`: nothing to plot", spec.title)));
     }
     if x1 <= x0 {
         x1 = x0 + 1.0;
@@ -67,7 +73,7 @@ pub fn line_plot(path: &Path, series: &[Series], spec: &PlotSpec) -> Result<()> 
     if y1 <= y0 {
         (y0, y1) = if spec.log_y { (y0 / 2.0, y1 * 2.0) } else { (y0 - 1.0, y1 + 1.0) };
     }
-    let err = |e: &dyn std::fmt::Display| Error::format(path, format!("cannot draw plot: {e}"));
+    let err = |e: &dyn std::fmt::Display| Error::InvalidInput(format!("plot `{}`: cannot draw: {e}", spec.title));
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(&e))?;
@@ -117,7 +123,7 @@ pub fn line_plot(path: &Path, series: &[Series], spec: &PlotSpec) -> Result<()> 
             .write_image(&buf, w, h, image::ExtendedColorType::Rgb8)
             .map_err(|e| err(&e))?;
     }
-    write_bytes_atomic(path, &png)
+    Ok(png)
 }
 
 #[cfg(test)]

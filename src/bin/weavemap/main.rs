@@ -6,6 +6,7 @@ mod info;
 mod input;
 mod lattice;
 mod register;
+mod report;
 mod run;
 mod segment;
 mod synth;
@@ -56,6 +57,8 @@ enum Command {
     /// Write the transported yarns for FE preprocessors and viewers (CSV, VTK, STL, OBJ, glTF,
     /// Abaqus, TexGen, labels).
     Export(export::Args),
+    /// Write DIR/report.html: every figure and number of a finished `weavemap run --out DIR`.
+    Report(report::Args),
 }
 
 /// A reader that closes the pipe early (`weavemap info v.tif | head -1`) ends the program quietly
@@ -97,6 +100,7 @@ fn main() {
         Command::Register(a) => register::run(a),
         Command::Transport(a) => transport::run(a),
         Command::Export(a) => export::run(a),
+        Command::Report(a) => report::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
