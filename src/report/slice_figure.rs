@@ -99,6 +99,9 @@ pub struct RenderedFigure {
     pub col_ticks: Vec<f64>,
     pub row_ticks: Vec<f64>,
     pub bar_ticks: Vec<f64>,
+    /// Ticks of the top and right axes in mm (empty without a voxel size).
+    pub mm_col_ticks: Vec<f64>,
+    pub mm_row_ticks: Vec<f64>,
 }
 
 impl RenderedFigure {
@@ -114,6 +117,62 @@ fn tick_text(v: f64, range: f64) -> String {
     let decimals = if range > 0.0 { (1.0 - range.log10().floor()).clamp(0.0, 6.0) as usize } else { 2 };
     let v = if v.abs() < 1e-12 * range.max(1e-300) { 0.0 } else { v };
     format!("{v:.decimals$}")
+}
+
+/// Round values covering `[lo, hi]`, about `n` of them: multiples of a step `1`, `2` or `5` × 10^k,
+/// the smallest such step at least `(hi − lo) / n`.
+pub fn nice_ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+    if hi <= lo || !lo.is_finite() || !hi.is_finite() {
+        return vec![];
+    }
+    let raw = (hi - lo) / n.max(1) as f64;
+    let p = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0].into_iter().map(|m| m * p).find(|&s| s >= raw * (1.0 - 1e-9)).unwrap_or(10.0 * p);
+    let first = (lo / step - 1e-9).ceil() as i64;
+    let last = (hi / step + 1e-9).floor() as i64;
+    (first..=last).map(|i| i as f64 * step).collect()
+}
+
+/// The top and right axes in millimetres over the plot: `mm = (s_col, s_row)` mm per unit of the
+/// column and row axes, `extent` the plot's ((x0, x1), (y0, y1)) in axis units; returns the ticks.
+fn draw_mm_axes<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    plot: &PixelRect,
+    ((x0, x1), (y0, y1)): ((f64, f64), (f64, f64)),
+    (sx, sy): (f64, f64),
+    (col_name, row_name): (&str, &str),
+    err: &dyn Fn(&dyn std::fmt::Display) -> Error,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let (left, right) = (plot.x.start, plot.x.end - 1);
+    let (top, bottom) = (plot.y.start, plot.y.end - 1);
+    let col_px = |x: f64| left as f64 + (x - x0) / (x1 - x0) * (right - left) as f64;
+    let row_px = |y: f64| top as f64 + (y - y0) / (y1 - y0) * (bottom - top) as f64;
+    let font = ("sans-serif", 13).into_font().color(&BLACK);
+    let line = |a: (i32, i32), b: (i32, i32)| root.draw(&PathElement::new(vec![a, b], BLACK)).map_err(|e| err(&e));
+    line((left, top - 1), (right, top - 1))?;
+    line((right + 1, top), (right + 1, bottom))?;
+    let cols = nice_ticks(x0 * sx, x1 * sx, 6);
+    let col_span = x1 * sx - x0 * sx;
+    for &t in &cols {
+        let px = col_px(t / sx).round() as i32;
+        line((px, top - 1), (px, top - 6))?;
+        let style = font.clone().pos(Pos::new(HPos::Center, VPos::Bottom));
+        root.draw(&Text::new(tick_text(t, col_span), (px, top - 8), style)).map_err(|e| err(&e))?;
+    }
+    let rows = nice_ticks(y0 * sy, y1 * sy, 6);
+    let row_span = y1 * sy - y0 * sy;
+    for &t in &rows {
+        let py = row_px(t / sy).round() as i32;
+        line((right + 1, py), (right + 6, py))?;
+        let style = font.clone().pos(Pos::new(HPos::Left, VPos::Center));
+        root.draw(&Text::new(tick_text(t, row_span), (right + 9, py), style)).map_err(|e| err(&e))?;
+    }
+    let desc = ("sans-serif", 14).into_font().color(&BLACK);
+    let style = desc.clone().pos(Pos::new(HPos::Center, VPos::Bottom));
+    root.draw(&Text::new(format!("{col_name} (mm)"), ((left + right) / 2, top - 28), style)).map_err(|e| err(&e))?;
+    let style = desc.transform(FontTransform::Rotate90).pos(Pos::new(HPos::Center, VPos::Top));
+    root.draw(&Text::new(format!("{row_name} (mm)"), (right + 60, (top + bottom) / 2), style)).map_err(|e| err(&e))?;
+    Ok((cols, rows))
 }
 
 /// Sorted distinct values.
@@ -165,6 +224,7 @@ impl SliceFigure<'_> {
         let err = |e: &dyn std::fmt::Display| bad(format!("cannot draw: {e}"));
         let (col_ticks, row_ticks, bar_ticks) = (RefCell::new(vec![]), RefCell::new(vec![]), RefCell::new(vec![]));
         let (plot, bar);
+        let mut mm_ticks = (vec![], vec![]);
         {
             let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
             let (main, bar_area) = root.split_horizontally(main_w);
@@ -174,14 +234,13 @@ impl SliceFigure<'_> {
                 .draw(&Text::new(self.title.clone(), ((main_w / 2) as i32, (caption / 2 + 2) as i32), title_style))
                 .map_err(|e| err(&e))?;
             let mut chart = ChartBuilder::on(&main)
-                .margin_top(margin)
+                // The mm axes (top, right) are drawn by `draw_mm_axes` in the room left by these margins.
+                .margin_top(margin + top)
                 .margin_left(margin)
-                .margin_right(margin + extra_w)
+                .margin_right(margin + right + extra_w)
                 .margin_bottom(margin + extra_h)
                 .set_label_area_size(LabelAreaPosition::Left, left)
                 .set_label_area_size(LabelAreaPosition::Bottom, bottom)
-                .set_label_area_size(LabelAreaPosition::Top, top)
-                .set_label_area_size(LabelAreaPosition::Right, right)
                 // The row axis increases downwards: the chart's y is minus the row coordinate.
                 .build_cartesian_2d(x0..x1, -y1..-y0)
                 .map_err(|e| err(&e))?;
@@ -209,24 +268,10 @@ impl SliceFigure<'_> {
                 .axis_desc_style(("sans-serif", 14))
                 .draw()
                 .map_err(|e| err(&e))?;
-            if let Some((sx, sy)) = mm {
-                let mut chart = chart.set_secondary_coord(x0 * sx..x1 * sx, -y1 * sy..-y0 * sy);
-                let (xs, ys) = (xspan * sx, yspan * sy);
-                chart
-                    .configure_secondary_axes()
-                    .x_labels(6)
-                    .y_labels(6)
-                    .x_desc(format!("{} (mm)", self.cols.name))
-                    .y_desc(format!("{} (mm)", self.rows.name))
-                    .x_label_formatter(&|v: &f64| tick_text(*v, xs))
-                    .y_label_formatter(&|v: &f64| tick_text(-*v, ys))
-                    .label_style(("sans-serif", 13))
-                    .axis_desc_style(("sans-serif", 14))
-                    .draw()
-                    .map_err(|e| err(&e))?;
-                plot = self.draw_slice_and_marks(&root, &chart, (x0, y0), lo, hi, &err)?;
-            } else {
-                plot = self.draw_slice_and_marks(&root, &chart, (x0, y0), lo, hi, &err)?;
+            plot = self.draw_slice_and_marks(&root, &chart, (x0, y0), lo, hi, &err)?;
+            if let Some(mm) = mm {
+                mm_ticks =
+                    draw_mm_axes(&root, &plot, ((x0, x1), (y0, y1)), mm, (&self.cols.name, &self.rows.name), &err)?;
             }
             bar = self.draw_colour_bar(&bar_area, &plot, height, (lo, hi), &bar_ticks, &err)?;
             root.present().map_err(|e| err(&e))?;
@@ -238,6 +283,8 @@ impl SliceFigure<'_> {
             col_ticks: distinct(&col_ticks),
             row_ticks: distinct(&row_ticks),
             bar_ticks: distinct(&bar_ticks),
+            mm_col_ticks: mm_ticks.0,
+            mm_row_ticks: mm_ticks.1,
         })
     }
 
@@ -437,6 +484,14 @@ mod tests {
         let plain = gradient_figure(&img, None);
         let mm = gradient_figure(&img, Some(0.1));
         assert!(mm.plot.y.start > plain.plot.y.start, "room for the mm axis on top");
+        // Columns −0.5 … 99.5 voxels of 0.1 mm: −0.05 … 9.95 mm, ticks every 2 mm; rows (z from 9
+        // to 49 voxels) 0.9 … 4.9 mm, ticks every 1 mm (4 mm / 6 rounds up to 1).
+        assert_eq!(mm.mm_col_ticks, vec![0.0, 2.0, 4.0, 6.0, 8.0]);
+        assert_eq!(mm.mm_row_ticks, vec![1.0, 2.0, 3.0, 4.0]);
+        assert!(plain.mm_col_ticks.is_empty());
+        assert_eq!(nice_ticks(0.0, 1.0, 5), vec![0.0, 0.2, 0.4, 0.6000000000000001, 0.8, 1.0]);
+        assert_eq!(nice_ticks(-3.0, 12.0, 3), vec![0.0, 5.0, 10.0]);
+        assert!(nice_ticks(1.0, 1.0, 5).is_empty());
         let empty = Array2::<f32>::zeros((0, 3));
         let mut f = SliceFigure {
             title: "e".into(),
