@@ -97,7 +97,7 @@ pub fn write_convergence_csv(path: &Path, log: &[IterationRecord]) -> Result<()>
                 "{},{},{},{},{:.6e},{},{:.6e}",
                 r.stage, r.length, r.iteration, un, r.residual_rms, r.factor, r.functional_rms
             )
-                .map_err(io)?;
+            .map_err(io)?;
         }
         Ok(())
     })

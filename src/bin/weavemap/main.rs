@@ -9,6 +9,7 @@ mod input;
 mod lattice;
 mod paraview_script;
 mod register;
+mod report;
 mod run;
 mod segment;
 mod stage_record;
@@ -69,6 +70,8 @@ enum Command {
     /// Mesh convergence study: the same registration and transport on several element sizes,
     /// each compared with the finest mesh.
     Convergence(convergence::Args),
+    /// Write DIR/report.html: every figure and number of a finished `weavemap run --out DIR`.
+    Report(report::Args),
 }
 
 /// The one-line description of a subcommand, as `weavemap --help` gives it.
@@ -118,6 +121,7 @@ fn main() {
         Command::Export(a) => export::run(a),
         Command::Validate(a) => validate::run(a),
         Command::Convergence(a) => convergence::run(a),
+        Command::Report(a) => report::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

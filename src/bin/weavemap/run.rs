@@ -13,7 +13,8 @@
 //! ```
 //!
 //! and then `DIR/overview_normal_y.png`, `DIR/overview_normal_x.png` (the registration at a
-//! glance), `DIR/open_in_paraview.py`, `DIR/summary.json` (per stage: reused or ran, time, peak
+//! glance), `DIR/open_in_paraview.py`, `DIR/report.html` (every figure and number, in a browser),
+//! `DIR/summary.json` (per stage: reused or ran, time, peak
 //! memory and every option in force; the lattice, the yarns, the residual) and, on the embedded
 //! synthetic volume, how close the transported yarns came to its truth.
 //!
@@ -444,8 +445,24 @@ pub fn run(args: Args) -> Result<()> {
         "seconds": seconds,
     });
     let summary_path = out.join("summary.json");
-    weavemap::atomic::write_bytes_atomic(&summary_path, serde_json::to_string_pretty(&summary)?.as_bytes())
-        .with_context(|| format!("cannot write {}", summary_path.display()))?;
+    let write_summary = |summary: &Value| -> Result<()> {
+        weavemap::atomic::write_bytes_atomic(&summary_path, serde_json::to_string_pretty(summary)?.as_bytes())
+            .with_context(|| format!("cannot write {}", summary_path.display()))
+    };
+    write_summary(&summary)?;
+    // The report reads the summary (its stage table), then the summary records the report.
+    reset_peak_memory();
+    let t_report = Instant::now();
+    let report = weavemap::report::run_report::write_run_report(out)
+        .with_context(|| format!("cannot write the report of {}", out.display()))?;
+    let mut summary = summary;
+    summary["report"] = json!({
+        "path": s(&report),
+        "seconds": t_report.elapsed().as_secs_f64(),
+        "peak_memory_bytes": peak_memory_bytes(),
+    });
+    summary["seconds"] = json!(t0.elapsed().as_secs_f64());
+    write_summary(&summary)?;
 
     eprintln!("\nstage       status  time      peak memory");
     for r in &p.reports {
@@ -463,9 +480,10 @@ pub fn run(args: Args) -> Result<()> {
             s.recovered, s.truth_yarns, s.centreline_rms, s.worst_yarn_rms, s.dice
         );
     }
+    eprintln!("report      {}", report.display());
     eprintln!("paraview    pvpython {}", script.display());
     eprintln!("summary     {}", summary_path.display());
-    eprintln!("done in {seconds:.1} s: results in {}", out.display());
+    eprintln!("done in {:.1} s: results in {}", t0.elapsed().as_secs_f64(), out.display());
     Ok(())
 }
 
