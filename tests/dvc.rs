@@ -217,7 +217,7 @@ fn register_command_writes_every_output_inside_its_folder() {
     // Noise 0.5 in each volume: √2 · 0.5 ≈ 0.71 is the floor.
     assert!(res < 0.8 && diff > 5.0, "residual {res:.3}, initial difference {diff:.3}");
     let csv = std::fs::read_to_string(out.join("convergence.csv")).unwrap();
-    assert!(csv.starts_with("stage,length,iteration,update_norm,residual_rms,factor\n"));
+    assert!(csv.starts_with("stage,length,iteration,update_norm,residual_rms,factor,functional_rms\n"));
     assert!(csv.lines().count() > 3);
     let log = std::fs::read_to_string(out.join("register.log")).unwrap();
     // Both lengths exceed the 39-voxel region: one stage at 39.

@@ -152,19 +152,32 @@ pub(crate) fn default_average(cell_args: &cell::Args, lattice_json: &Path) -> Re
 /// Cells averaged into the unit cell by default.
 pub const DEFAULT_AVERAGE: usize = 8;
 
-/// How close the transported yarns came to the synthetic volume's truth (`weavemap::synth::score`).
-fn accuracy(synth_dir: &Path, transport_dir: &Path) -> Result<weavemap::synth::score::TransportScore> {
-    let labels = |p: &Path| -> Result<ndarray::Array3<u16>> {
-        let v = read_volume(p, &ReadOptions::default()).with_context(|| format!("cannot read {}", p.display()))?;
+/// How close the transported yarns came to the synthetic volume's truth (`weavemap::synth::score`);
+/// with a ROI, the truth is taken in the ROI's coordinates (its labels cropped, its centrelines
+/// shifted by the ROI's origin) like the results.
+fn accuracy(
+    synth_dir: &Path,
+    transport_dir: &Path,
+    roi: Option<&weavemap::volume::Roi>,
+) -> Result<weavemap::synth::score::TransportScore> {
+    let labels = |p: &Path, roi: Option<&weavemap::volume::Roi>| -> Result<ndarray::Array3<u16>> {
+        let opts = ReadOptions { roi: roi.cloned(), ..ReadOptions::default() };
+        let v = read_volume(p, &opts).with_context(|| format!("cannot read {}", p.display()))?;
         Ok(v.into_f32().data.mapv(|x| x as u16))
     };
-    let truth = weavemap::yarns::read_csv(&synth_dir.join("yarns.csv"))?;
+    let mut truth = weavemap::yarns::read_csv(&synth_dir.join("yarns.csv"))?;
+    if let Some(r) = roi {
+        let origin = nalgebra::Vector3::new(r.x.start as f64, r.y.start as f64, r.z.start as f64);
+        for yarn in &mut truth {
+            yarn.points.iter_mut().for_each(|p| *p -= origin);
+        }
+    }
     let ours = weavemap::yarns::read_csv(&transport_dir.join("yarns.csv"))?;
     Ok(weavemap::synth::score::score_transport(
         &truth,
-        &labels(&synth_dir.join("labels.tif"))?,
+        &labels(&synth_dir.join("labels.tif"), roi)?,
         &ours,
-        &labels(&transport_dir.join("labels.tif"))?,
+        &labels(&transport_dir.join("labels.tif"), None)?,
     ))
 }
 
@@ -343,6 +356,7 @@ pub fn run(args: Args) -> Result<()> {
     // gets the region of the real volume, written once as DIR/region.tif.
     let region_tif = out.join("region.tif");
     let read_as = &lattice_parsed.args.input;
+    let read_as_roi = read_as.roi.clone();
     let needs_region = read_as.roi.is_some() || read_as.raw_shape.is_some() || read_as.raw_dtype.is_some();
     let registered_real = if needs_region { region_tif.clone() } else { volume.clone() };
     let mut register_fixed =
@@ -406,7 +420,10 @@ pub fn run(args: Args) -> Result<()> {
     p.stage(Stage::Segment, segment_parsed, StageFiles::folder(&segment_dir), segment::run)?;
     p.stage(Stage::Transport, transport_parsed, StageFiles::folder(&transport_dir), transport::run)?;
     p.stage(Stage::Export, export_parsed, StageFiles::folder(&export_dir), export::run)?;
-    let score = if args.volume.is_none() { Some(accuracy(&synth_dir, &transport_dir)?) } else { None };
+    let score = match args.volume {
+        None => Some(accuracy(&synth_dir, &transport_dir, read_as_roi.as_ref())?),
+        Some(_) => None,
+    };
     let script = paraview_script::write(out, &registered_real, tube_scale(&transport_dir, &export_units)?)?;
 
     // The summary: printed, and DIR/summary.json.
