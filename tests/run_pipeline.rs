@@ -69,6 +69,9 @@ fn reruns_redo_only_the_stages_whose_inputs_or_options_changed() {
     assert!(r1 < r0, "residual {r0} → {r1}");
     assert_eq!(first["accuracy"]["recovered"], first["accuracy"]["truth_yarns"]);
     assert!(first["accuracy"]["centreline_rms"].as_f64().unwrap() < 0.5);
+    // The registered field against the generator's, beside the averaged cell's frame offset.
+    let d_rms = first["accuracy"]["displacement_rms"].as_f64().unwrap();
+    assert!(d_rms > 0.0 && d_rms < 0.6, "displacement RMS {d_rms}");
 
     // Nothing changed: nothing is redone, and the results are the same files.
     let mesh = Path::new(d).join("register/mesh.vtu");

@@ -5,7 +5,7 @@
 //! rendering (uniform yarns, blurred, no cupping, no noise: what an averaged cell gives), onto
 //! the synthetic real volume, compared with the generator's displacement at the interior mesh
 //! nodes. (The run's own `register/mesh.vtu` is in the frame of its averaged cell, which takes up
-//! a cell-periodic part of the displacement; BENCHMARKS.md and docs/merge_notes_validate.md.)
+//! a cell-periodic part of the displacement; BENCHMARKS.md, "Validation".)
 //! `weavemap validate DIR/synth/real.tif --run DIR` must report an RMS within a factor 1.5 of it, on
 //! two textures and noise draws of the `demo` preset (on `tiny`, whose mesh has 18 interior nodes, the
 //! statistic is too thin: it reports 0.66 of the true value there).

@@ -8,7 +8,8 @@
 //! `H_k(·, j_k)` (offsets along `e_u`). On both, the detected points (the refined path nodes) are
 //! blue dots at their offsets `(p_k − o_k)·e`, and the fitted periodic centreline is the red
 //! line through its offsets `(c(t_k) − o_k)·e` at the points' parameters. Heatmap values map
-//! from −0.2 (black) to 1 (white). Yarns are stacked top to bottom.
+//! from −0.2 (black) to 1 (white), on a colour bar; the axes are the plane index along the yarn
+//! and the offset in voxels. Yarns are stacked top to bottom, two panels each.
 
 use std::path::Path;
 
@@ -19,9 +20,12 @@ use super::periodic_dijkstra::CorridorHeatmap;
 use super::warp_tracking::Track;
 use super::yarn_model::YarnModel;
 use crate::error::Result;
+use crate::report::colour_map::ColourMap;
 use crate::report::picture::{Picture, BLUE, RED, WHITE};
+use crate::report::slice_figure::{ColourScale, Mark, SliceAxis, SliceFigure};
 
-const SCALE: usize = 3;
+/// The longest side of a panel's heatmap, pixels.
+const FIGURE_SIDE: u32 = 720;
 
 /// The picture of `yarns`, each with its track and the heatmap its path was found on.
 pub fn heatmap_paths(yarns: &[(&YarnModel, &Track, &CorridorHeatmap)]) -> Picture {
@@ -47,31 +51,54 @@ pub fn heatmap_paths(yarns: &[(&YarnModel, &Track, &CorridorHeatmap)]) -> Pictur
             let half = h.half[axis];
             let other = 1 - axis;
             let rows = 2 * half + 1;
+            // Row r is the offset r − half along the panel's axis.
             let mut img = Array2::<f32>::zeros((rows, k_planes));
             for k in 0..k_planes {
                 // The path's pixel on the other axis, clamped into the corridor.
                 let across = ((pts[k][other] + h.half[other] as f64).round().max(0.0) as usize).min(2 * h.half[other]);
                 for r in 0..rows {
-                    let along = 2 * half - r;
-                    let (i, j) = if axis == 1 { (across, along) } else { (along, across) };
+                    let (i, j) = if axis == 1 { (across, r) } else { (r, across) };
                     img[[r, k]] = h.value(k, i, j);
                 }
             }
-            let mut pic = Picture::from_gray(img.view(), Some((-0.2, 1.0))).upscaled(SCALE);
-            let s = SCALE as f64;
-            let row_of = |off: f64| (half as f64 - off + 0.5) * s;
-            // Points first, the fit over them: points off the fit stay visible.
-            for (k, p) in pts.iter().enumerate() {
-                let (c, r) = ((k as f64 + 0.5) * s, row_of(p[axis]));
-                for (dc, dr) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
-                    pic.dot(c - 0.5 + dc, r - 0.5 + dr, BLUE);
-                }
+            let (name, across_name) = if axis == 1 { ("thickness", "e_v") } else { ("width", "e_u") };
+            let figure = SliceFigure {
+                title: format!("yarn {}: correlation heatmap across its {name} ({across_name})", y.id),
+                image: img.view(),
+                cols: SliceAxis {
+                    name: "plane k along the yarn".into(),
+                    unit: "plane".into(),
+                    start: 0.0,
+                    step: 1.0,
+                    mm_per_unit: None,
+                },
+                rows: SliceAxis {
+                    name: format!("offset along {across_name}"),
+                    unit: "voxel".into(),
+                    start: -(half as f64),
+                    step: 1.0,
+                    mm_per_unit: None,
+                },
+                scale: ColourScale { map: ColourMap::Grey, lo: -0.2, hi: 1.0, unit: "normalised correlation".into() },
+                // Points first, the fit over them: points off the fit stay visible.
+                marks: vec![
+                    Mark::Dots {
+                        points: pts.iter().enumerate().map(|(k, p)| (k as f64, p[axis])).collect(),
+                        colour: BLUE,
+                        radius: 2,
+                    },
+                    Mark::Line {
+                        points: fit.iter().enumerate().map(|(k, p)| (k as f64, p[axis])).collect(),
+                        colour: RED,
+                        width: 1,
+                    },
+                ],
+                max_side: FIGURE_SIDE,
+            };
+            match figure.render() {
+                Ok(r) => pics.push(r.picture),
+                Err(e) => log::warn!("heatmap figure of yarn {}: {e}", y.id),
             }
-            for k in 1..k_planes {
-                let (c0, c1) = ((k as f64 - 0.5) * s, (k as f64 + 0.5) * s);
-                pic.line(c0, row_of(fit[k - 1][axis]), c1, row_of(fit[k][axis]), RED);
-            }
-            pics.push(pic);
         }
     }
     Picture::vstack(&pics, 4, WHITE)

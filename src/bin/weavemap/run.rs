@@ -181,6 +181,41 @@ fn accuracy(
     ))
 }
 
+/// The registered displacement against the generator's, at the interior mesh nodes: the RMS of
+/// `u − ũ` after their mean difference is removed, and that mean's length. `u` is measured from the
+/// averaged cell's frame, which differs from the generator's undeformed textile by a constant offset
+/// (and takes up the displacement's cell-periodic part, which no registration of the averaged cell
+/// can see); the offset is therefore reported apart, not counted as error.
+fn displacement_accuracy(
+    synth_dir: &Path,
+    register_dir: &Path,
+    roi: Option<&weavemap::volume::Roi>,
+) -> Result<(f64, f64)> {
+    let truth_path = synth_dir.join("truth.json");
+    let truth: Value = read_json(&truth_path)?;
+    let field: weavemap::synth::Displacement = serde_json::from_value(truth["displacement"].clone())
+        .with_context(|| format!("{}: no displacement", truth_path.display()))?;
+    let mesh_path = register_dir.join("mesh.vtu");
+    let m = weavemap::mesh::vtu_read::read_vtu(&mesh_path)?;
+    let u = m.array(&mesh_path, "u", 3)?;
+    let origin = roi.map_or([0.0; 3], |r| [r.x.start as f64, r.y.start as f64, r.z.start as f64]);
+    let diffs: Vec<[f64; 3]> = (0..m.mesh.n_nodes())
+        .filter(|&a| !m.mesh.is_boundary_node(a))
+        .map(|a| {
+            let x = m.mesh.node_position(a);
+            let t = field.u(&nalgebra::Vector3::new(x[0] + origin[0], x[1] + origin[1], x[2] + origin[2]));
+            [0, 1, 2].map(|d| u[3 * a + d] - t[d])
+        })
+        .collect();
+    if diffs.is_empty() {
+        bail!("{}: no interior node to compare the displacement at", mesh_path.display());
+    }
+    let n = diffs.len() as f64;
+    let mean = [0, 1, 2].map(|d| diffs.iter().map(|e| e[d]).sum::<f64>() / n);
+    let ss: f64 = diffs.iter().map(|e| (0..3).map(|d| (e[d] - mean[d]).powi(2)).sum::<f64>()).sum();
+    Ok(((ss / n).sqrt(), mean.iter().map(|v| v * v).sum::<f64>().sqrt()))
+}
+
 pub(crate) fn s(p: &Path) -> String {
     p.display().to_string()
 }
@@ -424,6 +459,10 @@ pub fn run(args: Args) -> Result<()> {
         None => Some(accuracy(&synth_dir, &transport_dir, read_as_roi.as_ref())?),
         Some(_) => None,
     };
+    let displacement_score = match args.volume {
+        None => Some(displacement_accuracy(&synth_dir, &register_dir, read_as_roi.as_ref())?),
+        Some(_) => None,
+    };
     let script = paraview_script::write(out, &registered_real, tube_scale(&transport_dir, &export_units)?)?;
 
     // The summary: printed, and DIR/summary.json.
@@ -457,7 +496,9 @@ pub fn run(args: Args) -> Result<()> {
             "initial_rms": c.initial_rms, "final_rms": c.final_rms, "iterations": c.iterations})),
         "accuracy": score.as_ref().map(|s| json!({
             "truth_yarns": s.truth_yarns, "recovered": s.recovered, "centreline_rms": s.centreline_rms,
-            "worst_yarn_rms": s.worst_yarn_rms, "label_dice": s.dice})),
+            "worst_yarn_rms": s.worst_yarn_rms, "label_dice": s.dice,
+            "displacement_rms": displacement_score.map(|d| d.0),
+            "displacement_frame_offset": displacement_score.map(|d| d.1)})),
         "paraview_script": s(&script),
         "seconds": seconds,
     });
@@ -495,6 +536,12 @@ pub fn run(args: Args) -> Result<()> {
         eprintln!(
             "accuracy    {}/{} true yarns recovered, centreline RMS {:.3} voxel (worst yarn {:.3}), label Dice {:.3}",
             s.recovered, s.truth_yarns, s.centreline_rms, s.worst_yarn_rms, s.dice
+        );
+    }
+    if let Some((rms, offset)) = displacement_score {
+        eprintln!(
+            "            displacement RMS {rms:.3} voxel from the generator's at the interior nodes (beside the \
+             averaged cell's frame offset of {offset:.2} voxel)"
         );
     }
     eprintln!("report      {}", report.display());
