@@ -5,7 +5,7 @@
 mod common;
 
 use common::texture::{invert_warp, make_pair, Texture};
-use weavemap::dvc::equilibrium_gap::{bulk_operator, surface_operator};
+use weavemap::dvc::equilibrium_gap::{bulk_operator, face_second_differences};
 use weavemap::dvc::gauss_newton::POISSON_RATIO;
 use weavemap::dvc::{register, DvcImages, NodalFields, RegisterOptions};
 use weavemap::mesh::StructuredTetMesh;
@@ -68,7 +68,7 @@ fn patch_test_affine_field_is_recovered_within_a_hundredth_of_a_voxel() {
 fn equilibrium_gap_vanishes_on_rigid_and_affine_fields_and_not_on_a_bend() {
     let mesh = StructuredTetMesh::over_box([0.0; 3], [60.0, 40.0, 50.0], [10.0, 8.0, 12.5]).unwrap();
     let bulk = bulk_operator(&mesh, POISSON_RATIO);
-    let surf = surface_operator(&mesh);
+    let faces = face_second_differences(&mesh);
     let field =
         |f: &dyn Fn([f64; 3]) -> [f64; 3]| (0..mesh.n_nodes()).map(|n| f(mesh.node_position(n))).collect::<Vec<_>>();
     let max_force = |u: &[[f64; 3]], op: &weavemap::dvc::equilibrium_gap::NodalOperator| {
@@ -84,10 +84,10 @@ fn equilibrium_gap_vanishes_on_rigid_and_affine_fields_and_not_on_a_bend() {
     assert_eq!(bulk.rows.len(), 5 * 4 * 3, "one row per interior node");
     for (name, u) in [("rigid", &rigid), ("affine", &affine)] {
         assert!(max_force(u, &bulk) < 1e-12, "{name}: bulk {}", max_force(u, &bulk));
-        assert!(max_force(u, &surf) < 1e-12, "{name}: surface {}", max_force(u, &surf));
+        assert!(max_force(u, &faces) < 1e-12, "{name}: faces {}", max_force(u, &faces));
     }
     assert!(max_force(&bend, &bulk) > 1e-4, "a bend is out of equilibrium: {}", max_force(&bend, &bulk));
-    assert!(max_force(&bend, &surf) > 1e-6, "a bend has surface curvature: {}", max_force(&bend, &surf));
+    assert!(max_force(&bend, &faces) > 1e-6, "a bend has curvature along the faces: {}", max_force(&bend, &faces));
 }
 
 /// Smooth modes plus a localised bend, in voxels, for a volume of about 64 × 48 × 56.

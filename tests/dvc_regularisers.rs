@@ -8,7 +8,7 @@
 use std::f64::consts::PI;
 
 use ndarray::Array3;
-use weavemap::dvc::equilibrium_gap::{bulk_operator, surface_operator};
+use weavemap::dvc::equilibrium_gap::{bulk_operator, face_second_differences};
 use weavemap::dvc::gauss_newton::{System, POISSON_RATIO};
 use weavemap::dvc::DvcImages;
 use weavemap::mesh::StructuredTetMesh;
@@ -116,7 +116,7 @@ fn bulk_equilibrium_gap_is_the_navier_operator_on_quadratic_fields() {
             [0, 1, 2].map(|i| 0.3 + (0..3).map(|j| q.b[i][j] * x[j]).sum::<f64>())
         })
         .collect();
-    for op in [bulk_operator(&mesh, POISSON_RATIO), surface_operator(&mesh)] {
+    for op in [bulk_operator(&mesh, POISSON_RATIO), face_second_differences(&mesh)] {
         let most = op.apply(&affine).iter().flat_map(|(_, f)| f.map(f64::abs)).fold(0.0, f64::max);
         assert!(most < 1e-12, "affine field: {most:e}");
     }
@@ -152,18 +152,18 @@ fn regulariser_weights_follow_the_length_as_the_discrete_plane_wave_energy() {
     let sys = system(h, 6);
     let lengths = [2.0 * h, 3.0 * h, 4.0 * h, 8.0 * h, 50.0, 100.0, 200.0, 400.0, 800.0];
     let mut bulk_const = Vec::new();
-    let mut surf_const = Vec::new();
+    let mut face_const = Vec::new();
     let mut lap_const = Vec::new();
     for &l in &lengths {
         let w = sys.weights(l, l);
         let s = second_difference_symbol(l, h);
         bulk_const.push(w.bulk * s * s);
-        surf_const.push(w.surface * s * s);
+        face_const.push(w.faces * s * s);
         lap_const.push(w.b * s);
-        assert!(w.bulk > 0.0 && w.surface > 0.0 && w.b > 0.0 && w.c > 0.0, "{w:?}");
+        assert!(w.bulk > 0.0 && w.faces > 0.0 && w.b > 0.0 && w.c > 0.0, "{w:?}");
     }
     for (what, c, tol) in
-        [("Laplacian of b", &lap_const, 1e-9), ("surface", &surf_const, 1e-9), ("bulk", &bulk_const, 1e-9)]
+        [("Laplacian of b", &lap_const, 1e-9), ("faces", &face_const, 1e-9), ("bulk", &bulk_const, 1e-9)]
     {
         let c0 = c[0];
         for (l, v) in lengths.iter().zip(c.iter()) {

@@ -8,11 +8,12 @@
 //! of a mechanically admissible field; the bulk term is `‖K u‖²` over the interior nodes.
 //!
 //! Boundary nodes carry no such equation (their forces balance the unknown tractions from the
-//! material outside the region), so they get the free-surface term instead: the equilibrium gap of
-//! the boundary read as a membrane, i.e. the tangential second differences of each displacement
-//! component, `(K_s u)_c = Σ_{d ∈ T(c)} (2u_c − u_{c+e_d} − u_{c−e_d}) / h_d²`, over the axes `T(c)`
-//! along which the boundary node `c` is not itself on an edge of the box (a face node has two,
-//! an edge node one, a corner none). Both operators vanish on rigid and affine fields.
+//! material outside the region), so the equilibrium gap says nothing there. They get a smoothness
+//! penalty instead, which is not an equilibrium gap: the second differences of each displacement
+//! component along the region's faces, `(D_f u)_c = Σ_{d ∈ T(c)} (2u_c − u_{c+e_d} − u_{c−e_d}) / h_d²`,
+//! over the axes `T(c)` along which the boundary node `c` is not itself on an edge of the box (a
+//! face node has two, an edge node one, a corner none): the faces' second-difference term
+//! ([`face_second_differences`]). Both operators vanish on rigid and affine fields.
 //!
 //! Both penalties are quadratic forms `uᵀ Lᵀ P L u` with `P` the selection of their nodes; they
 //! are normalised by [`super::laplacian::wave_weight`] so that the regularisation length means the
@@ -149,8 +150,9 @@ pub fn bulk_operator(mesh: &StructuredTetMesh, nu: f64) -> NodalOperator {
     op
 }
 
-/// The free-surface operator: tangential second differences at the boundary nodes.
-pub fn surface_operator(mesh: &StructuredTetMesh) -> NodalOperator {
+/// The faces' second-difference operator `D_f`: second differences along the faces at the boundary
+/// nodes (a smoothness penalty, not an equilibrium gap; see the module documentation).
+pub fn face_second_differences(mesh: &StructuredTetMesh) -> NodalOperator {
     let dims = mesh.node_dims();
     let mut op = NodalOperator::default();
     let eye = |w: f64| -> Block { [[w, 0.0, 0.0], [0.0, w, 0.0], [0.0, 0.0, w]] };
@@ -231,11 +233,11 @@ pub fn bulk_wave_energy(mesh: &StructuredTetMesh, nu: f64, l: f64) -> f64 {
     interior as f64 * total / 9.0
 }
 
-/// The mean plane-wave energy `e(l)` of the free-surface term, exactly (see
+/// The mean plane-wave energy `e(l)` of the faces' second-difference term, exactly (see
 /// [`bulk_wave_energy`]): a wave along axis `d` reaches the rows of the boundary nodes that have
 /// `d` among their tangential axes (`N_d` of them), each with the second-difference symbol
 /// `s_d = (2 − 2 cos(k h_d)) / h_d²` on every polarisation, so `e(l) = Σ_d N_d s_d² / 3`.
-pub fn surface_wave_energy(mesh: &StructuredTetMesh, l: f64) -> f64 {
+pub fn face_second_differences_wave_energy(mesh: &StructuredTetMesh, l: f64) -> f64 {
     let k = 2.0 * std::f64::consts::PI / l;
     let mut total = 0.0;
     for d in 0..3 {

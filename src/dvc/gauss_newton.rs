@@ -1,7 +1,8 @@
 //! The regularised modified Gauss–Newton iteration of one stage.
 //!
 //! With `p` the nodal unknowns, the stage minimises `Σ r(p)² + pᵀ R p`, where `R = α_m L_m +
-//! α_s L_s + α_b L_b + α_c L_c` collects the regularisers at the stage's lengths (weights from
+//! α_f L_f + α_b L_b + α_c L_c` (bulk equilibrium gap, the faces' second differences, the Laplacians of
+//! `b` and `c`) collects the regularisers at the stage's lengths (weights from
 //! [`laplacian::wave_weight`]). Each iteration solves
 //!
 //! `(M + R) δp = −(Σ φ r + R p)`
@@ -25,7 +26,9 @@
 use std::sync::Arc;
 
 use super::assemble::{assemble_matrix, assemble_rhs_into, RhsPass, RhsWorkspace, VoxelCells};
-use super::equilibrium_gap::{bulk_operator, bulk_wave_energy, surface_operator, surface_wave_energy};
+use super::equilibrium_gap::{
+    bulk_operator, bulk_wave_energy, face_second_differences, face_second_differences_wave_energy,
+};
 use super::functional::DvcImages;
 use super::laplacian::{laplacian_matrix, lumped_diagonal, wave_energy, wave_weight};
 use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor, SolveBuffers};
@@ -47,10 +50,10 @@ pub struct System {
     /// `M`, lower triangle, in single precision: it only enters the single-precision factor
     /// (the modified Gauss–Newton matrix is itself an approximation of the Hessian).
     pub m: Vec<f32>,
-    /// `L_mᵀ P L_m` (bulk), `L_sᵀ P L_s` (surface), Laplacians of `b` and `c`, single precision,
+    /// `L_mᵀ P L_m` (bulk), `D_fᵀ P D_f` (the faces' second differences), Laplacians of `b` and `c`, single precision,
     /// shared with the pyramid levels.
     pub bulk: Arc<Regulariser>,
-    pub surface: Arc<Regulariser>,
+    pub faces: Arc<Regulariser>,
     pub lap_b: Arc<Regulariser>,
     pub lap_c: Arc<Regulariser>,
     /// The mesh the regularisers were built on (the full-resolution one; a pyramid level shares
@@ -58,7 +61,7 @@ pub struct System {
     reg_mesh: StructuredTetMesh,
     /// Image energy of unit plane waves on each regulariser's nodes (see [`super::laplacian`]).
     m_bulk: f64,
-    m_surface: f64,
+    m_faces: f64,
     m_b: f64,
     m_c: f64,
 }
@@ -67,14 +70,14 @@ pub struct System {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StageWeights {
     pub bulk: f64,
-    pub surface: f64,
+    pub faces: f64,
     pub b: f64,
     pub c: f64,
 }
 
 /// One regulariser's values on the pattern, in single precision (it only smooths): on every
 /// entry of the pattern, or, when its non-zero entries are fewer than half of them (the
-/// Laplacians of `b` and `c` touch only their own unknowns, the surface term only boundary
+/// Laplacians of `b` and `c` touch only their own unknowns, the faces' term only boundary
 /// nodes), on those entries alone, as (position, value) pairs.
 #[derive(Debug, Clone)]
 pub enum Regulariser {
@@ -130,15 +133,15 @@ impl System {
         let analysis = CholeskyAnalysis::new(&pattern, mesh.node_dims())?;
         let m = assemble_matrix(images, mesh, &cells, &pattern);
         let bulk_op = bulk_operator(mesh, POISSON_RATIO);
-        let surf_op = surface_operator(mesh);
+        let face_op = face_second_differences(mesh);
         let bulk = bulk_op.normal_matrix(&pattern);
-        let surface = surf_op.normal_matrix(&pattern);
+        let faces = face_op.normal_matrix(&pattern);
         let lap_b = laplacian_matrix(mesh, &pattern, 3);
         let lap_c = laplacian_matrix(mesh, &pattern, 4);
         let lumped = lumped_diagonal(&pattern, &m);
         let mu = |n: usize| (0..3).map(|k| lumped[DOFS_PER_NODE * n + k]).sum::<f64>() / 3.0;
         let m_bulk = bulk_op.rows.iter().map(|(c, _)| mu(*c)).sum();
-        let m_surface = surf_op.rows.iter().map(|(c, _)| mu(*c)).sum();
+        let m_faces = face_op.rows.iter().map(|(c, _)| mu(*c)).sum();
         let m_b = (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 3]).sum();
         let m_c = (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 4]).sum();
         Ok(System {
@@ -148,12 +151,12 @@ impl System {
             analysis,
             m: m.iter().map(|&v| v as f32).collect(),
             bulk: single(bulk),
-            surface: single(surface),
+            faces: single(faces),
             lap_b: single(lap_b),
             lap_c: single(lap_c),
             reg_mesh: mesh.clone(),
             m_bulk,
-            m_surface,
+            m_faces,
             m_b,
             m_c,
         })
@@ -177,7 +180,7 @@ impl System {
         let pattern = self.pattern.clone();
         let m = assemble_matrix(images, mesh, &cells, &pattern);
         let bulk_op = bulk_operator(mesh, POISSON_RATIO);
-        let surf_op = surface_operator(mesh);
+        let face_op = face_second_differences(mesh);
         let lumped = lumped_diagonal(&pattern, &m);
         let mu = |n: usize| (0..3).map(|k| lumped[DOFS_PER_NODE * n + k]).sum::<f64>() / 3.0;
         Ok(System {
@@ -185,12 +188,12 @@ impl System {
             cells,
             analysis: self.analysis.clone(),
             bulk: Arc::clone(&self.bulk),
-            surface: Arc::clone(&self.surface),
+            faces: Arc::clone(&self.faces),
             lap_b: Arc::clone(&self.lap_b),
             lap_c: Arc::clone(&self.lap_c),
             reg_mesh: self.reg_mesh.clone(),
             m_bulk: bulk_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
-            m_surface: surf_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
+            m_faces: face_op.rows.iter().map(|(c, _)| mu(*c)).sum(),
             m_b: (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 3]).sum(),
             m_c: (0..mesh.n_nodes()).map(|n| lumped[DOFS_PER_NODE * n + 4]).sum(),
             m: m.iter().map(|&v| v as f32).collect(),
@@ -200,7 +203,7 @@ impl System {
 
     /// The regulariser weights for displacement length `l` and grey-level length `l_bc` (in this
     /// system's voxels). The equilibrium-gap energies come from the operators' stencils in double
-    /// precision ([`bulk_wave_energy`], [`surface_wave_energy`]) on the mesh the regularisers were
+    /// precision ([`bulk_wave_energy`], [`face_second_differences_wave_energy`]) on the mesh the regularisers were
     /// built on, at the same nodal wave (a level's length times its scale); the Laplacians', of
     /// second order, from their stored matrices.
     pub fn weights(&self, l: f64, l_bc: f64) -> StageWeights {
@@ -210,7 +213,7 @@ impl System {
         let to_reg = self.reg_mesh.spacing[0] / self.mesh.spacing[0];
         StageWeights {
             bulk: wave_weight(self.m_bulk, bulk_wave_energy(&self.reg_mesh, POISSON_RATIO, l * to_reg)),
-            surface: wave_weight(self.m_surface, surface_wave_energy(&self.reg_mesh, l * to_reg)),
+            faces: wave_weight(self.m_faces, face_second_differences_wave_energy(&self.reg_mesh, l * to_reg)),
             b: wave_weight(self.m_b, e(&self.lap_b, &[3], l_bc)),
             c: wave_weight(self.m_c, e(&self.lap_c, &[4], l_bc)),
         }
@@ -219,7 +222,7 @@ impl System {
     /// `R`, the weighted sum of the regularisers, in single precision like its terms (it only
     /// enters the right-hand side through `R p` and the single-precision factor).
     pub fn regulariser(&self, w: &StageWeights) -> Vec<f32> {
-        let terms = [(w.bulk, &*self.bulk), (w.surface, &*self.surface), (w.b, &*self.lap_b), (w.c, &*self.lap_c)];
+        let terms = [(w.bulk, &*self.bulk), (w.faces, &*self.faces), (w.b, &*self.lap_b), (w.c, &*self.lap_c)];
         let dense: Vec<(f64, &[f32])> = terms
             .iter()
             .filter_map(|&(w, r)| match r {
@@ -242,8 +245,7 @@ impl System {
 
     /// Bytes held by `M` and the regularisers.
     pub fn matrix_bytes(&self) -> usize {
-        4 * self.m.len()
-            + [&self.bulk, &self.surface, &self.lap_b, &self.lap_c].iter().map(|r| r.bytes()).sum::<usize>()
+        4 * self.m.len() + [&self.bulk, &self.faces, &self.lap_b, &self.lap_c].iter().map(|r| r.bytes()).sum::<usize>()
     }
 
     /// Factorises `M + R` (numeric Cholesky on the stored symbolic analysis, in single precision
@@ -630,12 +632,12 @@ mod tests {
         let pattern = SparsePattern::new(&full).unwrap();
         let own = [
             bulk_operator(&level, POISSON_RATIO).normal_matrix(&pattern),
-            surface_operator(&level).normal_matrix(&pattern),
+            face_second_differences(&level).normal_matrix(&pattern),
             laplacian_matrix(&level, &pattern, 3),
         ];
         let shared = [
             bulk_operator(&full, POISSON_RATIO).normal_matrix(&pattern),
-            surface_operator(&full).normal_matrix(&pattern),
+            face_second_differences(&full).normal_matrix(&pattern),
             laplacian_matrix(&full, &pattern, 3),
         ];
         let l = 40.0 / 2.0;

@@ -4,7 +4,7 @@
 //! The grey-level fields are smoothed by the P1 Laplacian (the stiffness
 //! `L[a][b] = Σ_e V_e ∇Nₐ·∇N_b`), whose energy `bᵀ L b = ∫ |∇b|²` grows as `k²` with the wave number.
 //!
-//! **Normalisation.** Each regulariser `R` (bulk equilibrium gap, free surface, Laplacian of `b`,
+//! **Normalisation.** Each regulariser `R` (bulk equilibrium gap, the faces' second differences, Laplacian of `b`,
 //! of `c`) gets the weight `α = m / e(l)`, where, for plane waves `v = p̂ cos(k·x)` and
 //! `p̂ sin(k·x)` of wavelength `l = 2π/|k|` along each axis (and each polarisation `p̂` for the
 //! displacement), `e(l)` is the mean of `vᵀ R v` summed over the two phases, and `m` is the
@@ -16,7 +16,7 @@
 //!
 //! **Growth with the length, and where it saturates.** On the structured mesh a wave along an axis
 //! of spacing `h` sees every operator through the second-difference symbol
-//! `s(l) = (2 − 2 cos(2π h / l)) / h²`: `e ∝ s²` for the equilibrium gap (bulk and surface), `e ∝ s`
+//! `s(l) = (2 − 2 cos(2π h / l)) / h²`: `e ∝ s²` for the equilibrium gap and the faces' second differences, `e ∝ s`
 //! for the Laplacians (closed forms in `equilibrium_gap::bulk_wave_energy` and tested in
 //! `tests/dvc_regularisers.rs`). Well above the element size `s ≈ (2π/l)²`, so the weights grow as
 //! `l⁴` and `l²` (×16 and ×4 per doubling of `l`); as `l` nears the element size the symbol
