@@ -213,17 +213,9 @@ struct MeshResult {
 fn residuals(register_dir: &Path) -> Result<(f64, f64)> {
     let log = register_dir.join("register.log");
     let text = std::fs::read_to_string(&log).with_context(|| format!("cannot read {}", log.display()))?;
-    // "residual RMS at full resolution: A at the start, B at the end"
-    let rest = text
-        .lines()
-        .find_map(|l| l.strip_prefix("residual RMS at full resolution: "))
-        .with_context(|| format!("{}: no final residual line", log.display()))?;
-    let words: Vec<&str> = rest.split_whitespace().collect();
-    let num = |i: usize| -> Result<f64> {
-        let w = words.get(i).map(|w| w.trim_end_matches(',')).unwrap_or("");
-        w.parse().with_context(|| format!("{}: cannot read the residual `{w}`", log.display()))
-    };
-    Ok((num(0)?, num(4)?))
+    weavemap::report::run_folder::RegisterLog::parse(&text)
+        .residual
+        .with_context(|| format!("{}: no readable final residual line", log.display()))
 }
 
 /// The region (x, y, z voxels) a registration mesh covers: its box is the voxel centres `[0, n − 1]`.

@@ -124,15 +124,12 @@ struct Convergence {
 }
 
 fn convergence(register_dir: &Path) -> Option<Convergence> {
-    let text = std::fs::read_to_string(register_dir.join("convergence.csv")).ok()?;
-    // Columns: stage, length, iteration, update_norm (empty on a stage's closing row), ...
-    let iterations = text.lines().skip(1).filter(|l| l.split(',').nth(3).is_some_and(|u| !u.is_empty())).count();
+    use weavemap::report::run_folder::{read_convergence, RegisterLog};
+    let rows = read_convergence(&register_dir.join("convergence.csv")).ok()?;
+    // A stage's closing row has no update: it is not an iteration.
+    let iterations = rows.iter().filter(|r| r.update_norm.is_some()).count();
     let log = std::fs::read_to_string(register_dir.join("register.log")).ok()?;
-    // "residual RMS at full resolution: A at the start, B at the end"
-    let line = log.lines().find_map(|l| l.split_once("residual RMS at full resolution: ").map(|(_, r)| r))?;
-    let mut words = line.split_whitespace();
-    let initial_rms: f64 = words.next()?.parse().ok()?;
-    let final_rms: f64 = words.nth(3)?.trim_end_matches(',').parse().ok()?;
+    let (initial_rms, final_rms) = RegisterLog::parse(&log).residual?;
     Some(Convergence { initial_rms, final_rms, iterations })
 }
 
