@@ -1,8 +1,9 @@
 //! Segmentation along estimated yarn directions (`--directions auto`): the structure tensor's
 //! directions, refined yarn-wise by the period vectors of the yarns found.
 //!
-//! 1. `d⁰`: the two dominant fibre directions of the cell ([`super::structure_tensor`]), named
-//!    warp and weft by the given directions;
+//! 1. `d⁰`: the two peaks of the cell's local fibre orientations projected onto the layer plane
+//!    ([`super::in_plane_directions`]; on a short lattice vector when one is within a few degrees),
+//!    named warp and weft by the given directions;
 //! 2. the cell is segmented along `d⁰`;
 //! 3. every yarn found has an exact mean direction, its period vector (`c(t + 1) − c(t) = P`), so
 //!    each family's direction is refined to `d¹ = normalise(Σ_y P_y / |P_y|)` over its yarns
@@ -15,7 +16,7 @@
 use nalgebra::Vector3;
 use ndarray::ArrayView3;
 
-use super::structure_tensor::dominant_directions;
+use super::in_plane_directions::in_plane_directions;
 use super::yarn_model::{CellModel, ParameterSource};
 use super::{segment_cell, unit, SegmentOptions, Segmentation};
 use crate::cell::{CellGrid, CellIndex};
@@ -25,8 +26,9 @@ use crate::yarns::YarnKind;
 /// Largest change of a family's direction left without a second segmentation, degrees.
 const REFINE_DEG: f64 = 0.2;
 
-/// Window half-width of the structure tensor, cell samples.
-const WINDOW: usize = 2;
+/// Window half-width of the structure tensor, cell samples: two passes of a 3-sample box, a
+/// window of about 2 voxels, below the thickness of the thinnest yarns met (3–4 voxels).
+const WINDOW: usize = 1;
 
 /// The mean direction of the yarns of `kind` in `model` (`None` when there is none).
 pub fn mean_period_direction(model: &CellModel, kind: YarnKind) -> Option<Vector3<f64>> {
@@ -43,9 +45,9 @@ pub fn segment_with_estimated_directions(
     cell: ArrayView3<f32>,
     options: &SegmentOptions,
 ) -> Result<Segmentation> {
-    let d = dominant_directions(grid, cell, WINDOW, (unit(options.warp.direction)?, unit(options.weft.direction)?))?;
+    let d = in_plane_directions(grid, cell, WINDOW, (unit(options.warp.direction)?, unit(options.weft.direction)?))?;
     log::info!(
-        "structure tensor: warp ({:.4}, {:.4}, {:.4}), weft ({:.4}, {:.4}, {:.4})",
+        "in-plane fibre orientations: warp ({:.4}, {:.4}, {:.4}), weft ({:.4}, {:.4}, {:.4})",
         d.warp[0],
         d.warp[1],
         d.warp[2],

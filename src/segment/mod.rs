@@ -50,6 +50,7 @@ pub mod figures;
 pub mod figures_3d;
 pub mod fourier_fit;
 pub mod heatmap_figure;
+pub mod in_plane_directions;
 pub mod periodic_dijkstra;
 pub mod section_fit;
 pub mod section_size;
@@ -74,6 +75,10 @@ use warp_tracking::{inside_lattice_image_section, near_lattice_image, SliceTrack
 use yarn_model::{
     CellModel, FamilyParameters, ParameterSource, SegmentationParameters, YarnModel, YarnSource, FRAME, MODEL_VERSION,
 };
+
+/// Smallest semi-axis a section measurement may give, voxels (below it the measurement is
+/// refused and the mode's semi-axes kept).
+pub const MIN_SEMI_AXIS: f64 = 0.25;
 
 /// The most harmonics the automatic choice considers.
 pub const MAX_HARMONICS: usize = 8;
@@ -127,7 +132,9 @@ pub struct SegmentOptions {
     pub section_exclusion: f64,
     /// Annotated yarns, region coordinates ([`annotations::read_annotations`]).
     pub annotations: Vec<Polyline>,
-    /// Estimate both families' directions by the structure tensor, the given ones naming them.
+    /// Estimate both families' directions ([`in_plane_directions`], then refined by the yarns'
+    /// period vectors), the given ones only naming them (default); `false`: track along the
+    /// given directions.
     pub auto_directions: bool,
 }
 
@@ -147,7 +154,7 @@ impl Default for SegmentOptions {
             retrack_mask_margin: 0.4,
             section_exclusion: 1.0,
             annotations: Vec::new(),
-            auto_directions: false,
+            auto_directions: true,
         }
     }
 }
@@ -187,7 +194,7 @@ pub struct Segmentation {
     /// Candidates that were not yarns, with why.
     pub rejected: Vec<String>,
     /// The directions found by the structure tensor, when asked for.
-    pub directions: Option<structure_tensor::DominantDirections>,
+    pub directions: Option<in_plane_directions::InPlaneDirections>,
     /// The annotated yarns as joined, warps then wefts, in the order of their models.
     pub annotated: Vec<JoinedYarn>,
 }
@@ -630,12 +637,20 @@ fn measure_section<F: Field>(
     let (kind, id) = (y.kind, y.id);
     y.semi_axes = semi;
     let reach = 4.0 * semi[0].max(semi[1]);
+    // A section narrower than a quarter voxel is no measurement (the crossings of a path off its
+    // yarn, or of a yarn lost in its neighbours); the mode's semi-axes are kept then.
+    let measurable = |s: &[f64; 2]| s.iter().all(|v| v.is_finite() && *v >= MIN_SEMI_AXIS);
     match section_size::measure_semi_axes(field, y, plateau, background, reach, 64) {
-        Some(s) => y.semi_axes = s,
+        Some(s) if measurable(&s) => y.semi_axes = s,
+        Some(s) => log::warn!(
+            "{kind} yarn {id}: half-level section {:.2} x {:.2} is not a section, keeping the mode's semi-axes",
+            s[0],
+            s[1]
+        ),
         None => log::warn!("{kind} yarn {id}: section not measurable, keeping the mode's semi-axes"),
     }
     match section_fit::fit_section(sections.cell, sections.erased, y, y.semi_axes, plateau, background, 64) {
-        Some((s, sigma)) => {
+        Some((s, sigma)) if measurable(&s) => {
             log::info!(
                 "{kind} yarn {id}: section {:.2} x {:.2} (half-level {:.2} x {:.2}, blur σ {sigma:.2})",
                 s[0],
@@ -651,7 +666,7 @@ fn measure_section<F: Field>(
             y.semi_axes = [s[0].max(y.semi_axes[0]), s[1]];
             Some(sigma)
         }
-        None => {
+        _ => {
             log::warn!("{kind} yarn {id}: the blurred-section fit failed, keeping the half-level section");
             None
         }

@@ -55,15 +55,10 @@ fn box_periodic(a: &mut Array3<f64>, axis: usize, r: usize) {
     }
 }
 
-/// The dominant directions of `cell` (`[c₃][c₂][c₁]` on `grid`), window half-width `r` samples;
-/// `reference` = (warp, weft) directions that name the two clusters. An error when the cell has
-/// no structure (no weight).
-pub fn dominant_directions(
-    grid: &CellGrid,
-    cell: ArrayView3<f32>,
-    r: usize,
-    reference: (Vector3<f64>, Vector3<f64>),
-) -> Result<DominantDirections> {
+/// The local fibre orientations `(v, w)` of `cell` (`[c₃][c₂][c₁]` on `grid`, window half-width
+/// `r` samples): `v = e₃` of the windowed structure tensor, `w = λ₂ − λ₃` (module documentation).
+/// An error when the cell has fewer than 3 samples along an axis.
+pub fn local_orientations(grid: &CellGrid, cell: ArrayView3<f32>, r: usize) -> Result<Vec<(Vector3<f64>, f64)>> {
     let (n3, n2, n1) = cell.dim();
     if n1 < 3 || n2 < 3 || n3 < 3 || cell.dim() != grid.dim() {
         return Err(Error::InvalidInput(format!(
@@ -113,6 +108,19 @@ pub fn dominant_directions(
             local.push((v.normalize(), w));
         }
     }
+    Ok(local)
+}
+
+/// The dominant directions of `cell` (`[c₃][c₂][c₁]` on `grid`), window half-width `r` samples;
+/// `reference` = (warp, weft) directions that name the two clusters. An error when the cell has
+/// no structure (no weight).
+pub fn dominant_directions(
+    grid: &CellGrid,
+    cell: ArrayView3<f32>,
+    r: usize,
+    reference: (Vector3<f64>, Vector3<f64>),
+) -> Result<DominantDirections> {
+    let local = local_orientations(grid, cell, r)?;
     let total: f64 = local.iter().map(|l| l.1).sum();
     if local.is_empty() || total <= 0.0 {
         return Err(Error::Data("structure tensor: the cell has no oriented structure (flat grey levels)".into()));

@@ -13,7 +13,8 @@
 //!
 //! `--annotations FILE` gives yarns by hand (`yarn_id,kind,x,y,z`, in the cell's sample
 //! coordinates or, with `--annotations-frame region`, in region coordinates; docs/yarn_model.md);
-//! `--directions auto` estimates both families' directions by the structure tensor.
+//! The families' directions are estimated on the cell by default (`--directions auto`); with
+//! `--directions given` the given vectors are tracked along, checked against the estimate first.
 
 use std::path::PathBuf;
 
@@ -22,6 +23,7 @@ use clap::Args as ClapArgs;
 use weavemap::atomic::create_dir;
 use weavemap::cell::{CellGrid, CellIndex, PeriodicCell};
 use weavemap::segment::annotations::{read_annotations, AnnotationFrame};
+use weavemap::segment::in_plane_directions::{in_plane_directions, DIRECTION_TOLERANCE_DEG};
 use weavemap::segment::yarn_model::YarnSource;
 use weavemap::segment::yarn_model::{FamilyParameters, ParameterSource};
 use weavemap::segment::{figures, figures_3d, heatmap_figure, segment_cell, FamilyOptions, SegmentOptions};
@@ -63,10 +65,17 @@ pub struct Args {
     /// information criterion).
     #[arg(long)]
     pub harmonics: Option<usize>,
-    /// `given`: the --warp-direction and --weft-direction vectors; `auto`: the two dominant fibre
-    /// directions of the cell by the structure tensor (the given vectors name which is which).
-    #[arg(long, default_value = "given", value_parser = ["given", "auto"])]
+    /// `auto`: the two yarn families' directions estimated on the cell (the peaks of the fibre
+    /// orientations in the layer plane, refined by the yarns' period vectors; the given vectors
+    /// only name which is which); `given`: track along --warp-direction and --weft-direction,
+    /// checked against the estimate (a warning beyond the documented angle, an error with
+    /// --strict).
+    #[arg(long, default_value = "auto", value_parser = ["given", "auto"])]
     pub directions: String,
+    /// With `--directions given`: a given direction more than the documented angle from the
+    /// estimate is an error instead of a warning.
+    #[arg(long)]
+    pub strict: bool,
     /// Annotated yarn polylines (CSV `yarn_id,kind,x,y,z`), used instead of tracking for the yarns
     /// they give.
     #[arg(long)]
@@ -75,6 +84,42 @@ pub struct Args {
     /// (the region's voxel coordinates).
     #[arg(long, default_value = "cell")]
     pub annotations_frame: AnnotationFrame,
+}
+
+/// Checks given directions against the estimated ones ([`DIRECTION_TOLERANCE_DEG`]): a warning
+/// naming both, or with `strict` an error. An estimate that cannot be made is said and skipped.
+fn check_given_directions(
+    grid: &CellGrid,
+    cell: ndarray::ArrayView3<f32>,
+    options: &SegmentOptions,
+    strict: bool,
+) -> Result<()> {
+    use nalgebra::Vector3;
+    let given = (Vector3::from(options.warp.direction), Vector3::from(options.weft.direction));
+    let est = match in_plane_directions(grid, cell, 1, given) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("warning: the given directions could not be checked: {e}");
+            return Ok(());
+        }
+    };
+    for (kind, g, e) in [("warp", given.0, est.warp), ("weft", given.1, est.weft)] {
+        let e = Vector3::from(e);
+        let angle = g.normalize().dot(&e).abs().min(1.0).acos().to_degrees();
+        if angle > DIRECTION_TOLERANCE_DEG {
+            let msg = format!(
+                "the given {kind} direction ({:.3}, {:.3}, {:.3}) is {angle:.1}° from the {kind} direction estimated on \
+                 the cell ({:.3}, {:.3}, {:.3}); at most {DIRECTION_TOLERANCE_DEG}° expected (use --directions auto, \
+                 or give the estimate)",
+                g.x, g.y, g.z, e.x, e.y, e.z
+            );
+            if strict {
+                bail!(msg);
+            }
+            eprintln!("warning: {msg}");
+        }
+    }
+    Ok(())
 }
 
 fn parse_kind(s: &str) -> std::result::Result<weavemap::yarns::YarnKind, String> {
@@ -124,6 +169,10 @@ pub fn run(args: Args) -> Result<()> {
         auto_directions: args.directions == "auto",
         ..SegmentOptions::default()
     };
+    if args.directions == "given" {
+        check_given_directions(&grid, cell.data.view(), &options, args.strict)
+            .with_context(|| format!("the directions given for the cell in {}", args.cell_dir.display()))?;
+    }
     let t0 = std::time::Instant::now();
     let seg = segment_cell(&grid, anchor, cell.data.view(), &options)
         .with_context(|| format!("cannot segment the cell in {}", args.cell_dir.display()))?;
@@ -189,19 +238,20 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     if let Some(d) = &seg.directions {
+        let on = |m: Option<[i32; 3]>| m.map(|m| format!(", on the lattice vector {m:?}")).unwrap_or_default();
         println!(
-            "structure   tensor: warp ({:.4}, {:.4}, {:.4}), {:.0} % of the weight, spread {:.1}°; weft ({:.4}, {:.4}, \
-             {:.4}), {:.0} %, spread {:.1}° (then refined by the yarns' period vectors)",
+            "directions  in-plane fibre orientations: warp ({:.4}, {:.4}, {:.4}){}; weft ({:.4}, {:.4}, {:.4}){}; {:.1}° \
+             apart, weaker peak {:.0} % of the stronger (then refined by the yarns' period vectors)",
             d.warp[0],
             d.warp[1],
             d.warp[2],
-            100.0 * d.share[0],
-            d.spread_deg[0],
+            on(d.warp_lattice_vector),
             d.weft[0],
             d.weft[1],
             d.weft[2],
-            100.0 * d.share[1],
-            d.spread_deg[1]
+            on(d.weft_lattice_vector),
+            d.separation_deg,
+            100.0 * d.peak_ratio
         );
     }
     let annotated_models = seg.model.yarns.iter().filter(|y| y.source == YarnSource::Annotated);
