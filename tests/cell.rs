@@ -369,7 +369,7 @@ fn cell_command_writes_its_outputs_and_reports_errors() {
     let err = fails_with(r#"{"vectors": [[20,0,8],[0,12,0],[20.08,0,8.2]]}"#);
     assert!(err.contains("nearly dependent") && err.contains("sliver"), "{err}");
     let err = fails_with(r#"{"vectors": [[20,0,8],[0,1.5,0],[-4,0,20]]}"#);
-    assert!(err.contains("shorter than"), "{err}");
+    assert!(err.contains("a2 = [0.0, 1.5, 0.0] is 1.500 voxels long"), "{err}");
     let err = fails_with(r#"{"vectors": [[20,0,8],[0,-12,0],[-4,0,20]]}"#);
     assert!(err.contains("left-handed"), "{err}");
     assert!(t0.elapsed().as_secs_f64() < 3.0, "three refusals took {:?}", t0.elapsed());

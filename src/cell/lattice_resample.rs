@@ -20,6 +20,18 @@ use crate::interp::affine_resample::resample_with;
 use crate::interp::{is_inside, Interpolator};
 use crate::lattice::Lattice;
 
+/// Most samples the cell stage's `K` cell grids may hold together per region voxel:
+/// `K · N₁ N₂ N₃ ≤ MAX_SAMPLES_PER_REGION_VOXEL · N_x N_y N_z`.
+///
+/// `K` whole cells inside the region cover `K |det T| ≤ N_x N_y N_z` voxels, and at spacing `h` a
+/// cell has about `|a1||a2||a3| / h³ ≤ |det T| / (MIN_NORMALISED_VOLUME h³)` samples; so at a
+/// spacing of one voxel or more every lattice that passes [`Lattice::validate`] stays near 20
+/// samples per region voxel or below. The bound refuses the sub-voxel spacings (and unchecked
+/// lattices) that would multiply the stage's memory and time without end.
+///
+/// [`MIN_NORMALISED_VOLUME`]: crate::lattice::MIN_NORMALISED_VOLUME
+pub const MAX_SAMPLES_PER_REGION_VOXEL: f64 = 32.0;
+
 /// Index of a lattice cell: the cell `s ∈ n + [0, 1)³`.
 pub type CellIndex = [i64; 3];
 
@@ -50,6 +62,28 @@ impl CellGrid {
             return Err(Error::InvalidInput(format!("cell grid shape {shape:?} has an empty axis")));
         }
         Ok(CellGrid { lattice: Lattice::new(lattice.vectors, lattice.origin)?, shape })
+    }
+
+    /// An error when `cells` cells of this grid hold more than [`MAX_SAMPLES_PER_REGION_VOXEL`]
+    /// samples per voxel of a region of `region_shape_xyz` voxels; checked before any sample is
+    /// allocated.
+    pub fn check_budget(&self, cells: usize, region_shape_xyz: [usize; 3]) -> Result<()> {
+        let samples = self.shape.iter().map(|&n| n as f64).product::<f64>() * cells.max(1) as f64;
+        let voxels = region_shape_xyz.iter().map(|&n| n as f64).product::<f64>();
+        if samples > MAX_SAMPLES_PER_REGION_VOXEL * voxels {
+            return Err(Error::InvalidInput(format!(
+                "{} cell(s) of {}x{}x{} samples ({samples:.3e} in all) exceed {MAX_SAMPLES_PER_REGION_VOXEL} samples per \
+                 voxel of the {}x{}x{} region: raise the sample spacing or average fewer cells",
+                cells.max(1),
+                self.shape[0],
+                self.shape[1],
+                self.shape[2],
+                region_shape_xyz[0],
+                region_shape_xyz[1],
+                region_shape_xyz[2]
+            )));
+        }
+        Ok(())
     }
 
     /// Number of samples in a cell.

@@ -82,13 +82,16 @@ pub struct CellResult {
 }
 
 /// The unit cell of `region` (`[z][y][x]`) for `lattice`, its ideal periodic volume and its
-/// periodicity map. Errors: a lattice whose vectors are nearly dependent, a region that holds no
-/// whole cell (or fewer than `options.average`), bad options.
+/// periodicity map. Errors: a lattice [`Lattice::validate`] refuses for this region, a grid over
+/// [`lattice_resample::MAX_SAMPLES_PER_REGION_VOXEL`], a region that holds no whole cell (or fewer
+/// than `options.average`), bad options.
 pub fn build(region: ArrayView3<f32>, lattice: &Lattice, options: &CellOptions) -> Result<CellResult> {
     options.validate()?;
-    let grid = CellGrid::new(lattice, options.spacing)?;
     let (nz, ny, nx) = region.dim();
     let shape = [nx, ny, nz];
+    lattice.validate(Some(shape))?;
+    let grid = CellGrid::new(lattice, options.spacing)?;
+    grid.check_budget(options.average, shape)?;
     if grid.cells_inside(shape).is_empty() {
         return Err(grid.too_small(shape));
     }

@@ -8,7 +8,8 @@
 //! voxel type) computes the normalised autocorrelation ([`autocorrelation`], after [`detrend`] and
 //! optional [`downsample`]), its maxima ([`peaks`]), and chooses the reduced basis
 //! ([`basis_reduction`]) that tiles the region best while setting near-symmetries aside
-//! ([`find`]); [`figures`] draws the autocorrelation planes through the origin.
+//! ([`find`]); [`figures`] draws the autocorrelation planes through the origin. [`validate`]
+//! checks a lattice a stage is given before it works on it.
 
 pub mod autocorrelation;
 pub mod basis_reduction;
@@ -17,18 +18,15 @@ pub mod downsample;
 pub mod figures;
 pub mod find;
 pub mod peaks;
+pub mod validate;
 
 pub use find::{find_lattice, find_lattice_in, LatticeFit, LatticeOptions, LatticeResult};
+pub use validate::{MIN_BASIS_HEIGHT, MIN_NORMALISED_VOLUME};
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-
-/// Shortest repeat a lattice given to a stage may have, voxels.
-pub const MIN_REPEAT: f64 = 2.0;
-/// Smallest `|det T| / (|a1||a2||a3|)` of a lattice given to a stage.
-pub const MIN_ORTHOGONALITY: f64 = 0.05;
 
 /// Three lattice vectors in (x, y, z) voxel units, and an origin where cell coordinate 0 lies.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -53,44 +51,6 @@ impl Lattice {
             )));
         }
         Ok(l)
-    }
-
-    /// Checks a lattice given by a person or a file before a stage works on it, in constant time:
-    /// right-handed (`det T > 0`, as `weavemap lattice` writes it), no repeat shorter than
-    /// [`MIN_REPEAT`] voxels, and vectors far from dependent: `|det T| ≥ MIN_ORTHOGONALITY ·
-    /// |a1||a2||a3|` (a reduced basis of a weave's lattice is above 0.9; a basis below the bound
-    /// makes a sliver of a cell that the cell stage would tile without end).
-    pub fn check_usable(&self) -> Result<()> {
-        let det = self.t().determinant();
-        let norms: Vec<f64> = (0..3).map(|i| self.a(i).norm()).collect();
-        let product: f64 = norms.iter().product();
-        let shortest = norms.iter().copied().fold(f64::INFINITY, f64::min);
-        if !(det.is_finite() && product.is_finite()) {
-            return Err(Error::InvalidInput(format!("lattice vectors {:?} are not finite", self.vectors)));
-        }
-        if shortest < MIN_REPEAT {
-            return Err(Error::InvalidInput(format!(
-                "lattice vectors {:?}: a repeat of {shortest:.2} voxels is shorter than {MIN_REPEAT} voxels",
-                self.vectors
-            )));
-        }
-        if det.abs() < MIN_ORTHOGONALITY * product {
-            return Err(Error::InvalidInput(format!(
-                "lattice vectors {:?} are nearly dependent: |det T| = {:.1} is {:.2} % of |a1||a2||a3| = {product:.1} \
-                 (below {:.0} % the cell is a sliver; `weavemap lattice` gives a reduced basis, above 90 %)",
-                self.vectors,
-                det.abs(),
-                100.0 * det.abs() / product,
-                100.0 * MIN_ORTHOGONALITY
-            )));
-        }
-        if det < 0.0 {
-            return Err(Error::InvalidInput(format!(
-                "lattice vectors {:?} are left-handed (det T = {det:.1} < 0): swap two of them or negate one",
-                self.vectors
-            )));
-        }
-        Ok(())
     }
 
     /// `T`, whose rows are a1, a2, a3.

@@ -199,7 +199,7 @@ impl CellModel {
                 self.version
             )));
         }
-        Lattice::new(self.lattice.vectors, self.lattice.origin)?.check_usable()?;
+        self.lattice.validate(None)?;
         for y in &self.yarns {
             let bad = |m: String| Err(Error::InvalidInput(format!("yarn {} ({}): {m}", y.id, y.kind)));
             if y.period == [0, 0, 0] {

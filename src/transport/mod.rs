@@ -69,9 +69,11 @@ pub fn copy_of<'a>(model: &'a CellModel, yarn: &WholeYarn) -> YarnCopy<'a> {
     YarnCopy { yarn: &model.yarns[yarn.cell_yarn as usize], translation: yarn.translation }
 }
 
-/// Checks that `model` can describe `region`: the lattice's origin inside the region (the model
-/// is in the region's coordinates) and the unit cell smaller than the region.
+/// Checks that `model` can describe `region`: a lattice [`crate::lattice::Lattice::validate`]
+/// accepts for the region, the lattice's origin inside the region (the model is in the region's
+/// coordinates) and the unit cell smaller than the region.
 pub fn check_model_fits_region(model: &CellModel, region: &Region) -> Result<()> {
+    model.lattice.validate(Some(region.shape))?;
     let o = Vector3::from(model.lattice.origin);
     let (lo, hi) = (region.lo(), region.hi());
     if (0..3).any(|a| o[a] < lo[a] - 1.0 || o[a] > hi[a] + 1.0) {

@@ -81,8 +81,7 @@ pub fn read_lattice(path: &Path) -> Result<Lattice> {
     };
     let l: Lattice = serde_json::from_value(obj)
         .with_context(|| format!("lattice {}: `vectors` must be three [x, y, z] rows, `origin` one", path.display()))?;
-    let l = Lattice::new(l.vectors, l.origin).with_context(|| format!("lattice {}", path.display()))?;
-    l.check_usable().with_context(|| format!("lattice {}", path.display()))?;
+    l.validate(None).with_context(|| format!("{}", path.display()))?;
     Ok(l)
 }
 
@@ -92,6 +91,9 @@ pub fn run(args: Args) -> Result<()> {
     let meta = any.meta().clone();
     let region = any.into_f32();
     let [nx, ny, nz] = region.shape_xyz();
+    lattice.validate(Some([nx, ny, nz])).with_context(|| {
+        format!("{} (for the region of {} after --roi)", args.lattice.display(), args.volume.display())
+    })?;
     let opts = CellOptions {
         spacing: args.spacing,
         average: args.average,

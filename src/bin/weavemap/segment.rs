@@ -93,6 +93,9 @@ pub fn run(args: Args) -> Result<()> {
         serde_json::from_str(&text).with_context(|| format!("{} is not valid JSON", json_path.display()))?;
     let lattice: weavemap::lattice::Lattice = serde_json::from_value(v["lattice"].clone())
         .with_context(|| format!("{}: no valid `lattice` (vectors, origin)", json_path.display()))?;
+    // The region the cell was built from, when cell.json says (`weavemap cell` writes it).
+    let region_shape: Option<[usize; 3]> = serde_json::from_value(v["region_shape_xyz"].clone()).ok();
+    lattice.validate(region_shape).with_context(|| format!("{}", json_path.display()))?;
     let shape: [usize; 3] = serde_json::from_value(v["cell_shape"].clone())
         .with_context(|| format!("{}: no valid `cell_shape` [N1, N2, N3]", json_path.display()))?;
     let anchor: CellIndex = serde_json::from_value(v["anchor"].clone())

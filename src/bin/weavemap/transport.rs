@@ -124,8 +124,8 @@ pub fn geometry(
 
 pub fn run(args: Args) -> Result<()> {
     let t0 = Instant::now();
-    create_dir(&args.out)?;
     let (mut geo, vs_file) = geometry(&args.cell_yarns, &args.registration, None)?;
+    create_dir(&args.out)?;
     let voxel_size = args.voxel_size.or(vs_file);
     let mut disjoint = None;
     if args.disjoint {
