@@ -285,6 +285,15 @@ fn bad_lattices_and_small_regions_are_clear_errors() {
     assert!(e.contains("only 8 whole cells"), "{e}");
     let opts = CellOptions { spacing: 0.0, ..CellOptions::default() };
     assert!(build(vol.view(), &small, &opts).is_err());
+    // A grid of 120³ samples (spacing 0.1) is 64 samples per voxel of the 30³ region: refused
+    // before it is allocated; 0.4 (30³ samples, one per voxel) is accepted.
+    let t0 = std::time::Instant::now();
+    let opts = CellOptions { spacing: 0.1, ..CellOptions::default() };
+    let e = build(vol.view(), &small, &opts).unwrap_err().to_string();
+    assert!(e.contains("120x120x120 samples") && e.contains("32 samples per voxel"), "{e}");
+    assert!(t0.elapsed().as_secs_f64() < 1.0, "refused in {:?}", t0.elapsed());
+    let opts = CellOptions { spacing: 0.4, ..CellOptions::default() };
+    assert!(build(vol.view(), &small, &opts).is_ok());
     for stride in [0.0, 0.01, 1.5, f64::NAN] {
         let opts = CellOptions { stride, ..CellOptions::default() };
         let e = build(vol.view(), &small, &opts).unwrap_err().to_string();

@@ -74,7 +74,7 @@ impl Lattice {
         }
         let det = self.t().determinant();
         let volume = det.abs() / norms.iter().product::<f64>();
-        if !(volume >= MIN_NORMALISED_VOLUME) {
+        if volume < MIN_NORMALISED_VOLUME {
             // The pair at the smallest angle; the normalised volume is at most the sine of each
             // pair's angle, so a small sine explains it.
             let (i, j, sine) = [(0, 1), (0, 2), (1, 2)]
