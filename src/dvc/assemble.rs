@@ -106,17 +106,34 @@ fn tet_in_cell_f32(xi: [f32; 3]) -> (usize, [f32; 4]) {
     (t, l.map(|v| v as f32))
 }
 
-/// The Gauss–Newton matrix `M = Σ φ φᵀ` (lower triangle on `pattern`) and, per node, the
-/// number of voxels weighted by the shape functions (`Σ Nₐ`, for normalisations).
+/// The Gauss–Newton matrix `M = Σ φ φᵀ` (lower triangle on `pattern`) over the voxels of the
+/// mesh's cells in the images' phase mask (every voxel without one).
 pub fn assemble_matrix(
     images: &DvcImages,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     pattern: &SparsePattern,
 ) -> Vec<f64> {
+    assemble_matrix_over(images, phase_mask(images), mesh, cells, pattern)
+}
+
+/// The images' phase mask as a slice, `[z][y][x]`.
+pub fn phase_mask(images: &DvcImages) -> Option<&[u8]> {
+    images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"))
+}
+
+/// `M = Σ φ φᵀ` over the voxels of the mesh's cells that `mask` keeps (non-zero; `None`: every
+/// voxel): with a stage's voxel set ([`stage_voxels`]), the matrix over exactly the voxels the
+/// stage's right-hand side counts.
+pub fn assemble_matrix_over(
+    images: &DvcImages,
+    mask: Option<&[u8]>,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    pattern: &SparsePattern,
+) -> Vec<f64> {
     let shape = images.shape();
     let reference = images.reference.as_slice().expect("reference volume is contiguous");
-    let mask = images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"));
     let mut vals = vec![0.0; pattern.nnz()];
     let n_cells = mesh.n_cells();
     const CHUNK: usize = 128;
@@ -332,13 +349,29 @@ pub fn assemble_rhs_into(
     kernel: super::rhs_kernel::CellKernel,
     out: &mut RhsPass,
 ) {
+    assemble_rhs_over_into(images, phase_mask(images), mesh, cells, p, ws, kernel, out)
+}
+
+/// [`assemble_rhs_into`] over the voxels `mask` keeps (non-zero; `None`: every voxel) instead of
+/// the images' phase mask; voxels whose sampling point left `g` are left out as always.
+#[allow(clippy::too_many_arguments)]
+pub fn assemble_rhs_over_into(
+    images: &DvcImages,
+    mask: Option<&[u8]>,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    p: &[f64],
+    ws: &mut RhsWorkspace,
+    kernel: super::rhs_kernel::CellKernel,
+    out: &mut RhsPass,
+) {
     let n_cells = mesh.n_cells();
     let per_task = ws.prepare(n_cells);
     ws.cells.par_chunks_mut(per_task).zip(ws.scratch.par_iter_mut()).enumerate().for_each(|(task, (sums, scratch))| {
         for (o, s) in sums.iter_mut().enumerate() {
             let h = task * per_task + o;
             let loc = gather(mesh, h, p);
-            kernel(images, mesh, cells, h, &loc, scratch, s);
+            kernel(images, mask, mesh, cells, h, &loc, scratch, s);
         }
     });
     out.rhs.resize(p.len(), 0.0);
@@ -368,8 +401,10 @@ pub fn assemble_rhs_into(
 
 /// The right-hand side sums of hexahedron `h`, voxel by voxel: the plain formulation that the
 /// fast kernel of [`super::rhs_kernel`] is checked against.
+#[allow(clippy::too_many_arguments)]
 pub fn cell_rhs_reference(
     images: &DvcImages,
+    mask: Option<&[u8]>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     h: usize,
@@ -379,7 +414,6 @@ pub fn cell_rhs_reference(
 ) {
     let shape = images.shape();
     let reference = images.reference.as_slice().expect("reference volume is contiguous");
-    let mask = images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"));
     let gmax = images.g.shape().map(|n| (n - 1) as f32);
     *s = CellSums::default();
     let mut outside = 0.0f32;

@@ -14,7 +14,9 @@
 //! [`reference_gradient`](super::reference_gradient)), so that the linearised
 //! residual is `r + φᵀ δp` with, per node `a` of the voxel's element with shape value `Nₐ`,
 //! `φ = Nₐ (−∂ₓf, −∂ᵧf, −∂_zf, 1, f)`, independent of the current fields. The Gauss–Newton
-//! matrix `M = Σ φ φᵀ` is therefore built once; only the right-hand side `Σ φ r` follows the
+//! matrix `M = Σ φ φᵀ` is therefore built once per mesh (and once per stage over the stage's
+//! voxel set when the start field puts sampling points outside `g`, see
+//! [`stage_voxels`](super::stage_voxels)); only the right-hand side `Σ φ r` follows the
 //! iterations.
 
 use ndarray::{Array3, ArrayView3};

@@ -25,7 +25,9 @@
 
 use std::sync::Arc;
 
-use super::assemble::{assemble_matrix, assemble_rhs_into, RhsPass, RhsWorkspace, VoxelCells};
+use super::assemble::{
+    assemble_matrix, assemble_matrix_over, assemble_rhs_over_into, phase_mask, RhsPass, RhsWorkspace, VoxelCells,
+};
 use super::equilibrium_gap::{
     bulk_operator, bulk_wave_energy, face_second_differences, face_second_differences_wave_energy,
 };
@@ -33,6 +35,7 @@ use super::functional::DvcImages;
 use super::laplacian::{laplacian_matrix, lumped_diagonal, wave_energy, wave_weight};
 use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor, SolveBuffers};
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
+use super::stage_voxels::{stage_voxels, StageVoxels};
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
 
@@ -251,13 +254,27 @@ impl System {
     /// Factorises `M + R` (numeric Cholesky on the stored symbolic analysis, in single precision
     /// unless that is not accurate enough, see [`super::sparse_cholesky`]).
     pub fn factorise(&self, reg: &[f32], frozen_bc: bool) -> Result<CholeskyFactor> {
+        self.factorise_with(&self.m, reg, frozen_bc)
+    }
+
+    /// [`System::factorise`] of `m + R` for another correlation matrix `m` on the same pattern (a
+    /// stage's, over its voxel set: [`super::stage_voxels`]).
+    pub fn factorise_with(&self, m: &[f32], reg: &[f32], frozen_bc: bool) -> Result<CholeskyFactor> {
+        if m.len() != self.m.len() || reg.len() != self.m.len() {
+            return Err(Error::InvalidInput(format!(
+                "a correlation matrix of {} and a regulariser of {} entries for a pattern of {}",
+                m.len(),
+                reg.len(),
+                self.m.len()
+            )));
+        }
         let n = self.pattern.n_dofs;
         // A tiny relative shift keeps unknowns the images do not see (a constant region) solvable.
         let mean_diag =
-            (0..n).filter_map(|c| self.pattern.position(c, c).map(|p| self.m[p] as f64 + reg[p] as f64)).sum::<f64>()
+            (0..n).filter_map(|c| self.pattern.position(c, c).map(|p| m[p] as f64 + reg[p] as f64)).sum::<f64>()
                 / n as f64;
         let matrix = |h: &mut dyn FnMut(usize, f64)| {
-            for (p, (&m, &r)) in self.m.iter().zip(reg).enumerate() {
+            for (p, (&m, &r)) in m.iter().zip(reg).enumerate() {
                 h(p, m as f64 + r as f64);
             }
             for c in 0..n {
@@ -266,14 +283,14 @@ impl System {
                     if frozen_bc && c % DOFS_PER_NODE >= 3 {
                         shift += 1e12 * mean_diag.max(1.0);
                     }
-                    h(p, self.m[p] as f64 + reg[p] as f64 + shift);
+                    h(p, m[p] as f64 + reg[p] as f64 + shift);
                 }
             }
         };
-        let mut single = vec![0.0f32; self.m.len()];
+        let mut single = vec![0.0f32; m.len()];
         matrix(&mut |p, v| single[p] = v as f32);
         self.analysis.factorise(&self.pattern, single, || {
-            let mut double = vec![0.0f64; self.m.len()];
+            let mut double = vec![0.0f64; m.len()];
             matrix(&mut |p, v| double[p] = v);
             double
         })
@@ -417,6 +434,9 @@ pub struct StageResult {
     pub stalled: bool,
     /// Why the stage stopped early (divergence), if it did.
     pub stopped: Option<String>,
+    /// The stage's voxel set ([`super::stage_voxels`]): `M` and every right-hand side of the
+    /// stage ran over its `counted` voxels.
+    pub voxels: StageVoxels,
 }
 
 /// The buffers of the Gauss–Newton loop, made once per registration and reused by every
@@ -439,6 +459,9 @@ pub struct GnWorkspace {
     step: Vec<f64>,
     rp: Vec<f64>,
     solve: SolveBuffers,
+    /// The stage's voxel set, one byte per voxel ([`super::stage_voxels`]), written at a
+    /// stage's start.
+    stage_set: Vec<u8>,
 }
 
 impl GnWorkspace {
@@ -456,6 +479,7 @@ impl GnWorkspace {
             step: vec![0.0; n],
             rp: vec![0.0; n],
             solve: sys.analysis.solve_buffers()?,
+            stage_set: Vec::new(),
         })
     }
 
@@ -497,11 +521,32 @@ pub fn run_stage(
         )));
     }
     let reg = sys.regulariser(weights);
-    let llt = sys.factorise(&reg, opts.displacement_only)?;
+    let GnWorkspace { rhs: rws, pass, next, best_pass, p, trial, best, step, rp, solve, stage_set } = ws;
+    // M over the voxels the stage's right-hand sides count: the mesh's own M when the start field
+    // leaves no voxel of the mask out, else assembled over the stage's set (before the loop).
+    let voxels = stage_voxels(images, &sys.mesh, &sys.cells, p0, stage_set);
+    if voxels.counted == 0 {
+        return Err(Error::Numerical(format!(
+            "stage {stage} (l = {length}): no voxel to correlate: the start field has every sampling point displaced \
+             outside the real volume"
+        )));
+    }
+    let (llt, mask) = if voxels.left_out == 0 {
+        (sys.factorise(&reg, opts.displacement_only)?, phase_mask(images))
+    } else {
+        let set = Some(stage_set.as_slice());
+        let m: Vec<f32> =
+            assemble_matrix_over(images, set, &sys.mesh, &sys.cells, &sys.pattern).iter().map(|&v| v as f32).collect();
+        log::debug!(
+            "stage {stage}: {} voxels counted, {} with a sampling point outside g left out of M and the right-hand side",
+            voxels.counted,
+            voxels.left_out
+        );
+        (sys.factorise_with(&m, &reg, opts.displacement_only)?, set)
+    };
     let kernel = super::rhs_kernel::select();
     let mut monitor = StageMonitor::new(opts.divergence_window, opts.patience);
     log.reserve(opts.max_iterations + 2);
-    let GnWorkspace { rhs: rws, pass, next, best_pass, p, trial, best, step, rp, solve } = ws;
     p.copy_from_slice(p0);
     let mut have_best = false;
     let (mut converged, mut stalled, mut stopped) = (false, false, None);
@@ -509,7 +554,7 @@ pub fn run_stage(
     let scale = opts.factor as f64;
     let where_ = |it: usize| format!("stage {stage} (l = {length}), iteration {it}");
     let (mesh, cells) = (&sys.mesh, &sys.cells);
-    assemble_rhs_into(images, mesh, cells, p, rws, kernel, pass);
+    assemble_rhs_over_into(images, mask, mesh, cells, p, rws, kernel, pass);
     // J as an RMS over the pass's voxels: √((Σ r² + pᵀ R p) / n), with `r_p` = R p.
     let functional_rms = |pass: &RhsPass, p: &[f64], r_p: &[f64]| {
         let quad: f64 = p.iter().zip(r_p).map(|(a, b)| a * b).sum();
@@ -574,7 +619,7 @@ pub fn run_stage(
         let mut j_next;
         loop {
             trial.iter_mut().zip(p.iter()).zip(step.iter()).for_each(|((x, a), d)| *x = a + t * d);
-            assemble_rhs_into(images, mesh, cells, trial, rws, kernel, next);
+            assemble_rhs_over_into(images, mask, mesh, cells, trial, rws, kernel, next);
             sys.pattern.sym_matvec(&reg, trial, rp);
             j_next = functional_rms(next, trial, rp);
             let rises = j_next.is_finite() && j_next > j_rms;
@@ -605,7 +650,7 @@ pub fn run_stage(
             stopped.unwrap_or_else(|| format!("stage {stage} (l = {length}) produced no valid iterate")),
         ));
     }
-    Ok(StageResult { best: best.clone(), best_pass: best_pass.clone(), converged, stalled, stopped })
+    Ok(StageResult { best: best.clone(), best_pass: best_pass.clone(), converged, stalled, stopped, voxels })
 }
 
 /// The first node whose displaced position `x + u` left the real volume by more than one element

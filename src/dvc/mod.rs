@@ -21,6 +21,7 @@ pub mod rigid_init;
 pub mod schedule;
 pub mod sparse_cholesky;
 pub mod sparse_pattern;
+pub mod stage_voxels;
 
 pub use functional::DvcImages;
 pub use rigid_init::rigid_translation;

@@ -34,9 +34,19 @@ const W: usize = 8;
 /// double-precision ones (each lane then holds at most this many terms).
 const FLUSH_ROWS: usize = 64;
 
-/// The per-hexahedron kernel signature.
-pub type CellKernel =
-    fn(&DvcImages, &StructuredTetMesh, &VoxelCells, usize, &[[f32; DOFS_PER_NODE]; 8], &mut RowScratch, &mut CellSums);
+/// The per-hexahedron kernel signature. The `Option<&[u8]>` is the voxel set the sums run over
+/// (non-zero voxels, `[z][y][x]` like `f`; `None`: every voxel), besides the voxels whose sampling
+/// point left `g`: the phase mask, or a stage's voxel set ([`super::assemble::stage_voxels`]).
+pub type CellKernel = fn(
+    &DvcImages,
+    Option<&[u8]>,
+    &StructuredTetMesh,
+    &VoxelCells,
+    usize,
+    &[[f32; DOFS_PER_NODE]; 8],
+    &mut RowScratch,
+    &mut CellSums,
+);
 
 /// The fastest kernel this processor runs.
 pub fn select() -> CellKernel {
@@ -50,8 +60,10 @@ pub fn select() -> CellKernel {
 }
 
 /// The kernel compiled for the baseline instruction set.
+#[allow(clippy::too_many_arguments)]
 pub fn cell_rhs_portable(
     images: &DvcImages,
+    mask: Option<&[u8]>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     h: usize,
@@ -59,12 +71,14 @@ pub fn cell_rhs_portable(
     scratch: &mut RowScratch,
     s: &mut CellSums,
 ) {
-    cell_rhs_impl(images, mesh, cells, h, loc, scratch, s)
+    cell_rhs_impl(images, mask, mesh, cells, h, loc, scratch, s)
 }
 
 #[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
 fn cell_rhs_avx2(
     images: &DvcImages,
+    mask: Option<&[u8]>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     h: usize,
@@ -73,8 +87,10 @@ fn cell_rhs_avx2(
     s: &mut CellSums,
 ) {
     #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
     unsafe fn inner(
         images: &DvcImages,
+        mask: Option<&[u8]>,
         mesh: &StructuredTetMesh,
         cells: &VoxelCells,
         h: usize,
@@ -82,10 +98,10 @@ fn cell_rhs_avx2(
         scratch: &mut RowScratch,
         s: &mut CellSums,
     ) {
-        cell_rhs_impl(images, mesh, cells, h, loc, scratch, s)
+        cell_rhs_impl(images, mask, mesh, cells, h, loc, scratch, s)
     }
     // SAFETY: `select` returns this kernel only when the processor has AVX2 and FMA.
-    unsafe { inner(images, mesh, cells, h, loc, scratch, s) }
+    unsafe { inner(images, mask, mesh, cells, h, loc, scratch, s) }
 }
 
 /// Hints the processor to load `data[start..start + len]` (no effect past the end).
@@ -228,9 +244,11 @@ fn lambda_affine(t: usize, xi0: [f64; 3], step: [f64; 3]) -> ([f64; 4], [[f64; 3
     (alpha, beta)
 }
 
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn cell_rhs_impl(
     images: &DvcImages,
+    mask: Option<&[u8]>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     h: usize,
@@ -241,7 +259,6 @@ fn cell_rhs_impl(
     *out = CellSums::default();
     let shape = images.shape();
     let reference = images.reference.as_slice().expect("reference volume is contiguous");
-    let mask = images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"));
     let (coef, sy, sz) = images.g.padded();
     let gmax = images.g.shape().map(|n| (n - 1) as f32);
     let c = mesh.cell_ijk(h);
@@ -568,8 +585,9 @@ mod tests {
                 for h in 0..mesh.n_cells() {
                     let loc = gather(&mesh, h, &p);
                     let (mut a, mut b) = (CellSums::default(), CellSums::default());
-                    cell_rhs_reference(&images, &mesh, &cells, h, &loc, &mut scratch, &mut a);
-                    kernel(&images, &mesh, &cells, h, &loc, &mut scratch, &mut b);
+                    let m = images.mask.as_ref().map(|m| m.as_slice().unwrap());
+                    cell_rhs_reference(&images, m, &mesh, &cells, h, &loc, &mut scratch, &mut a);
+                    kernel(&images, m, &mesh, &cells, h, &loc, &mut scratch, &mut b);
                     // Voxels on a face between two tetrahedra may go to either (same fields there):
                     // compare per hexahedron and per hexahedron corner.
                     let count = |s: &CellSums| s.count.iter().sum::<u32>();

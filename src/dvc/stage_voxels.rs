@@ -1,0 +1,103 @@
+//! The voxels a Gauss–Newton stage sums over, fixed at the stage's start.
+//!
+//! The right-hand side `Σ φ r` leaves out every voxel whose sampling point `x + u(x)` lies outside
+//! the real volume `g` (there is no `g` to compare with) and every voxel the phase mask excludes.
+//! The matrix `M = Σ φ φᵀ` must run over the same voxels: a voxel in `M` but not in the
+//! right-hand side adds curvature without a residual, which shortens the step of the nodes near
+//! it. A stage therefore fixes its voxel set `S` at its start field `p₀`:
+//!
+//! `S = { x in the mesh's cells : mask(x) ≠ 0 and 0 ≤ x + u₀(x) ≤ n − 1 on each axis }`
+//!
+//! (`u₀` interpolated in single precision like the right-hand-side kernel, `n` the size of `g`),
+//! assembles `M` over `S` (only when `S` leaves a voxel of the mask out; otherwise the mesh's
+//! `M` is that matrix) and sums every right-hand side of the stage over `S`. A voxel of `S` whose
+//! sampling point leaves `g` during the stage is left out of the right-hand side as before (and
+//! shows in the divergence indicator): the iteration stays on `S ∩ inside(p)`, which `M` over
+//! `S` covers.
+
+use rayon::prelude::*;
+
+use super::assemble::{for_each_voxel, gather, phase_mask, VoxelCells};
+use super::functional::DvcImages;
+use super::sparse_pattern::DOFS_PER_NODE;
+use crate::mesh::{StructuredTetMesh, KUHN_TETS};
+
+/// How many voxels a stage's set keeps and how many voxels of the mask it leaves out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StageVoxels {
+    /// Voxels of the mesh's cells in the mask whose sampling point lies inside `g`.
+    pub counted: u64,
+    /// Voxels of the mesh's cells in the mask whose sampling point lies outside `g`.
+    pub left_out: u64,
+}
+
+/// Writes the set `S` of the field `p` (five unknowns per node) into `set` (resized to the
+/// images' voxels, `[z][y][x]`; 1 in `S`, 0 elsewhere) and returns its counts.
+pub fn stage_voxels(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    p: &[f64],
+    set: &mut Vec<u8>,
+) -> StageVoxels {
+    let shape = images.shape();
+    let plane = shape[0] * shape[1];
+    set.clear();
+    set.resize(plane * shape[2], 0);
+    let mask = phase_mask(images);
+    let gmax = images.g.shape().map(|n| (n - 1) as f32);
+    // The layers of hexahedra along z own disjoint, ascending runs of z planes.
+    let mut layers: Vec<(usize, usize, &mut [u8])> = Vec::with_capacity(mesh.cells[2]);
+    let mut rest: &mut [u8] = set;
+    let mut consumed = 0;
+    for cz in 0..mesh.cells[2] {
+        let (k0, k1) = cells.of([0, 0, cz])[2];
+        if k1 <= k0 {
+            continue;
+        }
+        let skip = k0 * plane - consumed;
+        let (_, tail) = std::mem::take(&mut rest).split_at_mut(skip);
+        let (layer, tail) = tail.split_at_mut((k1 - k0) * plane);
+        rest = tail;
+        consumed = k1 * plane;
+        layers.push((cz, k0 * plane, layer));
+    }
+    let counts: Vec<(u64, u64)> = layers
+        .into_par_iter()
+        .map(|(cz, base, layer)| {
+            let (mut counted, mut left_out) = (0u64, 0u64);
+            for cy in 0..mesh.cells[1] {
+                for cx in 0..mesh.cells[0] {
+                    let h = mesh.cell_index([cx, cy, cz]);
+                    let loc = gather(mesh, h, p);
+                    for_each_voxel(mesh, cells, shape, h, |v, ijk, t, l| {
+                        if mask.is_some_and(|m| m[v] == 0) {
+                            return;
+                        }
+                        let cs = &KUHN_TETS[t];
+                        let mut u = [0.0f32; 3];
+                        for a in 0..4 {
+                            for k in 0..3 {
+                                u[k] += l[a] * loc[cs[a]][k];
+                            }
+                        }
+                        let inside = (0..3).all(|k| {
+                            let x = ijk[k] as f32 + u[k];
+                            x >= 0.0 && x <= gmax[k]
+                        });
+                        if inside {
+                            layer[v - base] = 1;
+                            counted += 1;
+                        } else {
+                            left_out += 1;
+                        }
+                    });
+                }
+            }
+            (counted, left_out)
+        })
+        .collect();
+    let (counted, left_out) = counts.iter().fold((0, 0), |(c, o), &(a, b)| (c + a, o + b));
+    debug_assert_eq!(p.len() % DOFS_PER_NODE, 0);
+    StageVoxels { counted, left_out }
+}
