@@ -38,6 +38,10 @@ use super::autocorrelation::{memory_bytes, weave_autocorrelation, Autocorrelatio
 use super::basis_reduction::{reduce, reduced_canonical, unimodular_between};
 use super::downsample::block_mean;
 use super::peaks::{in_half_space, local_maxima, Peak};
+use super::periodic_prediction::MAX_SAMPLES;
+use super::prediction_choice::{
+    choose_by_prediction, index_two_sublattices, Contender, LatticeChoice, MAX_COMPARED, PREDICTION_MARGIN,
+};
 use super::Lattice;
 use crate::error::{Error, Result};
 use crate::fft::correlation::Correlation;
@@ -59,6 +63,12 @@ pub struct LatticeOptions {
     pub strong_fraction: f64,
     /// Unexplained maxima above this fraction of the strongest are reported as near-symmetries.
     pub near_symmetry_floor: f64,
+    /// Among candidates tied by tiling score, those whose predicted correlation is within this of
+    /// the best count as equal and the smallest cell wins (see [`super::prediction_choice`]).
+    pub prediction_margin: f64,
+    /// Most voxels of the region the predictions read; 0 turns the comparison by prediction off
+    /// (the tiling score alone decides).
+    pub prediction_samples: usize,
 }
 
 impl Default for LatticeOptions {
@@ -71,6 +81,8 @@ impl Default for LatticeOptions {
             tie_tolerance: 0.05,
             strong_fraction: 0.5,
             near_symmetry_floor: 0.2,
+            prediction_margin: PREDICTION_MARGIN,
+            prediction_samples: MAX_SAMPLES,
         }
     }
 }
@@ -145,6 +157,9 @@ pub struct LatticeFit {
     pub near_symmetries: Vec<NearSymmetry>,
     /// Finer cells that were considered and set aside.
     pub finer_candidates: Vec<CandidateReport>,
+    /// The candidates tied by tiling score compared by their periodic prediction of the region,
+    /// and which was taken and why (absent when nothing tied).
+    pub choice: Option<LatticeChoice>,
     /// The strongest maxima (up to 40).
     pub peaks: Vec<PeakReport>,
     /// The analysed region (x, y, z) in full-resolution voxels, and the factor it was reduced by.
@@ -271,6 +286,7 @@ fn tiling_score(c: &Correlation, sig: &Significance, t: &Matrix3<f64>) -> (f64, 
     (swc / sw, count, strong)
 }
 
+#[derive(Clone)]
 struct Candidate {
     t: Matrix3<f64>,
     volume: f64,
@@ -296,6 +312,73 @@ fn height_at(c: &Correlation, peaks: &[Peak], v: Vector3<f64>) -> f64 {
 
 fn fmt_vec(v: &[f64; 3]) -> String {
     format!("({:.1}, {:.1}, {:.1})", v[0], v[1], v[2])
+}
+
+/// The candidates that tie with the tiling score's choice `by_score` (step 4 of the module
+/// documentation: within `tie` of the best score, strong basis vectors), with its index-2
+/// superlattices that tie too, compared by their periodic prediction of the region
+/// ([`super::prediction_choice`]). Returns the lattice taken and the comparison; with nothing
+/// tied, or when the region is too small to predict, the tiling score's choice.
+#[allow(clippy::too_many_arguments)]
+fn decide_by_prediction<T: Voxel>(
+    f: ArrayView3<T>,
+    c: &Correlation,
+    sig: &Significance,
+    significant: &[Peak],
+    cands: &[Candidate],
+    by_score: &Candidate,
+    h_max: f64,
+    scale: f64,
+    tie: &dyn Fn(f64) -> bool,
+    opts: &LatticeOptions,
+) -> (Candidate, Option<LatticeChoice>) {
+    let strong = |h: &[f64; 3]| h.iter().all(|&h| h >= opts.strong_fraction * h_max);
+    let mut pool: Vec<(Candidate, &'static str)> = vec![(by_score.clone(), "tiling score choice")];
+    for cand in cands.iter().filter(|k| strong(&k.heights) && tie(k.score)) {
+        if unimodular_between(&by_score.t, &cand.t, 0.2).is_none() {
+            pool.push((cand.clone(), "tiling score tie"));
+        }
+    }
+    for m in index_two_sublattices() {
+        let t = reduced_canonical(&(m * by_score.t));
+        if pool.iter().any(|(k, _)| unimodular_between(&k.t, &t, 0.2).is_some()) {
+            continue;
+        }
+        let (score, checked, significant_points) = tiling_score(c, sig, &t);
+        let heights = [0, 1, 2].map(|r| height_at(c, significant, t.row(r).transpose()));
+        if strong(&heights) && tie(score) {
+            let volume = t.determinant().abs();
+            let k = Candidate { t, volume, score, checked, significant: significant_points, heights };
+            pool.push((k, "index-2 superlattice of the tiling score choice"));
+        }
+    }
+    if pool.len() < 2 || opts.prediction_samples == 0 {
+        return (by_score.clone(), None);
+    }
+    pool[1..].sort_by(|a, b| a.0.volume.total_cmp(&b.0.volume));
+    pool.truncate(MAX_COMPARED);
+    pool.sort_by(|a, b| a.0.volume.total_cmp(&b.0.volume));
+    let at = pool.iter().position(|(_, origin)| *origin == "tiling score choice").unwrap_or(0);
+    let contenders: Vec<Contender> = pool
+        .iter()
+        .map(|(k, origin)| Contender {
+            t: k.t * scale,
+            cell_volume: k.volume * scale.powi(3),
+            tiling_score: k.score,
+            min_basis_height: k.heights.iter().copied().fold(f64::INFINITY, f64::min),
+            origin,
+        })
+        .collect();
+    match choose_by_prediction(f, &contenders, at, opts.prediction_margin, opts.prediction_samples) {
+        Ok(choice) => {
+            log::info!("lattice choice: {}", choice.reason);
+            (pool[choice.chosen].0.clone(), Some(choice))
+        }
+        Err(e) => {
+            log::warn!("the tied lattices were not compared by prediction ({e}); the tiling score's choice stands");
+            (by_score.clone(), None)
+        }
+    }
 }
 
 /// Finds the weave's lattice in the region `f` (`[z][y][x]`); see the module documentation.
@@ -440,6 +523,10 @@ pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result
         .min_by(|a, b| a.volume.total_cmp(&b.volume).then(b.score.total_cmp(&a.score)))
         .copied()
         .unwrap_or(valid[0]);
+    let tie = |score: f64| score >= best - opts.tie_tolerance * best.abs();
+    let (decided, choice) = decide_by_prediction(f, &c, &sig, &significant, &cands, chosen, h_max, scale, &tie, opts);
+    log::debug!("choice by prediction: {:.2} s", clock.elapsed().as_secs_f64());
+    let chosen = &decided;
     let t = chosen.t;
     let tinv = t.transpose().try_inverse().unwrap_or_else(Matrix3::zeros);
 
@@ -536,6 +623,7 @@ pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result
         significant_peaks: significant.len(),
         near_symmetries: near,
         finer_candidates: finer,
+        choice,
         peaks: significant.iter().take(40).map(report).collect(),
         region,
         downsample: k,

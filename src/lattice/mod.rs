@@ -17,6 +17,8 @@ pub mod downsample;
 pub mod figures;
 pub mod find;
 pub mod peaks;
+pub mod periodic_prediction;
+pub mod prediction_choice;
 
 pub use find::{find_lattice, find_lattice_in, LatticeFit, LatticeOptions, LatticeResult};
 

@@ -101,6 +101,9 @@ fn print_summary(fit: &LatticeFit) {
         fit.lattice_points_significant,
         fit.lattice_points_checked
     );
+    if let Some(choice) = &fit.choice {
+        println!("  choice by prediction: {}", choice.reason);
+    }
     for s in fit.near_symmetries.iter().take(5) {
         println!(
             "  near-symmetry set aside: lag ({:.1}, {:.1}, {:.1}) = cell ({:.2}, {:.2}, {:.2}), height {:.3} ({:.0} % of the strongest)",
