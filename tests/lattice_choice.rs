@@ -9,7 +9,7 @@ use weavemap::lattice::{find_lattice, LatticeFit, LatticeOptions};
 use weavemap::synth::{generate, Preset, SynthConfig};
 
 fn basis(rows: [[f64; 3]; 3]) -> Matrix3<f64> {
-    Matrix3::from_rows(&rows.map(|r| nalgebra::RowVector3::from(r)))
+    Matrix3::from_rows(&rows.map(nalgebra::RowVector3::from))
 }
 
 /// Whether the found basis spans the true lattice: each true vector an integer combination of the

@@ -74,6 +74,9 @@ pub struct RegionSample {
     pub fraction: f64,
 }
 
+/// One z plane's drawn voxels: positions, grey levels, folds.
+type PlaneSample = (Vec<[f32; 3]>, Vec<f32>, Vec<u8>);
+
 /// A 64-bit mix of a voxel index (SplitMix64's finaliser): a reproducible pseudo-random subset.
 fn mix(mut v: u64) -> u64 {
     v = v.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -98,7 +101,7 @@ impl RegionSample {
         let shape = [nx, ny, nz];
         let slab_axis = (0..3).max_by_key(|&a| (shape[a], a)).unwrap_or(2);
         let slab_thickness = shape[slab_axis].div_ceil(SLABS).max(1);
-        let planes: Vec<(Vec<[f32; 3]>, Vec<f32>, Vec<u8>)> = f
+        let planes: Vec<PlaneSample> = f
             .axis_iter(Axis(0))
             .into_par_iter()
             .enumerate()
