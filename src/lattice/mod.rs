@@ -18,6 +18,8 @@ pub mod downsample;
 pub mod figures;
 pub mod find;
 pub mod peaks;
+pub mod periodic_prediction;
+pub mod prediction_choice;
 pub mod validate;
 
 pub use find::{find_lattice, find_lattice_in, LatticeFit, LatticeOptions, LatticeResult};
