@@ -33,5 +33,6 @@ pub mod transport;
 pub mod validate;
 pub mod volume;
 pub mod weave;
+pub mod yarn_section;
 
 pub use error::{Error, Result};

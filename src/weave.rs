@@ -10,11 +10,13 @@
 //! ```
 //!
 //! with `P` its period vector, a primitive lattice vector (an integer combination of a1, a2, a3),
-//! and an elliptical cross-section in the plane normal to the local tangent `T = c'/|c'|`: the
-//! thickness axis `e_v` is the thickness direction y made normal to `T`, the width axis is
-//! `e_u = e_v × T`. A point `p` is inside the yarn when, with `t*` the parameter of the closest
-//! point of the centreline and `(u, v)` the coordinates of `p − c(t*)` on `(e_u, e_v)`,
-//! `r = √((u/a)² + (v/b)²) ≤ 1` (`a` the width semi-axis, `b` the thickness semi-axis).
+//! and a cross-section in the plane normal to the local tangent `T = c'/|c'|`: the thickness axis
+//! `e_v` is the thickness direction (y, or the yarn's `thickness_axis`) made normal to `T`, the
+//! width axis is `e_u = e_v × T`. A point `p` is inside the yarn when, with `t*` the parameter of
+//! the closest point of the centreline and `(u, v)` the coordinates of `p − c(t*)` on
+//! `(e_u, e_v)`, the section's gauge `r(u, v) ≤ 1` ([`Section`]: the ellipse
+//! `r = √((u/a)² + (v/b)²)` by default, a super-ellipse or a lens; `a` the width semi-axis, `b`
+//! the thickness semi-axis).
 //!
 //! The textile is the union of every lattice translate `c(t) + L` of every cell yarn. Translates
 //! that differ by a multiple of `P` are the same yarn, so the distinct copies of a cell yarn are
@@ -27,6 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::lattice::Lattice;
+pub use crate::yarn_section::Section;
 use crate::yarns::YarnKind;
 
 /// One Fourier harmonic of a centreline offset: `cos·cos 2πht + sin·sin 2πht` (voxels).
@@ -51,9 +54,16 @@ pub struct CellYarn {
     pub start: [f64; 3],
     /// Harmonics `h = 1, 2, …` of the offset, in order.
     pub harmonics: Vec<Harmonic>,
-    /// Semi-axes `[width, thickness]` of the elliptical section, in voxels; the thickness axis is
-    /// the one nearest y.
+    /// Semi-axes `[width, thickness]` of the section, in voxels; the thickness axis is the one
+    /// nearest y (or `thickness_axis`).
     pub semi_axes: [f64; 2],
+    /// The section's shape; files without it hold ellipses.
+    #[serde(default, skip_serializing_if = "Section::is_ellipse")]
+    pub section: Section,
+    /// The direction the section's thickness axis is taken from (made normal to the tangent),
+    /// `[x, y, z]`; y when absent. A textile whose layers are tilted gives its layer normal.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thickness_axis: Option<[f64; 3]>,
     /// The centreline sampled over one period, `t = k/n` for `k = 0..n` (the last sample is the
     /// first plus the period vector), in voxel units. Derived from the fields above.
     #[serde(default)]
@@ -143,6 +153,14 @@ impl CellYarn {
         if !self.semi_axes.iter().all(|s| s.is_finite() && *s > 0.0) {
             return bad(format!("semi-axes {:?} must be positive", self.semi_axes));
         }
+        if let Some(m) = self.section.check(self.semi_axes) {
+            return bad(m);
+        }
+        if let Some(up) = self.thickness_axis {
+            if !(up.iter().all(|v| v.is_finite()) && Vector3::from(up).norm() > 1e-9) {
+                return bad(format!("thickness axis {up:?} must be a finite non-zero vector"));
+            }
+        }
         let finite = self.start.iter().chain(self.harmonics.iter().flat_map(|h| h.cos.iter().chain(&h.sin)));
         if !finite.into_iter().all(|v| v.is_finite()) {
             return bad("start and harmonics must be finite".into());
@@ -172,7 +190,8 @@ pub struct Hit {
     /// Section coordinates along the width and thickness axes, voxels.
     pub u: f64,
     pub v: f64,
-    /// Normalised elliptical radius `√((u/a)² + (v/b)²)`; inside when `≤ 1`.
+    /// The section's gauge (for the ellipse the normalised radius `√((u/a)² + (v/b)²)`); inside
+    /// when `≤ 1`.
     pub r: f64,
     /// Approximate signed distance to the yarn surface, voxels (negative inside).
     pub sd: f64,
@@ -217,9 +236,23 @@ struct Prepared {
     q_inv: Matrix2<f64>,
     off_max: f64,
     semi: [f64; 2],
+    section: Section,
+    /// The largest distance of a section point from its centre.
+    semi_max: f64,
+    /// The unit thickness reference of the section axes; y when `None`.
+    up: Option<Vector3<f64>>,
 }
 
 impl Prepared {
+    /// The section axes `(e_u, e_v)` for the tangent direction `d`.
+    #[inline]
+    fn axes(&self, d: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+        match &self.up {
+            None => section_axes(d),
+            Some(up) => section_axes_towards(d, up),
+        }
+    }
+
     /// The offset at `t` from the Taylor expansion at the nearest node.
     #[inline]
     fn eval(&self, t: f64) -> CurvePoint {
@@ -299,6 +332,17 @@ impl YarnSet {
             let table: Vec<Vector3<f64>> = (0..m).map(|k| y.offset(k as f64 / m as f64).c).collect();
             let jets: Vec<[Vector3<f64>; 4]> = (0..m).map(|k| y.offset_jet(k as f64 / m as f64)).collect();
             let off_par = table.iter().map(|o| o.dot(&ph).abs()).fold(0.0, f64::max);
+            let up = y.thickness_axis.map(|v| Vector3::from(v).normalize());
+            let axes = |d: &Vector3<f64>| match &up {
+                None => section_axes(d),
+                Some(up) => section_axes_towards(d, up),
+            };
+            let support = |eu: &Vector3<f64>, ev: &Vector3<f64>, dir: &Vector3<f64>| match y.section {
+                Section::Ellipse => {
+                    ((y.semi_axes[0] * eu.dot(dir)).powi(2) + (y.semi_axes[1] * ev.dot(dir)).powi(2)).sqrt()
+                }
+                s => s.support(y.semi_axes, eu.dot(dir), ev.dot(dir)),
+            };
             let e = e_frame;
             let mut off_box = [[f64::INFINITY, f64::NEG_INFINITY]; 2];
             let mut extent = [0.0f64; 2];
@@ -306,16 +350,14 @@ impl YarnSet {
             // Fine samples between the table's, so that the box holds the whole curve.
             for k in 0..4 * m {
                 let cp = y.offset(k as f64 / (4 * m) as f64);
-                let (eu, ev) = section_axes(&(p + cp.d1));
+                let (eu, ev) = axes(&(p + cp.d1));
                 for a in 0..2 {
                     let v = cp.c.dot(&e[a]);
                     off_box[a] = [off_box[a][0].min(v), off_box[a][1].max(v)];
-                    let support =
-                        ((y.semi_axes[0] * eu.dot(&e[a])).powi(2) + (y.semi_axes[1] * ev.dot(&e[a])).powi(2)).sqrt();
-                    extent[a] = extent[a].max(support);
+                    // The section is symmetric: its extent is the same either way along e[a].
+                    extent[a] = extent[a].max(support(&eu, &ev, &e[a]));
                 }
-                let support = ((y.semi_axes[0] * eu.dot(&ph)).powi(2) + (y.semi_axes[1] * ev.dot(&ph)).powi(2)).sqrt();
-                extent_par = extent_par.max(support);
+                extent_par = extent_par.max(support(&eu, &ev, &ph));
             }
             let half_arc = (0..m)
                 .map(|k| (p / m as f64 + table[(k + 1) % m] - table[k]).norm())
@@ -343,6 +385,9 @@ impl YarnSet {
                 q_inv,
                 off_max,
                 semi: y.semi_axes,
+                section: y.section,
+                semi_max: y.section.bounding_radius(y.semi_axes),
+                up,
             });
         }
         Ok(YarnSet { lattice, yarns, prepared, margin })
@@ -374,10 +419,11 @@ impl YarnSet {
         line_box_range(&base, &pr.p, &lo.add_scalar(-pad), &hi.add_scalar(pad))
     }
 
-    /// How far a copy's centreline strays from its mean line, plus the largest semi-axis (voxels).
+    /// How far a copy's centreline strays from its mean line, plus the section's largest radius
+    /// (voxels).
     pub fn reach(&self, yarn: usize) -> f64 {
         let pr = &self.prepared[yarn];
-        pr.off_max + pr.semi[0].max(pr.semi[1])
+        pr.off_max + pr.semi_max
     }
 
     /// Real coordinates `μ` of the copy whose mean line passes through `x`, and the search radii.
@@ -474,7 +520,7 @@ impl YarnSet {
     fn hit_on_copy(&self, j: usize, pr: &Prepared, p: &Vector3<f64>, tau: f64, m: [i32; 2]) -> Option<Hit> {
         let n = pr.table.len();
         let plen = pr.p_len2.sqrt();
-        let semi_max = pr.semi[0].max(pr.semi[1]);
+        let semi_max = pr.semi_max;
         // The closest point's position along P is within the section's extent along P̂ (plus
         // the margin and the offset's own component along P̂) of the point's.
         let window = (pr.off_par + pr.extent_par + self.margin + COARSE_STEP) / plen;
@@ -522,14 +568,11 @@ impl YarnSet {
             cp = pr.eval(t);
         }
         let c = pr.p * t + cp.c;
-        let (eu, ev) = section_axes(&(pr.p + cp.d1));
+        let (eu, ev) = pr.axes(&(pr.p + cp.d1));
         let d = p - c;
         let (u, v) = (d.dot(&eu), d.dot(&ev));
-        let (a, b) = (pr.semi[0], pr.semi[1]);
-        let r = ((u / a).powi(2) + (v / b).powi(2)).sqrt();
-        // Signed distance to the ellipse to first order: (r − 1)/|∇r|, ∇r = (u/a², v/b²)/r.
-        let grad = if r > 1e-9 { ((u / (a * a)).powi(2) + (v / (b * b)).powi(2)).sqrt() / r } else { 1.0 / a.min(b) };
-        let sd = (r - 1.0) / grad.max(1e-12);
+        // The gauge and the signed distance to the surface to first order, (r − 1)/|∇r|.
+        let (r, sd) = pr.section.radius_and_distance(u, v, pr.semi);
         if sd > self.margin {
             return None;
         }
@@ -555,6 +598,21 @@ pub fn section_axes(d: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let tangent = d.normalize();
     let ev = Vector3::y() - tangent * tangent.y;
     let ev = if ev.norm() > 1e-9 { ev.normalize() } else { (Vector3::x() - tangent * tangent.x).normalize() };
+    (ev.cross(&tangent), ev)
+}
+
+/// The section axes for the tangent direction `d` with the thickness axis taken from the unit
+/// vector `up` instead of y: `e_v` is `up` made normal to the tangent (a vector normal to both
+/// when the tangent is along `up`), `e_u = e_v × T`.
+pub fn section_axes_towards(d: &Vector3<f64>, up: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let tangent = d.normalize();
+    let ev = up - tangent * tangent.dot(up);
+    let ev = if ev.norm() > 1e-9 {
+        ev.normalize()
+    } else {
+        let other = if up.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        (other - tangent * tangent.dot(&other)).normalize()
+    };
     (ev.cross(&tangent), ev)
 }
 
@@ -622,7 +680,17 @@ mod tests {
     use super::*;
 
     fn straight(period: [i32; 3], start: [f64; 3], semi: [f64; 2]) -> CellYarn {
-        CellYarn { id: 0, kind: YarnKind::Weft, period, start, harmonics: vec![], semi_axes: semi, centreline: vec![] }
+        CellYarn {
+            id: 0,
+            kind: YarnKind::Weft,
+            period,
+            start,
+            harmonics: vec![],
+            semi_axes: semi,
+            section: Section::Ellipse,
+            thickness_axis: None,
+            centreline: vec![],
+        }
     }
 
     #[test]

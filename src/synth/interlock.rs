@@ -21,7 +21,7 @@
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::weave::{coset_basis, CellYarn, Harmonic};
+use super::weave::{coset_basis, CellYarn, Harmonic, Section};
 use crate::error::{Error, Result};
 use crate::lattice::Lattice;
 use crate::yarns::YarnKind;
@@ -227,6 +227,8 @@ pub fn build(lattice: &Lattice, design: &InterlockDesign) -> Result<Vec<CellYarn
             start: (origin + stagger * j as f64).into(),
             harmonics,
             semi_axes: [design.weft_semi_axes[0] * k, design.weft_semi_axes[1] * k],
+            section: Section::Ellipse,
+            thickness_axis: None,
             centreline: vec![],
         });
     }
@@ -258,6 +260,8 @@ pub fn build(lattice: &Lattice, design: &InterlockDesign) -> Result<Vec<CellYarn
             start: (on_weft + Vector3::new(0.0, h * mean, 0.0)).into(),
             harmonics,
             semi_axes: [design.warp_semi_axes[0] * k, design.warp_semi_axes[1] * k],
+            section: Section::Ellipse,
+            thickness_axis: None,
             centreline: vec![],
         });
     }

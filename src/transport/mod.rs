@@ -58,6 +58,8 @@ pub fn weave_of(model: &CellModel) -> Result<YarnSet> {
             start: y.start,
             harmonics: y.harmonics.iter().map(|h| weave::Harmonic { cos: h.cos, sin: h.sin }).collect(),
             semi_axes: y.semi_axes,
+            section: weave::Section::Ellipse,
+            thickness_axis: None,
             centreline: vec![],
         })
         .collect();
