@@ -9,17 +9,24 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
+use super::binder_weave::BinderWeaveDesign;
 use super::displacement::{BendConfig, DisplacementConfig, ModeConfig};
 use super::interlock::InterlockDesign;
 use super::weave::CellYarn;
+use super::woven_ply::WovenPlyDesign;
 use crate::error::{Error, Result};
 
-/// The textile: either the interlock design or an explicit list of cell yarns (exactly one).
+/// The textile: the interlock design, a woven ply stack, a binder weave or an explicit list of
+/// cell yarns (exactly one).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WeaveConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub interlock: Option<InterlockDesign>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub woven_ply: Option<WovenPlyDesign>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub binder_weave: Option<BinderWeaveDesign>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub yarns: Vec<CellYarn>,
 }
@@ -168,7 +175,7 @@ fn woven(
         shape,
         lattice,
         lattice_origin: [0.0; 3],
-        weave: WeaveConfig { interlock: Some(design), yarns: vec![] },
+        weave: WeaveConfig { interlock: Some(design), woven_ply: None, binder_weave: None, yarns: vec![] },
         imaging,
         displacement,
     }
@@ -303,10 +310,26 @@ impl SynthConfig {
         if self.shape.iter().product::<usize>() > 1 << 31 {
             return bad(format!("shape {:?} is too large (more than 2^31 voxels)", self.shape));
         }
-        match (&self.weave.interlock, self.weave.yarns.is_empty()) {
-            (Some(_), false) => return bad("weave: give either `interlock` or `yarns`, not both".into()),
-            (None, true) => return bad("weave: give an `interlock` design or a list of `yarns`".into()),
-            _ => {}
+        let w = &self.weave;
+        let given = [w.interlock.is_some(), w.woven_ply.is_some(), w.binder_weave.is_some(), !w.yarns.is_empty()];
+        match given.iter().filter(|&&g| g).count() {
+            0 => {
+                return bad(
+                    "weave: give an `interlock`, `woven_ply` or `binder_weave` design or a list of `yarns`".into()
+                )
+            }
+            1 => {}
+            _ => {
+                return bad(
+                    "weave: give one of `interlock`, `woven_ply`, `binder_weave` and `yarns`, not several".into()
+                )
+            }
+        }
+        if let Some(d) = &w.woven_ply {
+            d.check()?;
+        }
+        if let Some(d) = &w.binder_weave {
+            d.check()?;
         }
         let im = &self.imaging;
         let nonneg =

@@ -5,8 +5,11 @@
 //!
 //! - a lattice of three non-orthogonal vectors (rows of T) and, in the cell, warp yarns (along z)
 //!   and weft yarns (along x) with periodic centrelines `c(t) = c0 + t·P + Fourier offset` and
-//!   elliptical sections normal to the tangent ([`weave`]); the presets use a layer-to-layer
-//!   interlock in which the warps bind the weft layers through the thickness y ([`interlock`]);
+//!   elliptical, super-elliptical or lenticular sections normal to the tangent ([`weave`]); the
+//!   presets use a layer-to-layer interlock in which the warps bind the weft layers through the
+//!   thickness y ([`interlock`]); configurations may instead give a stack of 2-D woven plies
+//!   ([`woven_ply`]: plain, twill, satin) or stuffer layers bound by binders ([`binder_weave`]:
+//!   orthogonal, angle interlock, layer-to-layer), written on any lattice;
 //!   every lattice translate of the cell yarns fills the region, so the textile is exactly periodic
 //!   before displacement;
 //! - grey levels like CT of a dense carbon preform: bright yarns with a fibre texture correlated
@@ -21,26 +24,34 @@
 //! [`RenderOptions::independent_reference`] for registration tests. Output is deterministic for
 //! a configuration (seed included): the same bytes on any number of threads.
 
+pub mod binder_weave;
 pub mod config;
+pub mod design_frame;
 pub mod displacement;
 pub mod interlock;
 pub mod model;
 pub mod noise;
 pub mod render;
 pub mod score;
+pub mod step_profile;
 pub mod truth;
+pub mod woven_ply;
+pub mod yarn_family;
 /// The periodic weave geometry, shared with the transport stage (`crate::weave`).
 pub use crate::weave;
 
 use std::path::Path;
 
+pub use binder_weave::BinderWeaveDesign;
 pub use config::{ImagingConfig, Preset, SynthConfig, WeaveConfig};
 pub use displacement::{Displacement, DisplacementConfig};
 pub use interlock::InterlockDesign;
 pub use model::{Model, YarnCopy};
 pub use render::{RenderOptions, Rendered};
 pub use truth::Truth;
-pub use weave::{CellYarn, Harmonic};
+pub use weave::{CellYarn, Harmonic, Section};
+pub use woven_ply::WovenPlyDesign;
+pub use yarn_family::YarnFamily;
 
 use crate::atomic::{create_dir, write_bytes_atomic};
 use crate::error::{Error, Result};

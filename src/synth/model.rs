@@ -53,9 +53,12 @@ impl Model {
     pub fn new(cfg: &SynthConfig) -> Result<Self> {
         cfg.validate()?;
         let lattice = Lattice::new(cfg.lattice, cfg.lattice_origin)?;
-        let mut cell_yarns: Vec<CellYarn> = match &cfg.weave.interlock {
-            Some(design) => interlock::build(&lattice, design)?,
-            None => cfg.weave.yarns.clone(),
+        let w = &cfg.weave;
+        let mut cell_yarns: Vec<CellYarn> = match (&w.interlock, &w.woven_ply, &w.binder_weave) {
+            (Some(design), _, _) => interlock::build(&lattice, design)?,
+            (_, Some(design), _) => design.build(&lattice)?,
+            (_, _, Some(design)) => design.build(&lattice)?,
+            _ => w.yarns.clone(),
         };
         for (i, y) in cell_yarns.iter_mut().enumerate() {
             if y.id as usize != i {
