@@ -103,18 +103,22 @@ fn closed_form_area(s: Section, [a, b]: [f64; 2]) -> f64 {
     let pi = std::f64::consts::PI;
     match s {
         Section::Ellipse => pi * a * b,
-        Section::SuperEllipse { exponent } if exponent == 4.0 => {
-            4.0 * a * b * 0.906402477055477f64.powi(2) / (pi.sqrt() / 2.0)
-        }
-        Section::SuperEllipse { exponent } if exponent == 3.0 => {
-            4.0 * a * b * 0.892979511569249f64.powi(2) / 0.902745292950934
+        Section::SuperEllipse { exponent: n } => {
+            // Γ(1 + 1/n) and Γ(1 + 2/n).
+            let (g1, g2) = if n == 4.0 {
+                (0.906402477055477, pi.sqrt() / 2.0)
+            } else if n == 3.0 {
+                (0.892979511569249, 0.902745292950934)
+            } else {
+                panic!("no Γ values here for n = {n}")
+            };
+            4.0 * a * b * g1 * g1 / g2
         }
         Section::Lenticular => {
             let big_r = (a * a + b * b) / (2.0 * b);
             let th = (a / big_r).asin();
             2.0 * big_r * big_r * (th - th.sin() * th.cos())
         }
-        other => panic!("no closed form here for {other:?}"),
     }
 }
 
