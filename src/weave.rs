@@ -247,10 +247,7 @@ impl Prepared {
     /// The section axes `(e_u, e_v)` for the tangent direction `d`.
     #[inline]
     fn axes(&self, d: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
-        match &self.up {
-            None => section_axes(d),
-            Some(up) => section_axes_towards(d, up),
-        }
+        section_frame(d, self.up.as_ref())
     }
 
     /// The offset at `t` from the Taylor expansion at the nearest node.
@@ -333,10 +330,7 @@ impl YarnSet {
             let jets: Vec<[Vector3<f64>; 4]> = (0..m).map(|k| y.offset_jet(k as f64 / m as f64)).collect();
             let off_par = table.iter().map(|o| o.dot(&ph).abs()).fold(0.0, f64::max);
             let up = y.thickness_axis.map(|v| Vector3::from(v).normalize());
-            let axes = |d: &Vector3<f64>| match &up {
-                None => section_axes(d),
-                Some(up) => section_axes_towards(d, up),
-            };
+            let axes = |d: &Vector3<f64>| section_frame(d, up.as_ref());
             let support = |eu: &Vector3<f64>, ev: &Vector3<f64>, dir: &Vector3<f64>| match y.section {
                 Section::Ellipse => {
                     ((y.semi_axes[0] * eu.dot(dir)).powi(2) + (y.semi_axes[1] * ev.dot(dir)).powi(2)).sqrt()
@@ -599,6 +593,16 @@ pub fn section_axes(d: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let ev = Vector3::y() - tangent * tangent.y;
     let ev = if ev.norm() > 1e-9 { ev.normalize() } else { (Vector3::x() - tangent * tangent.x).normalize() };
     (ev.cross(&tangent), ev)
+}
+
+/// The section axes for the tangent direction `d`, the thickness axis taken from the unit vector
+/// `up` when given ([`section_axes_towards`]), from y otherwise ([`section_axes`]).
+#[inline]
+fn section_frame(d: &Vector3<f64>, up: Option<&Vector3<f64>>) -> (Vector3<f64>, Vector3<f64>) {
+    match up {
+        None => section_axes(d),
+        Some(up) => section_axes_towards(d, up),
+    }
 }
 
 /// The section axes for the tangent direction `d` with the thickness axis taken from the unit

@@ -38,8 +38,7 @@ pub struct BinderWeaveDesign {
     /// One binder per column along a1: its level at each weft column (0 below the bottom layer,
     /// `L` above the top).
     pub binders: Vec<Vec<usize>>,
-    /// Cell coordinates of weft column 0's bottom gap (where binder 0 would pass at level 0,
-    /// less the half column along a1).
+    /// A shift of the whole design, in cell coordinates (0 by default).
     #[serde(default)]
     pub origin: [f64; 3],
     /// Weft sizes (`scale`: one per layer, bottom first) and section.

@@ -326,7 +326,7 @@ impl SynthConfig {
             }
         }
         if let Some(d) = &w.woven_ply {
-            d.check()?;
+            d.crossing_matrix()?;
         }
         if let Some(d) = &w.binder_weave {
             d.check()?;

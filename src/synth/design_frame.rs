@@ -3,7 +3,8 @@
 //!
 //! A design places its yarns at cell coordinates, `x = origin + Tᵀ s` (voxels), runs them along
 //! lattice vectors (wefts along a1, warps and binders along a3), and offsets them through the
-//! thickness along the layer normal
+//! thickness (a ply's yarns along the layer normal, a binder along a2 so that it follows layers
+//! that a2 shifts); the layer normal is
 //!
 //! ```text
 //! n = (a1 × a3)/|a1 × a3|,  oriented so that n · a2 > 0;   layer thickness h = a2 · n.

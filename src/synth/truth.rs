@@ -8,7 +8,7 @@
 //! | `undeformed.tif` | f, the same textile and imaging without displacement (independent noise), f32 |
 //! | `labels.tif` | yarn id per voxel of g (u16; 0 between yarns), the ids of `yarns.csv` |
 //! | `undeformed_labels.tif` | the same for f |
-//! | `truth.json` | lattice, cell yarns (kind, period, Fourier centreline, samples, semi-axes), every yarn copy with its lattice translation, the analytic displacement, the displacement grid, the configuration |
+//! | `truth.json` | lattice, cell yarns (kind, period, Fourier centreline, samples, semi-axes, section shape and thickness axis when not the ellipse and y), every yarn copy with its lattice translation, the analytic displacement, the displacement grid, the configuration |
 //! | `yarns.csv` | every yarn centreline in g (`yarn_id,kind,x,y,z`, deformed) |
 //! | `cell_yarns.csv` | one period of each cell yarn, undeformed (`yarn_id` = cell yarn id) |
 //! | `ux.tif`, `uy.tif`, `uz.tif` | u sampled on reference points `x = spacing · (i, j, k)`, f32 |

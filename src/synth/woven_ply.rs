@@ -64,7 +64,7 @@ pub fn satin_crossings(harnesses: usize, step: usize) -> Vec<String> {
 impl WovenPlyDesign {
     /// The crossing matrix, `true` where the warp is over; an error naming the key when the
     /// design cannot work.
-    pub fn check(&self) -> Result<Vec<Vec<bool>>> {
+    pub fn crossing_matrix(&self) -> Result<Vec<Vec<bool>>> {
         let bad = |key: &str, m: String| Err(Error::InvalidInput(format!("weave.woven_ply.{key}: {m}")));
         if self.crossings.is_empty() {
             return bad("crossings", "no rows (one per weft)".into());
@@ -102,7 +102,7 @@ impl WovenPlyDesign {
 
     /// The cell yarns on `lattice`: wefts first, then warps.
     pub fn build(&self, lattice: &Lattice) -> Result<Vec<CellYarn>> {
-        let m = self.check()?;
+        let m = self.crossing_matrix()?;
         let frame = DesignFrame::new(lattice);
         let n = frame.normal;
         let (wefts, warps) = (m.len(), m[0].len());
