@@ -51,12 +51,15 @@ pub mod figures_3d;
 pub mod fourier_fit;
 pub mod heatmap_figure;
 pub mod periodic_dijkstra;
+pub mod quality;
 pub mod section_fit;
 pub mod section_size;
 pub mod structure_tensor;
 pub mod template_match;
+pub mod volume_fraction;
 pub mod warp_tracking;
 pub mod weft_heatmap;
+pub mod yarn_confidence;
 pub mod yarn_model;
 
 use nalgebra::{Point3, Vector3};
@@ -166,6 +169,9 @@ pub struct FamilyResult {
     pub heatmaps: Vec<Option<CorridorHeatmap>>,
     /// Per track, the blur σ of its section fit ([`section_fit`]; `None`: the fit failed).
     pub section_blur: Vec<Option<f64>>,
+    /// Per track, the slice at which the slice tracking lost a warp that the closed path then
+    /// followed (0 when it never closed; `None`: slice-tracked, a weft, or annotated).
+    pub lost_at: Vec<Option<usize>>,
 }
 
 /// Everything [`segment_cell`] finds.
@@ -375,7 +381,7 @@ pub fn segment_cell(
             .unwrap_or_else(|| warp_models.iter().chain(&weft_models).map(|y| y.harmonics.len()).max().unwrap_or(0)),
         harmonics_source: if options.harmonics.is_some() { ParameterSource::Given } else { ParameterSource::Estimated },
     };
-    let model = CellModel {
+    let mut model = CellModel {
         version: MODEL_VERSION,
         frame: FRAME.into(),
         lattice: grid.lattice.clone(),
@@ -383,8 +389,11 @@ pub fn segment_cell(
         weft_direction: unit(options.weft.direction)?.into(),
         yarns: warp_models.into_iter().chain(weft_models).collect(),
         parameters: Some(parameters),
+        quality: None,
     };
     model.validate()?;
+    let paths = quality::followed_paths(&model, &warp, &weft);
+    model.quality = Some(quality::assess(grid, anchor, data.view(), &model, &paths)?);
     let annotated = warp_given.into_iter().chain(weft_given).collect();
     Ok(Segmentation {
         model,
@@ -508,6 +517,7 @@ fn segment_family<F: Field>(
     let on_known = |p: &Point3<f64>| known.iter().any(|k| near_lattice_image(lattice, k, p, tol));
     let mut tracks: Vec<Track> = Vec::new();
     let mut heatmaps: Vec<Option<CorridorHeatmap>> = Vec::new();
+    let mut lost_at: Vec<Option<usize>> = Vec::new();
     let mut failures = Vec::new();
     for (seed, ncc) in candidates {
         if fam.count.is_some_and(|n| tracks.len() + annotated.len() >= n) {
@@ -524,14 +534,21 @@ fn segment_family<F: Field>(
         }
         let at = format!("{kind} candidate at ({:.1}, {:.1}, {:.1}) (correlation {ncc:.2})", seed.x, seed.y, seed.z);
         let followed = match kind {
-            YarnKind::Warp => tracker.track(seed).map(|t| (t, None)).or_else(|lost| {
+            YarnKind::Warp => tracker.track(seed).map(|t| (t, None, None)).or_else(|lost| {
                 log::info!("{at}: slice tracking {lost}; following the closed path of least cost");
-                paths.track(seed).map(|(t, h)| (t, Some(h))).map_err(|e| format!("{lost}; closed path: {e}"))
+                let slice = match lost {
+                    warp_tracking::TrackFailure::Lost { slice, .. } => slice,
+                    warp_tracking::TrackFailure::NoClosure { .. } => 0,
+                };
+                paths
+                    .track(seed)
+                    .map(|(t, h)| (t, Some(h), Some(slice)))
+                    .map_err(|e| format!("{lost}; closed path: {e}"))
             }),
-            YarnKind::Weft => paths.track(seed).map(|(t, h)| (t, Some(h))).map_err(|e| e.to_string()),
+            YarnKind::Weft => paths.track(seed).map(|(t, h)| (t, Some(h), None)).map_err(|e| e.to_string()),
         };
         match followed {
-            Ok((track, heatmap)) => {
+            Ok((track, heatmap, lost)) => {
                 if !is_primitive(track.period) {
                     failures.push(format!("{at}: closed on {:?}, not a primitive lattice vector", track.period));
                     continue;
@@ -546,6 +563,7 @@ fn segment_family<F: Field>(
                 }
                 tracks.push(track);
                 heatmaps.push(heatmap);
+                lost_at.push(lost);
             }
             Err(e) => failures.push(format!("{at}: {e}")),
         }
@@ -583,6 +601,7 @@ fn segment_family<F: Field>(
         annotated.iter().map(|_| YarnSource::Annotated).chain(tracks.iter().map(|_| YarnSource::Tracked)).collect();
     let tracks: Vec<Track> = given.chain(tracks).collect();
     let heatmaps: Vec<Option<CorridorHeatmap>> = annotated.iter().map(|_| None).chain(heatmaps).collect();
+    let lost_at: Vec<Option<usize>> = annotated.iter().map(|_| None).chain(lost_at).collect();
     let mut models = Vec::new();
     let mut sigmas = Vec::new();
     for (k, (track, source)) in tracks.iter().zip(sources).enumerate() {
@@ -612,7 +631,10 @@ fn segment_family<F: Field>(
         sigmas.push(measure_section(field, sections, &mut y, semi, plateau, background));
         models.push(y);
     }
-    Ok((models, FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane, heatmaps, section_blur: sigmas }))
+    Ok((
+        models,
+        FamilyResult { kind, mode_semi_axes: semi, tracks, seed_plane: plane, heatmaps, section_blur: sigmas, lost_at },
+    ))
 }
 
 /// The semi-axes of `y`: the half-level crossings on `field` ([`section_size`]; the mode's
@@ -715,14 +737,21 @@ pub fn two_levels(data: &Array3<f32>) -> (f64, f64) {
     if v.is_empty() {
         return (0.0, 1.0);
     }
-    let (lo, hi) = v.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let (background, plateau, _) = class_levels(&v);
+    (background, plateau)
+}
+
+/// `(background, yarn level, threshold)` of finite `values`: Otsu's threshold on a 256-bin
+/// histogram and the medians of the two classes; `(lo, lo + 1, lo)` when all values are equal.
+pub fn class_levels(values: &[f32]) -> (f64, f64, f32) {
+    let (lo, hi) = values.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
     if hi <= lo {
-        return (lo as f64, lo as f64 + 1.0);
+        return (lo as f64, lo as f64 + 1.0, lo);
     }
     let bins = 256usize;
     let width = (hi - lo) as f64 / bins as f64;
     let mut hist = vec![0f64; bins];
-    for &x in &v {
+    for &x in values {
         hist[(((x - lo) as f64 / width) as usize).min(bins - 1)] += 1.0;
     }
     let cut = crate::volume::otsu::otsu_cut(&hist);
@@ -735,9 +764,9 @@ pub fn two_levels(data: &Array3<f32>) -> (f64, f64) {
         let (_, x, _) = c.select_nth_unstable_by(k, f32::total_cmp);
         *x as f64
     };
-    let below: Vec<f32> = v.iter().copied().filter(|&x| x < threshold).collect();
-    let above: Vec<f32> = v.iter().copied().filter(|&x| x >= threshold).collect();
-    (med(below), med(above))
+    let below: Vec<f32> = values.iter().copied().filter(|&x| x < threshold).collect();
+    let above: Vec<f32> = values.iter().copied().filter(|&x| x >= threshold).collect();
+    (med(below), med(above), threshold)
 }
 
 /// The `q`-quantile of the cell's values (nearest rank).

@@ -17,6 +17,7 @@ use std::path::Path;
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::quality::SegmentationQuality;
 use crate::atomic::write_bytes_atomic;
 use crate::error::{Error, Result};
 use crate::lattice::Lattice;
@@ -85,6 +86,10 @@ pub struct CellModel {
     /// hand or by older versions).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parameters: Option<SegmentationParameters>,
+    /// Each yarn's confidence, the cell's volume fractions and the warnings (absent in models
+    /// written by hand or by older versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quality: Option<SegmentationQuality>,
 }
 
 /// Whether a parameter was given (an option, or its default) or estimated from the cell.

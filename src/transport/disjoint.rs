@@ -244,6 +244,7 @@ mod tests {
             weft_direction: [1.0, 0.0, 0.0],
             yarns: vec![weft, warp],
             parameters: None,
+            quality: None,
         };
         let weave = crate::transport::weave_of(&model).unwrap();
         let r = disjoint_profiles(&model, &weave);

@@ -38,6 +38,7 @@ pub fn cell_model_of(truth: &Truth) -> CellModel {
         weft_direction: [1.0, 0.0, 0.0],
         yarns,
         parameters: None,
+        quality: None,
     }
 }
 

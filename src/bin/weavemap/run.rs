@@ -465,6 +465,7 @@ pub fn run(args: Args) -> Result<()> {
     // The summary: printed, and DIR/summary.json.
     let lattice_vectors = read_json(&lattice_json).ok().and_then(|v| v.get("vectors").cloned()).unwrap_or(Value::Null);
     let cell_yarns = count_kinds(&segment_dir.join("cell_yarns.json"));
+    let warnings = segment_warnings(&segment_dir.join("cell_yarns.json"));
     let whole = read_json(&transport_dir.join("transport.json"))
         .ok()
         .and_then(|v| v.get("yarns").and_then(Value::as_array).map(Vec::len));
@@ -497,6 +498,7 @@ pub fn run(args: Args) -> Result<()> {
             "displacement_rms": displacement_score.map(|d| d.0),
             "displacement_frame_offset": displacement_score.map(|d| d.1)})),
         "paraview_script": s(&script),
+        "warnings": warnings,
         "seconds": seconds,
     });
     let summary_path = out.join("summary.json");
@@ -540,6 +542,9 @@ pub fn run(args: Args) -> Result<()> {
             "            displacement RMS {rms:.3} voxel from the generator's at the interior nodes (beside the \
              averaged cell's frame offset of {offset:.2} voxel)"
         );
+    }
+    for w in &warnings {
+        eprintln!("warning     segment: {w}");
     }
     eprintln!("report      {}", report.display());
     eprintln!("paraview    pvpython {}", script.display());
@@ -588,6 +593,17 @@ fn tube_scale(transport_dir: &Path, units: &str) -> Result<[f64; 3]> {
 fn read_json(path: &Path) -> Result<Value> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
+}
+
+/// The segmentation's warnings (`quality.warnings` of a cell model; none in older models).
+fn segment_warnings(cell_yarns: &Path) -> Vec<String> {
+    read_json(cell_yarns)
+        .ok()
+        .and_then(|v| v.pointer("/quality/warnings").and_then(Value::as_array).cloned())
+        .into_iter()
+        .flatten()
+        .filter_map(|w| w.as_str().map(String::from))
+        .collect()
 }
 
 /// `{"warp": 2, "weft": 2}` from a cell model.

@@ -212,9 +212,10 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     for y in &seg.model.yarns {
+        let confidence = seg.model.quality.as_ref().and_then(|q| q.yarns.iter().find(|c| c.id == y.id));
         println!(
             "yarn {:<3}    {} {} period {:?} ({:.1}, {:.1}, {:.1}) semi-axes {:.2} x {:.2} fit rms {:.3} ({} points, {} \
-             harmonics)",
+             harmonics){}",
             y.id,
             y.kind,
             if y.source == YarnSource::Annotated { "annotated" } else { "tracked" },
@@ -226,8 +227,24 @@ pub fn run(args: Args) -> Result<()> {
             y.semi_axes[1],
             y.fit_rms,
             y.points,
-            y.harmonics.len()
+            y.harmonics.len(),
+            confidence.map_or(String::new(), |c| format!(", confidence {:.2}", c.confidence))
         );
+    }
+    if let Some(q) = &seg.model.quality {
+        let f = &q.volume_fraction;
+        let lowest = q.yarns.iter().map(|c| c.confidence).fold(f64::INFINITY, f64::min);
+        println!(
+            "quality     yarn fraction {:.1} % from the grey levels, {:.1} % segmented; lowest yarn confidence {:.2} \
+             (warning below {})",
+            100.0 * f.grey,
+            100.0 * f.segmented,
+            lowest,
+            q.confidence_level
+        );
+        for w in &q.warnings {
+            eprintln!("warning: {w}");
+        }
     }
     for r in &seg.rejected {
         log::info!("not a yarn: {r}");
