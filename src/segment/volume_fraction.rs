@@ -31,7 +31,7 @@ use serde::{Deserialize, Serialize};
 use super::yarn_model::CellModel;
 use crate::cell::{CellGrid, CellIndex};
 use crate::error::Result;
-use crate::weave::{self, YarnSet};
+use crate::weave::YarnSet;
 
 /// How far the segmented fraction may fall below the grey-level one before the segmentation is
 /// said to miss yarns (absolute, as a fraction of the cell). On the synthetic presets `tiny`,
@@ -141,19 +141,5 @@ pub fn inside_fraction(grid: &CellGrid, anchor: CellIndex, yarns: &YarnSet) -> f
 /// The cell yarns of `model` as the periodic weave (every lattice copy), reporting copies whose
 /// surface is within `margin` voxels of a query.
 pub fn yarn_set(model: &CellModel, margin: f64) -> Result<YarnSet> {
-    let yarns = model
-        .yarns
-        .iter()
-        .enumerate()
-        .map(|(i, y)| weave::CellYarn {
-            id: i as u32,
-            kind: y.kind,
-            period: y.period,
-            start: y.start,
-            harmonics: y.harmonics.iter().map(|h| weave::Harmonic { cos: h.cos, sin: h.sin }).collect(),
-            semi_axes: y.semi_axes,
-            centreline: vec![],
-        })
-        .collect();
-    YarnSet::new(model.lattice.clone(), yarns, margin)
+    model.weave(margin)
 }

@@ -188,6 +188,28 @@ impl YarnModel {
 }
 
 impl CellModel {
+    /// The cell yarns as the periodic weave (every lattice copy) for point queries, reporting
+    /// copies whose surface is within `margin` voxels of a query; the sections are ellipses.
+    pub fn weave(&self, margin: f64) -> Result<crate::weave::YarnSet> {
+        let yarns = self
+            .yarns
+            .iter()
+            .enumerate()
+            .map(|(i, y)| crate::weave::CellYarn {
+                id: i as u32,
+                kind: y.kind,
+                period: y.period,
+                start: y.start,
+                harmonics: y.harmonics.iter().map(|h| crate::weave::Harmonic { cos: h.cos, sin: h.sin }).collect(),
+                semi_axes: y.semi_axes,
+                section: crate::weave::Section::Ellipse,
+                thickness_axis: None,
+                centreline: vec![],
+            })
+            .collect();
+        crate::weave::YarnSet::new(self.lattice.clone(), yarns, margin)
+    }
+
     /// One period of each yarn sampled about every voxel, as CSV polylines (`yarn_id` = model id).
     pub fn polylines(&self) -> Vec<Polyline> {
         self.yarns

@@ -39,7 +39,7 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::segment::yarn_model::CellModel;
-use crate::weave::{self, YarnSet};
+use crate::weave::YarnSet;
 
 /// How far outside a yarn's surface the yarn set's queries report it, voxels: the inside tests
 /// need none; a little covers the first-order signed distance's error.
@@ -47,23 +47,7 @@ const QUERY_MARGIN: f64 = 0.05;
 
 /// The cell yarns of `model` as the periodic weave, for point queries over all their copies.
 pub fn weave_of(model: &CellModel) -> Result<YarnSet> {
-    let yarns = model
-        .yarns
-        .iter()
-        .enumerate()
-        .map(|(i, y)| weave::CellYarn {
-            id: i as u32,
-            kind: y.kind,
-            period: y.period,
-            start: y.start,
-            harmonics: y.harmonics.iter().map(|h| weave::Harmonic { cos: h.cos, sin: h.sin }).collect(),
-            semi_axes: y.semi_axes,
-            section: weave::Section::Ellipse,
-            thickness_axis: None,
-            centreline: vec![],
-        })
-        .collect();
-    YarnSet::new(model.lattice.clone(), yarns, QUERY_MARGIN)
+    model.weave(QUERY_MARGIN)
 }
 
 /// The copy of a cell yarn that a whole yarn is.
