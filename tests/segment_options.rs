@@ -386,7 +386,13 @@ fn cli_segments_with_annotations_and_auto_directions_and_the_model_round_trips()
     let stdout = String::from_utf8_lossy(&st.stdout);
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     eprintln!("{stdout}");
-    assert!(stdout.contains("structure   tensor: warp"), "{stdout}");
+    assert!(stdout.contains("directions  in-plane fibre orientations: warp"), "{stdout}");
+    // The estimated directions sit on the truth's period vectors (up to sign).
+    for kind in [YarnKind::Warp, YarnKind::Weft] {
+        let p = model.yarns.yarns.iter().find(|y| y.kind == kind).unwrap().period;
+        let named = |q: [i32; 3]| stdout.contains(&format!("on the lattice vector {q:?}"));
+        assert!(named(p) || named(p.map(|c| -c)), "{kind}: period {p:?} not named in {stdout}");
+    }
     assert!(stdout.contains("annotation  yarn 42 (warp)"), "{stdout}");
     for f in ["cell_yarns.json", "cell_yarns.csv", "warp_paths.png", "weft_paths.png"] {
         assert!(out.join(f).is_file(), "{f} missing");

@@ -4,14 +4,15 @@
 //! 1. `d⁰`: the two peaks of the cell's local fibre orientations projected onto the layer plane
 //!    ([`super::in_plane_directions`]; on a short lattice vector when one is within a few degrees),
 //!    named warp and weft by the given directions;
-//! 2. the cell is segmented along `d⁰`;
+//! 2. the cell is segmented along `d⁰`, and along `d⁰` without its image-y component when that
+//!    leans more than 0.2°; the better segmentation is kept, by the yarns at or above the
+//!    confidence level ([`super::yarn_confidence`]), then the yarns found, then the summed
+//!    confidence;
 //! 3. every yarn found has an exact mean direction, its period vector (`c(t + 1) − c(t) = P`), so
 //!    each family's direction is refined to `d¹ = normalise(Σ_y P_y / |P_y|)` over its yarns
 //!    (each `P_y · d⁰ > 0`: the tracking's sign convention);
-//! 4. when `d¹` differs from `d⁰` by more than 0.2° for a family, the cell is segmented again
-//!    along `d¹`; that segmentation is kept when it finds at least as many yarns (tracking follows
-//!    a yarn's crimp more easily along its mean direction than along the structure tensor's
-//!    contrast-weighted average of its local orientations), otherwise the first one.
+//! 4. when `d¹` differs from the directions used by more than 0.2° for a family, the cell is
+//!    segmented again along `d¹`, and that segmentation is kept when it is at least as good.
 
 use nalgebra::Vector3;
 use ndarray::ArrayView3;
@@ -29,6 +30,24 @@ const REFINE_DEG: f64 = 0.2;
 /// Window half-width of the structure tensor, cell samples: two passes of a 3-sample box, a
 /// window of about 2 voxels, below the thickness of the thinnest yarns met (3–4 voxels).
 const WINDOW: usize = 1;
+
+fn angle(a: &Vector3<f64>, b: [f64; 3]) -> f64 {
+    a.normalize().dot(&Vector3::from(b).normalize()).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// How good a segmentation is, compared lexicographically: the yarns at or above the confidence
+/// level ([`super::yarn_confidence`]), the yarns found, the sum of the confidences (in
+/// thousandths).
+fn merit(seg: &Segmentation) -> (usize, usize, i64) {
+    match &seg.model.quality {
+        Some(q) => (
+            q.yarns.iter().filter(|y| y.confidence >= q.confidence_level).count(),
+            seg.model.yarns.len(),
+            (1000.0 * q.yarns.iter().map(|y| y.confidence).sum::<f64>()) as i64,
+        ),
+        None => (0, seg.model.yarns.len(), 0),
+    }
+}
 
 /// The mean direction of the yarns of `kind` in `model` (`None` when there is none).
 pub fn mean_period_direction(model: &CellModel, kind: YarnKind) -> Option<Vector3<f64>> {
@@ -58,8 +77,45 @@ pub fn segment_with_estimated_directions(
     let mut opts = SegmentOptions { auto_directions: false, ..options.clone() };
     opts.warp.direction = d.warp;
     opts.weft.direction = d.weft;
-    let mut seg = segment_cell(grid, anchor, cell, &opts)?;
-    let angle = |a: &Vector3<f64>, b: [f64; 3]| a.dot(&Vector3::from(b)).clamp(-1.0, 1.0).acos().to_degrees();
+    // The estimate, and the estimate without its image-y component (the tracking of thin warps
+    // in contact with the wefts loses them when its slices lean through the thickness: 1.5° of
+    // lean does it on the `hard` preset), the better segmentation kept.
+    let flat = |v: [f64; 3]| Vector3::new(v[0], 0.0, v[2]).try_normalize(1e-9).map(Into::into);
+    let mut tries = vec![opts.clone()];
+    if let (Some(w), Some(t)) = (flat(d.warp), flat(d.weft)) {
+        let lean = angle(&Vector3::from(d.warp), w).max(angle(&Vector3::from(d.weft), t));
+        if lean > REFINE_DEG {
+            let mut o = opts.clone();
+            o.warp.direction = w;
+            o.weft.direction = t;
+            tries.push(o);
+        }
+    }
+    let mut best: Option<(Segmentation, SegmentOptions)> = None;
+    let mut last_error = None;
+    for o in tries {
+        match segment_cell(grid, anchor, cell, &o) {
+            Ok(seg) => {
+                log::info!(
+                    "along warp ({:.4}, {:.4}, {:.4}), weft ({:.4}, {:.4}, {:.4}): {:?}",
+                    o.warp.direction[0],
+                    o.warp.direction[1],
+                    o.warp.direction[2],
+                    o.weft.direction[0],
+                    o.weft.direction[1],
+                    o.weft.direction[2],
+                    merit(&seg)
+                );
+                if best.as_ref().is_none_or(|(b, _)| merit(&seg) > merit(b)) {
+                    best = Some((seg, o));
+                }
+            }
+            Err(e) => last_error = Some(e),
+        }
+    }
+    let Some((mut seg, opts)) = best else {
+        return Err(last_error.expect("at least one segmentation was tried"));
+    };
     let refined =
         (mean_period_direction(&seg.model, YarnKind::Warp), mean_period_direction(&seg.model, YarnKind::Weft));
     if let (Some(w), Some(t)) = refined {
@@ -77,11 +133,11 @@ pub fn segment_with_estimated_directions(
             again.warp.direction = w.into();
             again.weft.direction = t.into();
             match segment_cell(grid, anchor, cell, &again) {
-                Ok(second) if second.model.yarns.len() >= seg.model.yarns.len() => seg = second,
+                Ok(second) if merit(&second) >= merit(&seg) => seg = second,
                 Ok(second) => log::info!(
-                    "the second segmentation found {} yarns, the first {}: keeping the first",
-                    second.model.yarns.len(),
-                    seg.model.yarns.len()
+                    "the second segmentation ({:?}) is not better than the first ({:?}): keeping the first",
+                    merit(&second),
+                    merit(&seg)
                 ),
                 Err(e) => log::info!("the second segmentation failed ({e}): keeping the first"),
             }

@@ -19,9 +19,12 @@
 //! histogram of `φ` ([`BINS`] bins over 180°, smoothed by a periodic Gaussian of [`SMOOTH_DEG`])
 //! has the families as its two highest peaks at least [`MIN_SEPARATION_DEG`] apart; each is
 //! refined to the axial mean `½ atan2(Σ w sin 2φ, Σ w cos 2φ)` within [`REFINE_DEG`] of it. A peak
-//! within [`SNAP_DEG`] of a short in-plane lattice vector `m₁a1 + m₃a3` (`|mᵢ| ≤ 4`, the shortest
-//! of those within reach) is moved onto it: a yarn's period is a lattice vector, and the
-//! tracking along it closes exactly. The peak nearer the given warp direction names the warps.
+//! within [`SNAP_DEG`] of a short in-plane lattice vector `m₁a1 + m₃a3` (`|mᵢ| ≤ 2`, the shortest
+//! of those within reach) is moved onto it: a yarn's period is a short lattice vector, and the
+//! tracking along it closes exactly. (The peak of a family may sit a few degrees off its period:
+//! 3.7° on the `hard` preset's wefts, whose period is 2a1 + a3, where the longer 3a1 + 2a3 is
+//! 2.6° from the peak; hence the short vectors only, and a reach of 5°.) The peak nearer the
+//! given warp direction names the warps.
 
 use nalgebra::Vector3;
 use ndarray::ArrayView3;
@@ -39,14 +42,14 @@ pub const MIN_SEPARATION_DEG: f64 = 25.0;
 /// Half-width of the window of the axial mean around a peak, degrees.
 pub const REFINE_DEG: f64 = 7.0;
 /// Largest angle from a peak to the lattice vector it is moved onto, degrees.
-pub const SNAP_DEG: f64 = 3.0;
+pub const SNAP_DEG: f64 = 5.0;
 /// Largest angle between a given direction and the estimate before `segment --directions given`
 /// warns (or, with `--strict`, refuses), degrees: tracked along a direction θ off its mean, a
 /// yarn drifts sideways by `|P| tan θ` over a period `|P|`; at 8° over a 30-voxel period that is
 /// 4 voxels, about a yarn's half-width, where a slice-to-slice search starts to lose it.
 pub const DIRECTION_TOLERANCE_DEG: f64 = 8.0;
 /// Largest lattice coefficient of the vectors a peak may be moved onto.
-const SNAP_MAX_COEFF: i32 = 4;
+const SNAP_MAX_COEFF: i32 = 2;
 
 /// The families' in-plane directions.
 #[derive(Debug, Clone, PartialEq)]
