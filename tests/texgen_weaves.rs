@@ -1,0 +1,92 @@
+//! The cell stages on weaves made by TexGen (`tests/data/texgen/`, `scripts/texgen_weaves.py`),
+//! scored against TexGen's own centrelines and sections: weaves the code was not tuned on.
+//!
+//! What holds today (the whole table, every case, is in BENCHMARKS.md, "Weaves made by TexGen",
+//! from `cargo run --release --example texgen_weaves`): `weavemap lattice` finds TexGen's lattice
+//! on the angle interlock (not yet on the others); on TexGen's lattice the default segmentation finds every yarn of the 5-harness
+//! satin with its period, and every warp of the nested 2/2 twill. The accuracy (0.5 voxel,
+//! 15 %) is not reached on any of them yet; the bounds below are the measured state, so that it
+//! cannot get worse unnoticed.
+
+#[path = "common/texgen_case.rs"]
+mod texgen_case;
+
+use texgen_case::{run_cell_stages, score, LatticeSource};
+use weavemap::yarns::YarnKind;
+
+fn scored(name: &str, lattice: LatticeSource) -> texgen_case::CaseScore {
+    let dir = tempfile::tempdir().unwrap();
+    let found = run_cell_stages(name, dir.path(), lattice, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let s = score(name, &found);
+    eprintln!("{}", s.row());
+    for y in &s.yarns {
+        eprintln!(
+            "  truth {} {}: found {:?} rms {:.2} period {} semi {:+.0}% {:+.0}%",
+            y.truth,
+            y.kind,
+            y.found,
+            y.rms,
+            y.period_ok,
+            100.0 * y.semi_error[0],
+            100.0 * y.semi_error[1]
+        );
+    }
+    s
+}
+
+#[test]
+fn the_lattice_command_finds_texgens_lattice() {
+    for name in ["angle_interlock_lenticular"] {
+        let dir = tempfile::tempdir().unwrap();
+        let found = run_cell_stages(name, dir.path(), LatticeSource::Found, &[]);
+        // The segmentation may fail on these cells; the lattice is written before it runs.
+        let _ = found;
+        let text = std::fs::read_to_string(dir.path().join("lattice/lattice.json")).expect("lattice.json");
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let vectors: [[f64; 3]; 3] = serde_json::from_value(v["vectors"].clone()).unwrap();
+        let lattice = weavemap::lattice::Lattice::new(vectors, [0.0; 3]).unwrap();
+        let truth = texgen_case::read_truth(name);
+        let t = weavemap::lattice::Lattice::new(truth.lattice.vectors, truth.lattice.origin).unwrap();
+        let integer = |basis: &weavemap::lattice::Lattice, v: nalgebra::Vector3<f64>| {
+            (basis.cell_from_voxel() * v).iter().all(|c| (c - c.round()).abs() < 0.08)
+        };
+        for i in 0..3 {
+            assert!(
+                integer(&lattice, t.a(i)),
+                "{name}: TexGen's a{} = {:?} is not on the found lattice {vectors:?}",
+                i + 1,
+                t.a(i)
+            );
+            assert!(
+                integer(&t, lattice.a(i)),
+                "{name}: found a{} = {:?} is not on TexGen's lattice",
+                i + 1,
+                lattice.a(i)
+            );
+        }
+    }
+}
+
+#[test]
+fn satin_yarns_found_with_their_periods() {
+    let s = scored("satin_5", LatticeSource::Truth);
+    assert!(s.lattice_right);
+    assert_eq!(s.warps, (5, 5), "warps found/true");
+    assert_eq!(s.wefts, (5, 5), "wefts found/true");
+    for y in &s.yarns {
+        assert!(y.found.is_some() && y.period_ok, "truth {} {}: {:?}", y.truth, y.kind, y);
+        // Measured 0.75–1.39 voxel.
+        assert!(y.rms < 1.6, "truth {} {}: centreline RMS {:.2}", y.truth, y.kind, y.rms);
+    }
+}
+
+#[test]
+fn twill_warps_found_with_their_periods() {
+    let s = scored("twill_nested", LatticeSource::Truth);
+    assert_eq!(s.warps, (4, 4), "warps found/true");
+    for y in s.yarns.iter().filter(|y| y.kind == YarnKind::Warp) {
+        assert!(y.found.is_some() && y.period_ok, "truth {}: {:?}", y.truth, y);
+        // Measured 0.93–1.09 voxel.
+        assert!(y.rms < 1.3, "warp {}: centreline RMS {:.2}", y.truth, y.rms);
+    }
+}
