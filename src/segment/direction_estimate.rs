@@ -4,8 +4,9 @@
 //! 1. `d⁰`: the two peaks of the cell's local fibre orientations projected onto the layer plane
 //!    ([`super::in_plane_directions`]; on a short lattice vector when one is within a few degrees),
 //!    named warp and weft by the given directions;
-//! 2. the cell is segmented along `d⁰`, and along `d⁰` without its image-y component when that
-//!    leans more than 0.2°; the better segmentation is kept, by the yarns at or above the
+//! 2. the cell is segmented along `d⁰`, along `d⁰` without its image-y component when that
+//!    leans more than 0.2°, and along the given directions when they are within
+//!    [`DIRECTION_TOLERANCE_DEG`] of `d⁰`; the best segmentation is kept, by the yarns at or above the
 //!    confidence level ([`super::yarn_confidence`]), then the yarns found, then the summed
 //!    confidence;
 //! 3. every yarn found has an exact mean direction, its period vector (`c(t + 1) − c(t) = P`), so
@@ -17,7 +18,7 @@
 use nalgebra::Vector3;
 use ndarray::ArrayView3;
 
-use super::in_plane_directions::in_plane_directions;
+use super::in_plane_directions::{in_plane_directions, DIRECTION_TOLERANCE_DEG};
 use super::yarn_model::{CellModel, ParameterSource};
 use super::{segment_cell, unit, SegmentOptions, Segmentation};
 use crate::cell::{CellGrid, CellIndex};
@@ -90,6 +91,18 @@ pub fn segment_with_estimated_directions(
             o.weft.direction = t;
             tries.push(o);
         }
+    }
+    // The given directions too, when they are within the documented tolerance of the estimate:
+    // tracking along the image axes keeps the slices on the voxel grid, which a nearly aligned
+    // weave may segment better than its exact period directions.
+    let (gw, gt) = (unit(options.warp.direction)?, unit(options.weft.direction)?);
+    if angle(&gw, d.warp).max(angle(&gt, d.weft)) <= DIRECTION_TOLERANCE_DEG
+        && angle(&gw, d.warp).max(angle(&gt, d.weft)) > REFINE_DEG
+    {
+        let mut o = opts.clone();
+        o.warp.direction = gw.into();
+        o.weft.direction = gt.into();
+        tries.push(o);
     }
     let mut best: Option<(Segmentation, SegmentOptions)> = None;
     let mut last_error = None;
