@@ -34,16 +34,7 @@ fn main() {
                 println!("{}  <!-- {:.1} s -->", s.row(), found.seconds);
                 if std::env::var_os("VERBOSE").is_some() {
                     for y in &s.yarns {
-                        eprintln!(
-                            "  {name} truth {} {}: found {:?} rms {:.2} period {} semi {:+.0}% {:+.0}%",
-                            y.truth,
-                            y.kind,
-                            y.found,
-                            y.rms,
-                            y.period_ok,
-                            100.0 * y.semi_error[0],
-                            100.0 * y.semi_error[1]
-                        );
+                        eprintln!("{}", y.line(&name));
                     }
                 }
             }

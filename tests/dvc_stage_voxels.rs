@@ -26,6 +26,14 @@ fn setup() -> (DvcImages, StructuredTetMesh) {
     (images, mesh)
 }
 
+/// One right-hand side pass at `p` over the voxels `set` keeps.
+fn rhs_over(images: &DvcImages, set: &[u8], mesh: &StructuredTetMesh, sys: &System, p: &[f64]) -> RhsPass {
+    let mut pass = RhsPass::zeros(p.len(), mesh.n_cells());
+    let kernel = rhs_kernel::select();
+    assemble_rhs_over_into(images, Some(set), mesh, &sys.cells, p, &mut RhsWorkspace::default(), kernel, &mut pass);
+    pass
+}
+
 /// `Σ_{i,j} M[b_i, b_j]`: with `Σₐ Nₐ = 1` at every voxel, the number of voxels `M` sums over.
 fn voxels_in(sys: &System, m: &[f64]) -> f64 {
     let n = sys.pattern.n_dofs;
@@ -50,18 +58,7 @@ fn the_stage_matrix_counts_exactly_the_voxels_of_the_right_hand_side() {
     assert_eq!(v.counted, inside);
     assert_eq!(v.counted + v.left_out, all);
     assert_eq!(set.iter().filter(|&&s| s != 0).count() as u64, inside);
-    let mut pass = RhsPass::zeros(p0.len(), mesh.n_cells());
-    let kernel = rhs_kernel::select();
-    assemble_rhs_over_into(
-        &images,
-        Some(&set),
-        &mesh,
-        &sys.cells,
-        &p0,
-        &mut RhsWorkspace::default(),
-        kernel,
-        &mut pass,
-    );
+    let pass = rhs_over(&images, &set, &mesh, &sys, &p0);
     assert_eq!(pass.count, inside, "the right-hand side counts the stage's voxels");
     let m_stage = assemble_matrix_over(&images, Some(&set), &mesh, &sys.cells, &sys.pattern);
     let m_mesh = assemble_matrix(&images, &mesh, &sys.cells, &sys.pattern);
@@ -88,18 +85,7 @@ fn a_step_on_the_counted_voxels_lands_nearer_the_known_translation() {
     let reg = sys.regulariser(&w);
     let mut set = Vec::new();
     stage_voxels(&images, &mesh, &sys.cells, &p0, &mut set);
-    let mut pass = RhsPass::zeros(p0.len(), mesh.n_cells());
-    let kernel = rhs_kernel::select();
-    assemble_rhs_over_into(
-        &images,
-        Some(&set),
-        &mesh,
-        &sys.cells,
-        &p0,
-        &mut RhsWorkspace::default(),
-        kernel,
-        &mut pass,
-    );
+    let pass = rhs_over(&images, &set, &mesh, &sys, &p0);
     let mut rp = vec![0.0; p0.len()];
     sys.pattern.sym_matvec(&reg, &p0, &mut rp);
     // One modified Gauss–Newton step, δp = −(M + R)⁻¹ (Σ φ r + R p), with M over the stage's

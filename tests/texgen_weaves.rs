@@ -20,16 +20,7 @@ fn scored(name: &str, lattice: LatticeSource) -> texgen_case::CaseScore {
     let s = score(name, &found);
     eprintln!("{}", s.row());
     for y in &s.yarns {
-        eprintln!(
-            "  truth {} {}: found {:?} rms {:.2} period {} semi {:+.0}% {:+.0}%",
-            y.truth,
-            y.kind,
-            y.found,
-            y.rms,
-            y.period_ok,
-            100.0 * y.semi_error[0],
-            100.0 * y.semi_error[1]
-        );
+        eprintln!("{}", y.line(name));
     }
     s
 }
@@ -38,9 +29,8 @@ fn scored(name: &str, lattice: LatticeSource) -> texgen_case::CaseScore {
 fn the_lattice_command_finds_texgens_lattice() {
     for name in ["angle_interlock_lenticular"] {
         let dir = tempfile::tempdir().unwrap();
-        let found = run_cell_stages(name, dir.path(), LatticeSource::Found, &[]);
         // The segmentation may fail on these cells; the lattice is written before it runs.
-        let _ = found;
+        let _ = run_cell_stages(name, dir.path(), LatticeSource::Found, &[]);
         let text = std::fs::read_to_string(dir.path().join("lattice/lattice.json")).expect("lattice.json");
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
         let vectors: [[f64; 3]; 3] = serde_json::from_value(v["vectors"].clone()).unwrap();

@@ -96,9 +96,8 @@ pub fn segment_with_estimated_directions(
     // tracking along the image axes keeps the slices on the voxel grid, which a nearly aligned
     // weave may segment better than its exact period directions.
     let (gw, gt) = (unit(options.warp.direction)?, unit(options.weft.direction)?);
-    if angle(&gw, d.warp).max(angle(&gt, d.weft)) <= DIRECTION_TOLERANCE_DEG
-        && angle(&gw, d.warp).max(angle(&gt, d.weft)) > REFINE_DEG
-    {
+    let off = angle(&gw, d.warp).max(angle(&gt, d.weft));
+    if off > REFINE_DEG && off <= DIRECTION_TOLERANCE_DEG {
         let mut o = opts.clone();
         o.warp.direction = gw.into();
         o.weft.direction = gt.into();

@@ -6,7 +6,7 @@ use ndarray::ArrayView3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::volume_fraction::{volume_fractions, yarn_set, VolumeFractions, MISSING_MARGIN};
+use super::volume_fraction::{volume_fractions, VolumeFractions, MISSING_MARGIN};
 use super::yarn_confidence::{
     section_levels, yarn_confidence, yarn_level_of, FollowedPath, PathSource, SectionLevels, YarnConfidence,
     CONFIDENCE_LEVEL,
@@ -76,7 +76,7 @@ pub fn assess(
         Vec::new()
     } else {
         // Reports copies within a voxel of a query: the surround of a section leaves them out.
-        let others = yarn_set(model, 1.0)?;
+        let others = model.weave(1.0)?;
         (0..model.yarns.len()).into_par_iter().map(|j| section_levels(&cell, &others, j, &model.yarns[j])).collect()
     };
     let mut per_yarn: Vec<f64> = levels

@@ -96,7 +96,7 @@ pub fn volume_fractions(
     model: &CellModel,
 ) -> Result<VolumeFractions> {
     let (grey, otsu) = grey_fractions(data, background, yarn_level);
-    let segmented = if model.yarns.is_empty() { 0.0 } else { inside_fraction(grid, anchor, &yarn_set(model, 0.05)?) };
+    let segmented = if model.yarns.is_empty() { 0.0 } else { inside_fraction(grid, anchor, &model.weave(0.05)?) };
     Ok(VolumeFractions { grey, otsu, segmented })
 }
 
@@ -136,10 +136,4 @@ pub fn inside_fraction(grid: &CellGrid, anchor: CellIndex, yarns: &YarnSet) -> f
         })
         .sum();
     inside as f64 / (n1 * n2 * n3).max(1) as f64
-}
-
-/// The cell yarns of `model` as the periodic weave (every lattice copy), reporting copies whose
-/// surface is within `margin` voxels of a query.
-pub fn yarn_set(model: &CellModel, margin: f64) -> Result<YarnSet> {
-    model.weave(margin)
 }

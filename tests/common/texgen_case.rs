@@ -251,6 +251,22 @@ pub struct YarnScore {
     pub semi_error: [f64; 2],
 }
 
+impl YarnScore {
+    /// One line per truth yarn, for the logs of the test and the example.
+    pub fn line(&self, case: &str) -> String {
+        format!(
+            "  {case} truth {} {}: found {:?} rms {:.2} period {} semi {:+.0}% {:+.0}%",
+            self.truth,
+            self.kind,
+            self.found,
+            self.rms,
+            self.period_ok,
+            100.0 * self.semi_error[0],
+            100.0 * self.semi_error[1]
+        )
+    }
+}
+
 /// The case's score.
 #[derive(Debug, Clone)]
 pub struct CaseScore {
