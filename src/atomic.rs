@@ -36,6 +36,16 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, |w| w.write_all(bytes).map_err(|e| Error::io(path, e)))
 }
 
+/// Copies the file `src` to `dst` atomically, streaming (a whole scan's label volume is not read
+/// into memory). An error names the file that failed.
+pub fn copy_atomic(src: &Path, dst: &Path) -> Result<()> {
+    let mut input = File::open(src).map_err(|e| Error::io(src, e))?;
+    write_atomic(dst, |w| {
+        std::io::copy(&mut input, w).map_err(|e| Error::io(src, e))?;
+        Ok(())
+    })
+}
+
 /// Creates the output folder `dir` (and its parents) if needed.
 pub fn create_dir(dir: &Path) -> Result<()> {
     fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
@@ -69,5 +79,19 @@ mod tests {
         assert_eq!(fs::read(&path).unwrap(), b"first");
         let names: Vec<_> = fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 1, "temporary file left behind: {names:?}");
+    }
+
+    #[test]
+    fn a_copy_has_the_same_bytes_and_a_missing_source_writes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let (src, dst) = (dir.path().join("a.bin"), dir.path().join("b.bin"));
+        let bytes: Vec<u8> = (0..3_000_000u32).map(|i| (i * 7 % 251) as u8).collect();
+        write_bytes_atomic(&src, &bytes).unwrap();
+        copy_atomic(&src, &dst).unwrap();
+        assert_eq!(fs::read(&dst).unwrap(), bytes);
+        let err = copy_atomic(&dir.path().join("missing.bin"), &dir.path().join("c.bin")).unwrap_err();
+        assert!(err.to_string().contains("missing.bin"), "{err}");
+        let names: Vec<_> = fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 2, "{names:?}");
     }
 }

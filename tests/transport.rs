@@ -77,3 +77,37 @@ fn generator_yarns_carried_by_the_true_displacement_are_its_real_yarns() {
     eprintln!("label Dice over matched yarns {dice:.4}");
     assert!(dice > 0.99, "Dice {dice}");
 }
+
+#[test]
+fn labels_by_slabs_of_any_depth_are_the_whole_volume_labels() {
+    let cfg = SynthConfig::preset(Preset::Demo);
+    let model = Model::new(&cfg).unwrap();
+    let truth = Truth::new(&model);
+    let cell = cell_model_of(&truth);
+    let weave = transport::weave_of(&cell).unwrap();
+    let field = |x: &Vector3<f64>| truth.u(x);
+    // A thin region keeps the test short; 23 planes is no multiple of the slab depths below.
+    let region = Region { shape: [cfg.shape[0], cfg.shape[1], 23] };
+    let yarns = whole_yarns(&cell, &weave, &field, &region, model.reach);
+    let none = vec![ShrinkProfile::none(); cell.yarns.len()];
+    let scales: Vec<&dyn SectionScale> = none.iter().map(|p| p as &dyn SectionScale).collect();
+    let whole = label_volume(&weave, &yarns, &field, &region, &scales).unwrap();
+    assert!(whole.labelled > 0, "no yarn voxel in the region");
+    assert_eq!(whole.labelled as usize, whole.labels.iter().filter(|&&l| l > 0).count());
+    for depth in [1, 5, 64] {
+        let mut planes = Vec::new();
+        let mut next = 0;
+        let counts = transport::label_slabs(&weave, &yarns, &field, &region, &scales, depth, &mut |z, slab| {
+            assert_eq!(z.start, next, "slabs out of order");
+            assert_eq!(slab.dim().0, z.len());
+            next = z.end;
+            planes.extend(slab.iter().copied());
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(next, 23);
+        assert_eq!(planes.as_slice(), whole.labels.as_slice().unwrap(), "slab depth {depth}");
+        assert_eq!(counts, whole.counts, "slab depth {depth}");
+    }
+    assert!(transport::label_slabs(&weave, &yarns, &field, &region, &scales, 0, &mut |_, _| Ok(())).is_err());
+}

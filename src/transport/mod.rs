@@ -30,7 +30,7 @@ pub mod whole_yarns;
 pub use centreline::{CentrelinePiece, Face, Region, YarnCopy};
 pub use disjoint::{disjoint_profiles, DisjointResult, ShrinkProfile};
 pub use displacement_field::{DisplacementField, MeshDisplacement};
-pub use labels::{label_volume, Labels, Overlap};
+pub use labels::{label_slabs, label_volume, LabelCounts, Labels, Overlap, SLAB_PLANES};
 pub use tube::{SectionScale, TubeMesh, DEFAULT_SECTION_POINTS};
 pub use whole_yarns::{whole_yarns, WholeYarn};
 

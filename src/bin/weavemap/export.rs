@@ -13,7 +13,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args as ClapArgs;
 use nalgebra::Point3;
 use rayon::prelude::*;
-use weavemap::atomic::{create_dir, write_bytes_atomic};
+use weavemap::atomic::{copy_atomic, create_dir};
 use weavemap::export::{
     abaqus_inp, polyline_tangents, surface_files, texgen_tg3, write_tubes_vtp, write_yarns_vtp, ExportSet, LinePiece,
     Units, YarnInfo,
@@ -140,8 +140,7 @@ pub fn run(args: Args) -> Result<()> {
             "tg3" => ("yarns.tg3", texgen_tg3::write_tg3(&args.out.join("yarns.tg3"), &set)),
             "labels" => {
                 let src = args.transport.join("labels.tif");
-                let bytes = std::fs::read(&src).with_context(|| format!("cannot read {}", src.display()))?;
-                ("labels.tif", write_bytes_atomic(&args.out.join("labels.tif"), &bytes))
+                ("labels.tif", copy_atomic(&src, &args.out.join("labels.tif")))
             }
             "json" => ("transport.json", record.write(&args.out.join("transport.json"))),
             _ => unreachable!("formats are checked above"),

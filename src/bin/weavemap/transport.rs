@@ -254,7 +254,7 @@ pub fn run(args: Args) -> Result<()> {
     record.write(&args.out.join("transport.json"))?;
     let warps = geo.yarns.iter().filter(|y| y.kind == weavemap::yarns::YarnKind::Warp).count();
     let total_overlap: u64 = labels.overlaps.iter().map(|o| o.voxels).sum();
-    let yarn_voxels = labels.labels.iter().filter(|&&l| l > 0).count();
+    let yarn_voxels = labels.labelled;
     eprintln!(
         "transport   {} yarns ({warps} warps, {} wefts) in {:?} voxels; {yarn_voxels} yarn voxels, {} touching pairs sharing {total_overlap} voxels; {:.1} s",
         geo.yarns.len(),
