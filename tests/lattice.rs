@@ -165,6 +165,18 @@ fn command_prints_json_and_writes_lattice_json_and_pictures() {
     let v: [[f64; 3]; 3] = serde_json::from_value(printed["vectors"].clone()).unwrap();
     assert!(unimodular_between(&t, &basis(v), 0.05).is_some(), "{v:?}");
     assert_eq!(printed["region"], serde_json::json!([64, 44, 60]), "the ROI is analysed");
+    assert_eq!(printed["downsample"], 1, "auto keeps a small region at full resolution");
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_weavemap"))
+        .args(["-q", "lattice", "--downsample", "0"])
+        .arg(&tif)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("neither a factor"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
     for name in ["autocorrelation_x0.png", "autocorrelation_y0.png", "autocorrelation_z0.png"] {
         let img = image::open(out_dir.join(name)).unwrap();
         assert!(img.width() >= 100 && img.height() >= 100, "{name}");

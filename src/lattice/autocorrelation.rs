@@ -57,6 +57,22 @@ pub fn memory_bytes(shape: [usize; 3], fraction: f64) -> usize {
     spectrum + region.max(window)
 }
 
+/// The autocorrelation's memory budget of [`auto_downsample`]: 4 GiB.
+pub const AUTO_DOWNSAMPLE_BUDGET: usize = 4 << 30;
+
+/// The smallest power-of-two block-mean factor `k` at which the autocorrelation of a region of
+/// `shape` (x, y, z) needs at most `budget` bytes ([`memory_bytes`] of `shape / k`); 1 when the
+/// full region fits. A weave's period spans tens of voxels, so a factor of 2–8 on a whole scan
+/// still samples each period many times (the fit's vectors are reported in input voxels). The
+/// factor stops growing where the reduced region would fall under 16 voxels along an axis.
+pub fn auto_downsample(shape: [usize; 3], fraction: f64, budget: usize) -> usize {
+    let mut k = 1;
+    while memory_bytes(shape.map(|n| n / k), fraction) > budget && shape.iter().all(|&n| n / (2 * k) >= 16) {
+        k *= 2;
+    }
+    k
+}
+
 /// The normalised autocorrelation of the prepared region `f` (`[z][y][x]`).
 pub fn weave_autocorrelation<T: Voxel>(f: ArrayView3<T>, opts: &AutocorrelationOptions) -> Result<Correlation> {
     let (nz, ny, nx) = f.dim();
@@ -131,5 +147,25 @@ impl Significance {
     pub fn level(&self, c: &Correlation, d: [f64; 3]) -> f64 {
         let n = c.overlap(d).max(1.0);
         self.min_height.max(self.noise_sigmas * (self.bump_sum / n).sqrt())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auto_downsample_is_the_smallest_power_of_two_within_the_budget() {
+        // The presets' regions fit: no downsampling.
+        assert_eq!(auto_downsample([400, 120, 400], 0.5, AUTO_DOWNSAMPLE_BUDGET), 1);
+        // The paper's whole scan does not.
+        let scan = [796, 1848, 2383];
+        let k = auto_downsample(scan, 0.5, AUTO_DOWNSAMPLE_BUDGET);
+        assert!(k > 1 && k.is_power_of_two(), "{k}");
+        assert!(memory_bytes(scan.map(|n| n / k), 0.5) <= AUTO_DOWNSAMPLE_BUDGET);
+        assert!(memory_bytes(scan.map(|n| n / (k / 2)), 0.5) > AUTO_DOWNSAMPLE_BUDGET);
+        // A budget nothing meets stops at 16 voxels along the shortest axis.
+        let k = auto_downsample([64, 64, 64], 0.5, 0);
+        assert_eq!(k, 4);
     }
 }

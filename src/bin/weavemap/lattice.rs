@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args as ClapArgs;
 use weavemap::atomic::{create_dir, write_bytes_atomic};
-use weavemap::lattice::autocorrelation::memory_bytes;
+use weavemap::lattice::autocorrelation::{auto_downsample, memory_bytes, AUTO_DOWNSAMPLE_BUDGET};
 use weavemap::lattice::detrend::Detrend;
 use weavemap::lattice::figures::write_figures;
 use weavemap::lattice::{find_lattice_in, LatticeFit, LatticeOptions};
@@ -13,15 +13,34 @@ use weavemap::with_volume;
 
 use crate::input::VolumeArgs;
 
+/// The `--downsample` value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Downsample {
+    Auto,
+    Factor(usize),
+}
+
+fn parse_downsample(s: &str) -> Result<Downsample, String> {
+    if s == "auto" {
+        return Ok(Downsample::Auto);
+    }
+    match s.parse::<usize>() {
+        Ok(k) if k >= 1 => Ok(Downsample::Factor(k)),
+        _ => Err(format!("'{s}' is neither a factor of 1 or more nor auto")),
+    }
+}
+
 #[derive(Debug, ClapArgs)]
 pub struct Args {
     /// The CT volume (TIFF stack, folder of slices, NRRD, MetaImage or raw).
     pub volume: PathBuf,
     #[command(flatten)]
     pub input: VolumeArgs,
-    /// Block-mean downsampling factor before the autocorrelation (vectors are reported in input voxels).
-    #[arg(long, default_value_t = 1, value_name = "K")]
-    pub downsample: usize,
+    /// Block-mean downsampling factor before the autocorrelation (vectors are reported in input voxels), or
+    /// auto: the smallest power of two at which the autocorrelation needs at most 4 GiB (1 up to a few hundred
+    /// M voxels; the paper's 3.5 G voxel scan gets 4).
+    #[arg(long, default_value = "auto", value_name = "K|auto", value_parser = parse_downsample)]
+    pub downsample: Downsample,
     /// Polynomial trend removed first: none, linear or quadratic.
     #[arg(long, default_value = "quadratic", value_name = "KIND")]
     pub detrend: Detrend,
@@ -43,8 +62,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let mut opts =
-        LatticeOptions { downsample: args.downsample.max(1), min_height: args.min_height, ..Default::default() };
+    let mut opts = LatticeOptions { min_height: args.min_height, ..Default::default() };
     opts.autocorrelation.detrend = args.detrend;
     opts.autocorrelation.highpass_sigma = args.highpass;
     opts.autocorrelation.max_lag_fraction = args.max_lag;
@@ -54,6 +72,23 @@ pub fn run(args: Args) -> Result<()> {
     let t0 = std::time::Instant::now();
     let vol = args.input.read(&args.volume)?;
     let shape = vol.shape_xyz();
+    opts.downsample = match args.downsample {
+        Downsample::Factor(k) => k,
+        Downsample::Auto => {
+            let k = auto_downsample(shape, args.max_lag, AUTO_DOWNSAMPLE_BUDGET);
+            if k > 1 {
+                eprintln!(
+                    "downsample {k} (auto): the autocorrelation of the full {}x{}x{} region would need {:.1} GiB, \
+                     more than the 4 GiB budget; --downsample 1 forces it",
+                    shape[0],
+                    shape[1],
+                    shape[2],
+                    memory_bytes(shape, args.max_lag) as f64 / (1u64 << 30) as f64
+                );
+            }
+            k
+        }
+    };
     let reduced = shape.map(|n| n / opts.downsample);
     log::info!(
         "read {} ({}x{}x{} {}) in {:.2} s; the autocorrelation needs about {:.2} GiB",
