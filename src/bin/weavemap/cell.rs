@@ -180,6 +180,9 @@ pub fn run(args: Args) -> Result<()> {
         "combine": res.cell.combine,
         "voxel_from_grid": matrix_rows(&res.cell.grid.voxel_from_grid()),
         "grid_origin_voxel": res.cell.grid.cell_start(res.cell.anchor).as_slice(),
+        // Where the region starts in the input volume (the --roi's first voxel): a registration on
+        // the whole volume places the cell by it.
+        "region_start_in_volume": args.input.roi.as_ref().map_or([0; 3], |r| [r.x.start, r.y.start, r.z.start]),
         "ideal_vs_region_ncc": ncc,
         "periodicity": { "stride": res.periodicity.stride, "windows_scored": scored.len(),
                          "min": pmin, "median": pmed, "max": pmax },
