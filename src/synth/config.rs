@@ -307,8 +307,8 @@ impl SynthConfig {
         if self.shape.iter().any(|&n| n < 2) {
             return bad(format!("shape {:?}: every size must be at least 2 voxels", self.shape));
         }
-        if self.shape.iter().product::<usize>() > 1 << 31 {
-            return bad(format!("shape {:?} is too large (more than 2^31 voxels)", self.shape));
+        if self.shape.iter().product::<usize>() > 1 << 40 {
+            return bad(format!("shape {:?} is too large (more than 2^40 voxels)", self.shape));
         }
         let w = &self.weave;
         let given = [w.interlock.is_some(), w.woven_ply.is_some(), w.binder_weave.is_some(), !w.yarns.is_empty()];

@@ -25,15 +25,19 @@
 //! a configuration (seed included): the same bytes on any number of threads.
 
 pub mod binder_weave;
+pub mod cell_render;
 pub mod config;
 pub mod design_frame;
 pub mod displacement;
 pub mod interlock;
+pub mod inverse_displacement_grid;
 pub mod model;
 pub mod noise;
+pub mod periodic_cell_image;
 pub mod render;
 pub mod score;
 pub mod step_profile;
+pub mod streamed;
 pub mod truth;
 pub mod woven_ply;
 pub mod yarn_family;
@@ -43,18 +47,20 @@ pub use crate::weave;
 use std::path::Path;
 
 pub use binder_weave::BinderWeaveDesign;
+pub use cell_render::{CellRenderOptions, CellRenderer, Quantisation};
 pub use config::{ImagingConfig, Preset, SynthConfig, WeaveConfig};
 pub use displacement::{Displacement, DisplacementConfig};
 pub use interlock::InterlockDesign;
 pub use model::{Model, YarnCopy};
 pub use render::{RenderOptions, Rendered};
+pub use streamed::{write_streamed, StreamedOptions};
 pub use truth::Truth;
 pub use weave::{CellYarn, Harmonic, Section};
 pub use woven_ply::WovenPlyDesign;
 pub use yarn_family::YarnFamily;
 
-use crate::atomic::{create_dir, write_bytes_atomic};
-use crate::error::{Error, Result};
+use crate::atomic::create_dir;
+use crate::error::Result;
 use crate::volume::Volume;
 
 /// A generated data set.
@@ -116,29 +122,16 @@ impl Synthetic {
         crate::yarns::write_csv(&dir.join("yarns.csv"), &self.truth.yarns)?;
         crate::yarns::write_csv(&dir.join("cell_yarns.csv"), &self.truth.cell_polylines())?;
         let shape = self.truth.config.shape.map(|v| (v - 1) / spacing + 1);
-        let json = serde_json::json!({
-            "shape_xyz": self.truth.config.shape,
-            "lattice": self.truth.lattice,
-            "cell_yarns": self.truth.cell_yarns,
-            "copies": self.truth.copies,
-            "displacement": self.truth.displacement,
-            "displacement_convention": "u is defined on reference coordinates x (voxel units): g(x + u(x)) = f(x)",
-            "displacement_grid": {
-                "files": ["ux.tif", "uy.tif", "uz.tif"],
-                "spacing": spacing,
-                "shape_xyz": shape,
-                "points": "u at reference points x = spacing * (i, j, k), voxel (i, j, k) of the grid files",
-            },
-            "files": {
-                "real": "real.tif", "undeformed": "undeformed.tif", "labels": "labels.tif",
-                "undeformed_labels": "undeformed_labels.tif", "yarns": "yarns.csv", "cell_yarns": "cell_yarns.csv",
-            },
-            "config": self.truth.config,
+        let mut json = self.truth.to_json(serde_json::json!({
+            "real": "real.tif", "undeformed": "undeformed.tif", "labels": "labels.tif",
+            "undeformed_labels": "undeformed_labels.tif", "yarns": "yarns.csv", "cell_yarns": "cell_yarns.csv",
+        }));
+        json["displacement_grid"] = serde_json::json!({
+            "files": ["ux.tif", "uy.tif", "uz.tif"],
+            "spacing": spacing,
+            "shape_xyz": shape,
+            "points": "u at reference points x = spacing * (i, j, k), voxel (i, j, k) of the grid files",
         });
-        let text = serde_json::to_string_pretty(&json)
-            .map_err(|e| Error::InvalidInput(format!("cannot serialise the truth: {e}")))?;
-        write_bytes_atomic(&dir.join("truth.json"), text.as_bytes())?;
-        write_bytes_atomic(&dir.join("config.toml"), self.truth.config.to_toml_string()?.as_bytes())?;
-        Ok(())
+        self.truth.write_json(dir, &json)
     }
 }

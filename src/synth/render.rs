@@ -13,6 +13,7 @@ use rayon::prelude::*;
 
 use super::model::Model;
 use super::noise;
+use super::weave::Hit;
 use crate::error::Result;
 use crate::volume::Volume;
 
@@ -62,6 +63,9 @@ impl RenderOptions {
     }
 }
 
+/// The largest volume [`Model::render`] renders (in memory, with its labels and blur buffers).
+pub const IN_MEMORY_VOXELS: usize = 1 << 31;
+
 /// A rendered volume and its label volume (yarn id per voxel, 0 between yarns).
 #[derive(Debug, Clone)]
 pub struct Rendered {
@@ -72,8 +76,14 @@ pub struct Rendered {
 impl Model {
     /// The sharp grey level and label of the textile at reference point `x`.
     pub fn textile_at(&self, x: &Vector3<f64>, texture: bool) -> (f64, u16) {
+        self.textile_of_hit(self.hit(x), texture)
+    }
+
+    /// The sharp grey level and label of the textile where the nearest yarn query gave `hit`
+    /// (the material model of [`textile_at`](Self::textile_at)).
+    pub fn textile_of_hit(&self, hit: Option<Hit>, texture: bool) -> (f64, u16) {
         let im = &self.config.imaging;
-        match self.hit(x) {
+        match hit {
             None => (im.background, 0),
             Some(h) => {
                 let occupancy = (0.5 - h.sd / im.edge_width).clamp(0.0, 1.0);
@@ -124,6 +134,13 @@ impl Model {
     /// Renders the region with `opts`.
     pub fn render(&self, opts: &RenderOptions) -> Result<Rendered> {
         let [nx, ny, nz] = self.config.shape;
+        if nx * ny * nz > IN_MEMORY_VOXELS {
+            return Err(crate::Error::InvalidInput(format!(
+                "shape {:?} is too large for the in-memory renderer (more than 2^31 voxels): render it slab by slab \
+                 (weavemap synth --fast)",
+                self.config.shape
+            )));
+        }
         let mut image = Array3::<f32>::zeros((nz, ny, nx));
         let mut labels = Array3::<u16>::zeros((nz, ny, nx));
         let pb = crate::progress::bar(nz as u64, "rendering");

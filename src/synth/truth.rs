@@ -62,6 +62,29 @@ impl Truth {
         }
     }
 
+    /// The truth as JSON (`truth.json`): shape, lattice, cell yarns, copies, displacement and
+    /// configuration, with `files` naming the data set's files.
+    pub fn to_json(&self, files: serde_json::Value) -> serde_json::Value {
+        serde_json::json!({
+            "shape_xyz": self.config.shape,
+            "lattice": self.lattice,
+            "cell_yarns": self.cell_yarns,
+            "copies": self.copies,
+            "displacement": self.displacement,
+            "displacement_convention": "u is defined on reference coordinates x (voxel units): g(x + u(x)) = f(x)",
+            "files": files,
+            "config": self.config,
+        })
+    }
+
+    /// Writes `json` as `truth.json` and the configuration as `config.toml` in `dir`.
+    pub fn write_json(&self, dir: &Path, json: &serde_json::Value) -> Result<()> {
+        let text = serde_json::to_string_pretty(json)
+            .map_err(|e| crate::Error::InvalidInput(format!("cannot serialise the truth: {e}")))?;
+        crate::atomic::write_bytes_atomic(&dir.join("truth.json"), text.as_bytes())?;
+        crate::atomic::write_bytes_atomic(&dir.join("config.toml"), self.config.to_toml_string()?.as_bytes())
+    }
+
     /// `u(x)` at reference point `x`.
     pub fn u(&self, x: &Vector3<f64>) -> Vector3<f64> {
         self.displacement.u(x)

@@ -51,7 +51,7 @@ impl VolumeArgs {
     }
 }
 
-fn parse_shape(s: &str) -> Result<[usize; 3], String> {
+pub fn parse_shape(s: &str) -> Result<[usize; 3], String> {
     let v: Vec<usize> = s
         .split(',')
         .map(|p| p.trim().parse::<usize>().map_err(|_| format!("`{p}` is not a whole number")))

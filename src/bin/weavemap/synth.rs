@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args as ClapArgs;
-use weavemap::synth::{generate, Preset, SynthConfig};
+use weavemap::synth::{generate, write_streamed, Preset, StreamedOptions, SynthConfig};
+use weavemap::volume::io::SlabWriteOptions;
+use weavemap::volume::DType;
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
@@ -24,6 +26,29 @@ pub struct Args {
     /// Print the configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// Size of the region along x, y, z (overrides the configuration's shape); the lattice, the
+    /// yarns and the displacement's modes (cycles over the region) are those of the configuration.
+    #[arg(long, value_name = "NX,NY,NZ", value_parser = crate::input::parse_shape)]
+    pub shape: Option<[usize; 3]>,
+    /// Render the real volume fast, slab by slab, for large volumes: the unit cell rendered
+    /// once on a fine periodic grid and blurred there, interpolated at every voxel through the
+    /// tabulated inverse displacement, plus cupping and the same noise as the exact renderer;
+    /// streamed to disk, so memory stays at a few slabs (any size up to 2^40 voxels; the exact
+    /// renderer holds the volume and stops at 2^31). Uniform yarns (no fibre texture); writes
+    /// real.tif, truth.json, yarns.csv, cell_yarns.csv, config.toml (labels.tif with --labels);
+    /// no undeformed volume and no displacement grid.
+    #[arg(long)]
+    pub fast: bool,
+    /// Voxel type of real.tif with --fast: u8, u16 or f32 (integer levels map back through
+    /// truth.json's `quantisation`).
+    #[arg(long, default_value = "f32", requires = "fast")]
+    pub dtype: DType,
+    /// With --fast, also write labels.tif (yarn id per voxel; a second pass over the volume).
+    #[arg(long, requires = "fast")]
+    pub labels: bool,
+    /// With --fast, write real.tif as BigTIFF even below 4 GiB (chosen automatically above).
+    #[arg(long, requires = "fast")]
+    pub bigtiff: bool,
 }
 
 fn parse_preset(s: &str) -> Result<Preset, String> {
@@ -40,6 +65,9 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(seed) = args.seed {
         cfg.seed = seed;
     }
+    if let Some(shape) = args.shape {
+        cfg.shape = shape;
+    }
     if args.print_config {
         print!("{}", cfg.to_toml_string()?);
         return Ok(());
@@ -52,6 +80,31 @@ pub fn run(args: Args) -> Result<()> {
     let [nx, ny, nz] = cfg.shape;
     log::info!("generating {name}: {nx} x {ny} x {nz} voxels, seed {}", cfg.seed);
     let t0 = Instant::now();
+    if args.fast {
+        let opts = StreamedOptions {
+            dtype: args.dtype,
+            labels: args.labels,
+            slab: SlabWriteOptions { bigtiff: args.bigtiff },
+            ..Default::default()
+        };
+        let (truth, times) = write_streamed(&cfg, &out, &opts)
+            .with_context(|| format!("cannot write the large synthetic data set of {name} to {}", out.display()))?;
+        let voxels = (nx * ny * nz) as f64;
+        log::info!(
+            "wrote {} ({} yarns) in {:.2} s: model {:.2} s, cell {:.2} s, real.tif {:.2} s ({:.1} M voxels/s), \
+             labels {:.2} s, truth {:.2} s",
+            out.display(),
+            truth.yarns.len(),
+            t0.elapsed().as_secs_f64(),
+            times.model,
+            times.cell,
+            times.real,
+            voxels / times.real.max(1e-9) / 1e6,
+            times.labels,
+            times.truth
+        );
+        return Ok(());
+    }
     let synthetic = generate(&cfg).with_context(|| format!("cannot generate {name}"))?;
     log::info!("generated in {:.2} s", t0.elapsed().as_secs_f64());
     synthetic.write(&out).with_context(|| format!("cannot write the synthetic data set to {}", out.display()))?;

@@ -206,18 +206,30 @@ pub(super) fn outputs(path: &Path, format: Format) -> Vec<PathBuf> {
     raw::header_outputs(path, format == Format::MetaImage, data_file)
 }
 
-fn data_file(path: &Path, c: Compression) -> PathBuf {
+pub(super) fn data_file(path: &Path, c: Compression) -> PathBuf {
     path.with_extension(if c == Compression::Deflate { "zraw" } else { "raw" })
 }
 
 fn header_text<T: Voxel>(vol: &Volume<T>, compression: Compression, data_file: &str) -> String {
-    let [nx, ny, nz] = vol.shape_xyz();
-    let spacing = match vol.meta.voxel_size {
+    header_for(vol.shape_xyz(), T::DTYPE, &vol.meta, compression, data_file)
+}
+
+/// The header of a `shape` (x, y, z) volume of `dtype` with `meta` whose voxels are in
+/// `data_file` (`LOCAL`: after the header).
+pub(super) fn header_for(
+    shape: [usize; 3],
+    dtype: DType,
+    meta: &VolumeMeta,
+    compression: Compression,
+    data_file: &str,
+) -> String {
+    let [nx, ny, nz] = shape;
+    let spacing = match meta.voxel_size {
         Some(vs) => format!("ElementSpacing = {} {} {}\n", vs[0], vs[1], vs[2]),
         None => String::new(),
     };
-    let o = vol.meta.origin;
-    let et = match T::DTYPE {
+    let o = meta.origin;
+    let et = match dtype {
         DType::U8 => "MET_UCHAR",
         DType::U16 => "MET_USHORT",
         DType::F32 => "MET_FLOAT",

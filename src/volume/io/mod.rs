@@ -24,6 +24,7 @@ mod metaimage;
 mod natural_sort;
 mod nrrd;
 mod raw;
+mod slab_writer;
 mod tiff;
 mod tiff_slices;
 
@@ -33,6 +34,7 @@ use super::{AnyVolume, DType, Roi, Volume, VolumeMeta, Voxel};
 use crate::error::{Error, Result};
 
 pub use natural_sort::natural_cmp;
+pub use slab_writer::{write_volume_by_slabs, SlabWriteOptions, SlabWriter};
 
 /// The layout of a headerless raw file, given on the command line.
 #[derive(Debug, Clone, PartialEq)]

@@ -322,29 +322,41 @@ pub(super) fn outputs(path: &Path, format: Format) -> Vec<PathBuf> {
 }
 
 /// The data file beside a detached header.
-fn data_file(path: &Path, c: Compression) -> PathBuf {
+pub(super) fn data_file(path: &Path, c: Compression) -> PathBuf {
     path.with_extension(if c == Compression::Deflate { "raw.gz" } else { "raw" })
 }
 
 /// The header text for `vol`.
 fn header_text<T: Voxel>(vol: &Volume<T>, compression: Compression, data_file: Option<&str>) -> String {
-    let [nx, ny, nz] = vol.shape_xyz();
+    header_for(vol.shape_xyz(), T::DTYPE, &vol.meta, compression, data_file)
+}
+
+/// The header of a `shape` (x, y, z) volume of `dtype` with `meta`, its voxels in `data_file`
+/// or (`None`) after the header.
+pub(super) fn header_for(
+    shape: [usize; 3],
+    dtype: DType,
+    meta: &VolumeMeta,
+    compression: Compression,
+    data_file: Option<&str>,
+) -> String {
+    let [nx, ny, nz] = shape;
     let mut h = String::from("NRRD0004\n# Written by weavemap: voxels x fastest, then y, then z.\n");
-    h.push_str(&format!("type: {}\ndimension: 3\n", nrrd_type(T::DTYPE)));
-    if let Some(vs) = vol.meta.voxel_size {
-        let o = vol.meta.origin;
+    h.push_str(&format!("type: {}\ndimension: 3\n", nrrd_type(dtype)));
+    if let Some(vs) = meta.voxel_size {
+        let o = meta.origin;
         h.push_str("space dimension: 3\n");
         h.push_str(&format!("sizes: {nx} {ny} {nz}\n"));
         h.push_str(&format!("space directions: ({},0,0) (0,{},0) (0,0,{})\n", vs[0], vs[1], vs[2]));
         h.push_str(&format!("space origin: ({},{},{})\n", o[0], o[1], o[2]));
-        if let Some(u) = &vol.meta.unit {
+        if let Some(u) = &meta.unit {
             h.push_str(&format!("space units: \"{u}\" \"{u}\" \"{u}\"\n"));
         }
     } else {
         h.push_str(&format!("sizes: {nx} {ny} {nz}\n"));
     }
     h.push_str("kinds: domain domain domain\n");
-    if T::DTYPE.size() > 1 {
+    if dtype.size() > 1 {
         h.push_str("endian: little\n");
     }
     h.push_str(if compression == Compression::Deflate { "encoding: gzip\n" } else { "encoding: raw\n" });

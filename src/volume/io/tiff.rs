@@ -552,12 +552,17 @@ fn imagej_description(nz: usize, meta: &VolumeMeta, dtype: DType) -> String {
     s
 }
 
+/// True when an uncompressed stack of `shape` (x, y, z) voxels of `dtype` passes the 4 GiB of
+/// classic TIFF offsets (data plus at most 64 KiB of strip tables, directories and description
+/// per page).
+pub(super) fn needs_bigtiff(shape: [usize; 3], dtype: DType) -> bool {
+    let [nx, ny, nz] = shape.map(|n| n as u64);
+    nx * ny * nz * dtype.size() as u64 + 65_536 * nz >= u64::from(u32::MAX)
+}
+
 /// Writes `vol` as a multi-page TIFF at `path`, atomically.
 pub(super) fn write<T: Voxel>(path: &Path, vol: &Volume<T>, compression: Compression, bigtiff: bool) -> Result<()> {
-    let [nx, ny, nz] = vol.shape_xyz();
-    let data_bytes = (nx * ny * nz * T::DTYPE.size()) as u64;
-    // Strip tables, directories and the description stay well below 64 KiB per page.
-    let big = bigtiff || data_bytes + 65_536 * nz as u64 >= u64::from(u32::MAX);
+    let big = bigtiff || needs_bigtiff(vol.shape_xyz(), T::DTYPE);
     crate::atomic::write_atomic(path, |w| {
         if big {
             let enc = TiffEncoder::new_big(w).map_err(|e| tiff_error(path, "writing", e))?;
@@ -645,20 +650,33 @@ struct Stack<'a, T> {
 impl<'a, T: Voxel> Stack<'a, T> {
     fn new(path: &Path, vol: &Volume<T>, all: &'a [T]) -> Result<Self> {
         let [nx, ny, nz] = vol.shape_xyz();
+        let StackTags { width, height, desc, res } = StackTags::new(path, vol.shape_xyz(), T::DTYPE, &vol.meta)?;
+        Ok(Stack { width, height, nx, ny, nz, all, desc, res })
+    }
+}
+
+/// The tags every page of a stack shares: page size, the first page's ImageJ description and the
+/// resolution tags.
+pub(super) struct StackTags {
+    width: u32,
+    height: u32,
+    desc: String,
+    res: Option<(Rational, Rational)>,
+}
+
+impl StackTags {
+    /// The tags of a stack of `shape` (x, y, z) voxels of `dtype` with `meta`.
+    pub(super) fn new(path: &Path, shape: [usize; 3], dtype: DType, meta: &VolumeMeta) -> Result<Self> {
         let fit = |n: usize, axis: &str| {
             u32::try_from(n).map_err(|_| {
                 Error::InvalidInput(format!("{}: {n} voxels along {axis} do not fit a TIFF page", path.display()))
             })
         };
-        Ok(Stack {
-            width: fit(nx, "x")?,
-            height: fit(ny, "y")?,
-            nx,
-            ny,
-            nz,
-            all,
-            desc: imagej_description(nz, &vol.meta, T::DTYPE),
-            res: vol.meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1]))),
+        Ok(StackTags {
+            width: fit(shape[0], "x")?,
+            height: fit(shape[1], "y")?,
+            desc: imagej_description(shape[2], meta, dtype),
+            res: meta.voxel_size.map(|vs| (resolution(vs[0]), resolution(vs[1]))),
         })
     }
 }
@@ -728,22 +746,52 @@ fn write_page_directory<W: Write + Seek, K: TiffKind>(
 /// expect ImageJ's layout (tifffile treats an ImageJ description as a promise of contiguous
 /// data) and memory-mapping readers both see one block.
 fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
-    mut enc: TiffEncoder<W, K>,
+    enc: TiffEncoder<W, K>,
     path: &Path,
     stack: &Stack<T>,
 ) -> Result<()> {
     let Stack { width, height, nx, ny, nz, all, ref desc, ref res } = *stack;
-    let e = |err| tiff_error(path, "writing", err);
-    let page_bytes = (nx * ny * T::DTYPE.size()) as u64;
+    let tags = StackTags { width, height, desc: desc.clone(), res: res.clone() };
+    write_contiguous_pages(enc, path, &tags, T::DTYPE, nz, |dir, z| {
+        write_page_data(dir, path, &all[z * nx * ny..(z + 1) * nx * ny])
+    })
+}
+
+/// Writes one page's voxels as strip data; their offset.
+pub(super) fn write_page_data<W: Write + Seek, K: TiffKind, T: Voxel>(
+    dir: &mut tiff::encoder::DirectoryEncoder<'_, W, K>,
+    path: &Path,
+    page: &[T],
+) -> Result<u64> {
+    match T::DTYPE {
+        DType::U8 => dir.write_data(bytemuck::cast_slice::<T, u8>(page)),
+        DType::U16 => dir.write_data(bytemuck::cast_slice::<T, u16>(page)),
+        DType::F32 => dir.write_data(bytemuck::cast_slice::<T, f32>(page)),
+    }
+    .map_err(|err| tiff_error(path, "writing", err))
+}
+
+/// The layout of [`write_contiguous`] for `nz` pages of `dtype`: `page_data(dir, z)` writes page
+/// z's voxels and returns their offset; it is called for z = 0, 1, … inside the first
+/// directory, before any directory is written.
+pub(super) fn write_contiguous_pages<W: Write + Seek, K: TiffKind>(
+    mut enc: TiffEncoder<W, K>,
+    path: &Path,
+    stack: &StackTags,
+    dtype: DType,
+    nz: usize,
+    mut page_data: impl FnMut(&mut tiff::encoder::DirectoryEncoder<'_, W, K>, usize) -> Result<u64>,
+) -> Result<()> {
+    let page_bytes = (stack.width as usize * stack.height as usize * dtype.size()) as u64;
     let mut tags = PageTags {
-        width,
-        height,
-        dtype: T::DTYPE,
+        width: stack.width,
+        height: stack.height,
+        dtype,
         compression: 1,
         predictor: 1,
-        rows_per_strip: height,
-        resolution: res.as_ref(),
-        description: Some(desc),
+        rows_per_strip: stack.height,
+        resolution: stack.res.as_ref(),
+        description: Some(&stack.desc),
     };
     let mut offsets = Vec::with_capacity(nz);
     for z in 0..nz {
@@ -751,14 +799,7 @@ fn write_contiguous<W: Write + Seek, K: TiffKind, T: Voxel>(
             if z == 0 {
                 // All pages' data go before the first directory.
                 for zz in 0..nz {
-                    let page = &all[zz * nx * ny..(zz + 1) * nx * ny];
-                    let off = match T::DTYPE {
-                        DType::U8 => dir.write_data(bytemuck::cast_slice::<T, u8>(page)),
-                        DType::U16 => dir.write_data(bytemuck::cast_slice::<T, u16>(page)),
-                        DType::F32 => dir.write_data(bytemuck::cast_slice::<T, f32>(page)),
-                    }
-                    .map_err(e)?;
-                    offsets.push(off);
+                    offsets.push(page_data(dir, zz)?);
                 }
             }
             Ok((vec![offsets[z]], vec![page_bytes]))
