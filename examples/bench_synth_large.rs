@@ -12,7 +12,10 @@ mod proc_stats;
 use proc_stats::{cpu_seconds, peak_rss_mib};
 use std::time::Instant;
 
-use weavemap::synth::{write_streamed, Model, Preset, RenderOptions, StreamedOptions, SynthConfig};
+use weavemap::synth::{
+    write_streamed, CellRenderOptions, CellRenderer, Model, Preset, Quantisation, RenderOptions, StreamedOptions,
+    SynthConfig,
+};
 use weavemap::volume::DType;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -41,20 +44,45 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut cfg = SynthConfig::preset(preset);
     cfg.shape = shape;
     let voxels = shape.iter().product::<usize>() as f64;
+    // The real volume alone, timed in wall and CPU seconds (on a shared machine the CPU rate
+    // times the thread count is what the renderer gives on idle cores).
+    let model = Model::new(&cfg)?;
+    let render = RenderOptions { texture: false, ..RenderOptions::real() };
+    let (t, c) = (Instant::now(), cpu_seconds());
+    let renderer = CellRenderer::new(&model, &render, &CellRenderOptions::default())?;
+    let (cell_wall, cell_cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
+    let q = Quantisation::for_model(&model, dtype);
+    let path = dir.join("real_alone.tif");
+    std::fs::create_dir_all(&dir)?;
+    let (t, c) = (Instant::now(), cpu_seconds());
+    match dtype {
+        DType::U8 => renderer.write_grey::<u8>(&path, &q, &Default::default())?,
+        DType::U16 => renderer.write_grey::<u16>(&path, &q, &Default::default())?,
+        DType::F32 => renderer.write_grey::<f32>(&path, &q, &Default::default())?,
+    }
+    let (real_wall, real_cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
+    let bytes = std::fs::metadata(&path)?.len() as f64;
+    std::fs::remove_file(&path)?;
+    println!("preset {preset}, {} x {} x {} = {:.3} G voxels, {dtype}", shape[0], shape[1], shape[2], voxels / 1e9);
+    println!("unit cell: {cell_wall:.2} s wall, {cell_cpu:.2} s CPU");
+    println!(
+        "real.tif: {real_wall:.2} s wall, {real_cpu:.2} s CPU: {:.1} M voxels/s wall, {:.1} M voxels per CPU second \
+         (x {} threads = {:.1} M voxels/s on idle cores); exact renderer {exact_rate:.2} M voxels/s wall",
+        voxels / real_wall / 1e6,
+        voxels / real_cpu / 1e6,
+        rayon::current_num_threads(),
+        voxels / real_cpu / 1e6 * rayon::current_num_threads() as f64
+    );
+
+    // The whole data set as `weavemap synth --fast` writes it.
     let (t0, c0) = (Instant::now(), cpu_seconds());
     let (_, times) = write_streamed(&cfg, &dir, &StreamedOptions { dtype, ..Default::default() })?;
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_seconds() - c0);
-    let bytes = std::fs::metadata(dir.join("real.tif"))?.len() as f64;
-    println!("preset {preset}, {} x {} x {} = {:.3} G voxels, {dtype}", shape[0], shape[1], shape[2], voxels / 1e9);
     println!(
-        "model {:.2} s, unit cell {:.2} s, real.tif {:.2} s, truth {:.2} s; total {wall:.2} s wall, {cpu:.2} s CPU",
+        "write_streamed: model {:.2} s, unit cell {:.2} s, real.tif {:.2} s, truth {:.2} s; total {wall:.2} s wall, \
+         {cpu:.2} s CPU",
         times.model, times.cell, times.real, times.truth
     );
-    println!(
-        "real.tif: {:.1} M voxels/s wall ({:.1} M voxels per CPU second over the whole run); exact renderer {exact_rate:.2} M voxels/s",
-        voxels / times.real / 1e6,
-        voxels / cpu / 1e6
-    );
-    println!("peak RSS {:.0} MiB for a {:.0} MiB file", peak_rss_mib(), bytes / (1 << 20) as f64);
+    println!("peak RSS {:.0} MiB for a {:.0} MiB real.tif", peak_rss_mib(), bytes / (1 << 20) as f64);
     Ok(())
 }

@@ -99,6 +99,39 @@ impl Quantisation {
     }
 }
 
+/// The cupping and drift of [`Model::contrast`] and [`Model::brightness`], their constants
+/// computed once: `v (1 + c(y)) + b(y)`.
+#[derive(Debug, Clone, Copy)]
+struct Cupping {
+    /// Region centre and half-sizes (at least 1), per axis.
+    centre: [f64; 3],
+    half: [f64; 3],
+    cupping: f64,
+    gradient: [f64; 3],
+}
+
+impl Cupping {
+    fn of(model: &Model) -> Self {
+        let s = model.config.shape;
+        let centre = s.map(|n| (n as f64 - 1.0) / 2.0);
+        Cupping {
+            centre,
+            half: centre.map(|h| h.max(1.0)),
+            cupping: model.config.imaging.cupping,
+            gradient: model.config.imaging.brightness_gradient,
+        }
+    }
+
+    #[inline]
+    fn apply(&self, v: f64, i: usize, j: usize, k: usize) -> f64 {
+        let d = [i as f64 - self.centre[0], j as f64 - self.centre[1], k as f64 - self.centre[2]];
+        let r = [d[0] / self.half[0], d[1] / self.half[1], d[2] / self.half[2]];
+        let c = -self.cupping * (1.0 - (r[0] * r[0] + r[1] * r[1]));
+        let b = self.gradient[0] * r[0] + self.gradient[1] * r[1] + self.gradient[2] * r[2];
+        v * (1.0 + c) + b
+    }
+}
+
 impl<'a> CellRenderer<'a> {
     /// Prepares the rendering of `model` with `render` (`texture` is ignored: yarns are uniform):
     /// renders its unit cell.
@@ -151,11 +184,11 @@ impl<'a> CellRenderer<'a> {
         let (seed, sigma) = (self.model.config.seed, self.model.config.imaging.noise_sigma);
         let z0 = z.start;
         let data = out.as_slice_mut().ok_or_else(|| crate::Error::Numerical("non-contiguous array".into()))?;
+        let cup = Cupping::of(self.model);
         self.for_each_voxel(&z, |k, j, i, x| {
             let mut v = f64::from(self.cell.grey_at(x));
             if self.render.cupping {
-                let y = Vector3::new(i as f64, j as f64, k as f64);
-                v = v * (1.0 + self.model.contrast(&y)) + self.model.brightness(&y);
+                v = cup.apply(v, i, j, k);
             }
             let index = ((k * ny + j) * nx + i) as u64;
             if let Some(stream) = self.render.noise {

@@ -260,17 +260,22 @@ impl Displacement {
     /// The largest `‖∇u‖` (Frobenius, an upper bound of the spectral norm) on a grid of spacing 2
     /// over the box `[lo, hi]`; an error when it reaches 0.8, where `x ↦ x + u(x)` may fold.
     pub fn check_invertible(&self, lo: Vector3<f64>, hi: Vector3<f64>) -> Result<f64> {
+        use rayon::prelude::*;
         let n = (hi - lo).map(|d| (d / 2.0).ceil().max(1.0) as usize);
-        let mut worst: f64 = 0.0;
-        for k in 0..=n.z {
-            for j in 0..=n.y {
-                for i in 0..=n.x {
-                    let f = Vector3::new(i as f64 / n.x as f64, j as f64 / n.y as f64, k as f64 / n.z as f64);
-                    let x = lo + (hi - lo).component_mul(&f);
-                    worst = worst.max(self.u_and_jacobian(&x).1.norm());
+        let worst = (0..=n.z)
+            .into_par_iter()
+            .map(|k| {
+                let mut worst: f64 = 0.0;
+                for j in 0..=n.y {
+                    for i in 0..=n.x {
+                        let f = Vector3::new(i as f64 / n.x as f64, j as f64 / n.y as f64, k as f64 / n.z as f64);
+                        let x = lo + (hi - lo).component_mul(&f);
+                        worst = worst.max(self.u_and_jacobian(&x).1.norm());
+                    }
                 }
-            }
-        }
+                worst
+            })
+            .reduce(|| 0.0, f64::max);
         if worst >= 0.8 {
             return Err(Error::InvalidInput(format!(
                 "displacement: |grad u| reaches {worst:.3} (must stay below 0.8 for x + u(x) to be invertible); lower the amplitudes or the cycles"

@@ -119,9 +119,13 @@ impl PeriodicCellImage {
         let [n1, n2, n3] = self.n;
         let f = g.map(f64::floor);
         let w = [(g[0] - f[0]) as f32, (g[1] - f[1]) as f32, (g[2] - f[2]) as f32];
-        let i0 = (f[0] as i64).rem_euclid(n1 as i64) as usize;
-        let j0 = (f[1] as i64).rem_euclid(n2 as i64) as usize;
-        let k0 = (f[2] as i64).rem_euclid(n3 as i64) as usize;
+        // The grid point's index wrapped into the cell: f − n ⌊f / n⌋ (in floating point, exact
+        // for whole numbers far below 2⁵³, cheaper than integer division).
+        let wrap = |f: f64, n: usize| {
+            let n = n as f64;
+            ((f - n * (f / n).floor()) as usize).min(n as usize - 1)
+        };
+        let (i0, j0, k0) = (wrap(f[0], n1), wrap(f[1], n2), wrap(f[2], n3));
         let i1 = if i0 + 1 == n1 { 0 } else { i0 + 1 };
         let j1 = if j0 + 1 == n2 { 0 } else { j0 + 1 };
         let k1 = if k0 + 1 == n3 { 0 } else { k0 + 1 };
