@@ -123,3 +123,25 @@ fn streamed_file_equals_the_in_memory_render() {
         .fold(0.0, f64::max);
     assert!(worst <= 0.5 * scale + 1e-6, "worst {worst} for a step of {scale}");
 }
+
+#[test]
+fn cli_writes_only_the_streamed_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("large");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_weavemap"))
+        .args(["synth", "--preset", "tiny", "--shape", "36,28,20", "--fast", "--dtype", "u16", "--labels", "--out"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut names: Vec<String> =
+        std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    assert_eq!(names, ["cell_yarns.csv", "config.toml", "labels.tif", "real.tif", "truth.json", "yarns.csv"]);
+    let real = read_volume(&out.join("real.tif"), &ReadOptions::default()).unwrap();
+    assert_eq!((real.dtype(), real.shape_xyz()), (DType::U16, [36, 28, 20]));
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("truth.json")).unwrap()).unwrap();
+    assert_eq!(truth["shape_xyz"], serde_json::json!([36, 28, 20]));
+    assert_eq!(truth["render"]["path"], "cell");
+}
