@@ -19,11 +19,11 @@ use weavemap::transport::record::{
     TransportRecord, YarnRecord, RECORD_VERSION,
 };
 use weavemap::transport::{
-    self, check_model_fits_region, disjoint_profiles, label_volume, whole_yarns, MeshDisplacement, Region,
-    SectionScale, ShrinkProfile, WholeYarn, DEFAULT_SECTION_POINTS,
+    self, check_model_fits_region, disjoint_profiles, label_slabs, whole_yarns, MeshDisplacement, Region, SectionScale,
+    ShrinkProfile, WholeYarn, DEFAULT_SECTION_POINTS, SLAB_PLANES,
 };
-use weavemap::volume::io::{probe, write_volume, ReadOptions};
-use weavemap::volume::{Volume, VolumeMeta};
+use weavemap::volume::io::{probe, ReadOptions, SlabWriteOptions, SlabWriter};
+use weavemap::volume::VolumeMeta;
 use weavemap::weave::YarnSet;
 
 #[derive(Debug, ClapArgs)]
@@ -147,7 +147,14 @@ pub fn run(args: Args) -> Result<()> {
     log::info!("{} yarns carried in {:.2} s", geo.yarns.len(), t0.elapsed().as_secs_f64());
     let t_labels = Instant::now();
     let scales: Vec<&dyn SectionScale> = geo.profiles.iter().map(|p| p as &dyn SectionScale).collect();
-    let labels = label_volume(&geo.weave, &geo.yarns, &geo.field, &geo.region, &scales)?;
+    let meta = VolumeMeta { voxel_size, unit: voxel_size.map(|_| "mm".to_string()), origin: [0.0; 3] };
+    // The label volume is labelled and written slab by slab: a whole scan's labels are never held.
+    let labels_path = args.out.join("labels.tif");
+    let mut writer = SlabWriter::<u16>::create(&labels_path, geo.region.shape, &meta, &SlabWriteOptions::default())?;
+    let labels = label_slabs(&geo.weave, &geo.yarns, &geo.field, &geo.region, &scales, SLAB_PLANES, &mut |_, slab| {
+        writer.write_slab(slab.view())
+    })?;
+    writer.finish()?;
     log::info!("labels in {:.2} s", t_labels.elapsed().as_secs_f64());
     if labels.not_converged > 0 {
         warnings.push(format!(
@@ -155,8 +162,6 @@ pub fn run(args: Args) -> Result<()> {
             labels.not_converged, labels.not_converged_at
         ));
     }
-    let meta = VolumeMeta { voxel_size, unit: voxel_size.map(|_| "mm".to_string()), origin: [0.0; 3] };
-    write_volume(&args.out.join("labels.tif"), &Volume { data: labels.labels.clone(), meta })?;
     let lines: Vec<_> = geo
         .yarns
         .iter()
