@@ -7,6 +7,7 @@
 //! 3. [`tile`]: the cell, tiled by every lattice translation and mapped back onto the region's
 //!    (x, y, z) grid, is the ideal volume `f`, exactly periodic: `f(x + a_i) = f(x)`
 //!    ([`PeriodicCell`]); any volume on the cell (labels) is propagated the same way.
+//!    [`ideal_sampler`] evaluates `f` and `∇f` row by row for any voxel box, from the cell alone.
 //! 4. [`periodicity_map`]: the correlation of every cell-sized window of the region with the cell.
 //!
 //! Coordinates: the region is the volume as read (after any ROI), voxel `(i, j, k)` at
@@ -14,6 +15,7 @@
 //! array is `[c₃][c₂][c₁]` with c₁ along a1 fastest.
 
 pub mod cell_average;
+pub mod ideal_sampler;
 pub mod lattice_resample;
 pub mod periodicity_map;
 pub mod tile;

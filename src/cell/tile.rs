@@ -13,12 +13,19 @@
 //! is the C² periodic spline through them. Its gradient in voxel coordinates is
 //! `∇ₓf = (diag(N) T⁻ᵀ)ᵀ ∇_c P`.
 //!
+//! The ideal volume is evaluated by [`IdealSampler`](super::ideal_sampler::IdealSampler) row by
+//! row, slab by slab ([`PeriodicCell::ideal_slab`]); the whole volume is the slab of every z.
+//!
 //! A volume of any voxel type defined on the cell (labels of the cell's yarns) is propagated the
 //! same way with nearest-neighbour lookup, `L(x) = cell[round(c(x)) mod N]`.
 
+use std::ops::Range;
+
 use nalgebra::{Matrix3, Vector3};
 use ndarray::{Array3, ArrayView3};
+use rayon::prelude::*;
 
+use super::ideal_sampler::IdealSampler;
 use super::lattice_resample::{CellGrid, CellIndex};
 use crate::error::{Error, Result};
 use crate::interp::affine_resample::map_grid;
@@ -35,6 +42,8 @@ pub struct PeriodicCell {
     grid_from_voxel: Matrix3<f64>,
     /// `c(x) = grid_from_voxel · x + offset`.
     offset: Vector3<f64>,
+    /// The same spline and map, evaluated row by row.
+    sampler: IdealSampler,
 }
 
 impl PeriodicCell {
@@ -44,13 +53,9 @@ impl PeriodicCell {
         check_shape(grid, cell.dim())?;
         let grid_from_voxel = grid.grid_from_voxel();
         let offset = -(grid_from_voxel * grid.cell_start(anchor));
-        Ok(PeriodicCell {
-            grid: grid.clone(),
-            anchor,
-            spline: BSpline3::from_volume_periodic(cell),
-            grid_from_voxel,
-            offset,
-        })
+        let spline = BSpline3::from_volume_periodic(cell);
+        let sampler = IdealSampler::new(spline.coefficients(), grid_from_voxel, offset);
+        Ok(PeriodicCell { grid: grid.clone(), anchor, spline, grid_from_voxel, offset, sampler })
     }
 
     /// Cell-grid coordinates of voxel position `p`, wrapped into the period `[0, N_i)` (up to
@@ -79,9 +84,38 @@ impl PeriodicCell {
         (v, [g.x, g.y, g.z])
     }
 
-    /// The ideal periodic volume on a grid of `region_shape_xyz` voxels (`[z][y][x]`).
+    /// The row-by-row evaluator of `f` and `∇ₓf` (the same function as [`PeriodicCell::value`],
+    /// in single precision).
+    pub fn sampler(&self) -> &IdealSampler {
+        &self.sampler
+    }
+
+    /// The map from voxel position to cell-grid coordinates, `c(x) = grid_from_voxel · x + offset`.
+    pub fn grid_from_voxel(&self) -> (Matrix3<f64>, Vector3<f64>) {
+        (self.grid_from_voxel, self.offset)
+    }
+
+    /// The ideal periodic volume on a grid of `region_shape_xyz` voxels (`[z][y][x]`): the slab of
+    /// every z.
     pub fn ideal_volume(&self, region_shape_xyz: [usize; 3]) -> Array3<f32> {
-        map_grid(Matrix3::identity(), Vector3::zeros(), region_shape_xyz, |p| self.value(p) as f32)
+        self.ideal_slab(region_shape_xyz, 0..region_shape_xyz[2])
+    }
+
+    /// The planes `z_range` of the ideal volume on a grid of `region_shape_xyz` voxels
+    /// (`[z − z_range.start][y][x]`), rows in parallel. Every voxel's value depends on its
+    /// position alone, so slabs that tile `0..n_z` give [`PeriodicCell::ideal_volume`] bit for bit.
+    pub fn ideal_slab(&self, region_shape_xyz: [usize; 3], z_range: Range<usize>) -> Array3<f32> {
+        let [nx, ny, _] = region_shape_xyz;
+        let nz = z_range.len();
+        let mut out = Array3::zeros((nz, ny, nx));
+        if let Some(data) = out.as_slice_mut() {
+            if nx > 0 {
+                data.par_chunks_mut(nx).enumerate().for_each(|(r, row)| {
+                    self.sampler.row(0, r % ny, z_range.start + r / ny, row, None);
+                });
+            }
+        }
+        out
     }
 }
 

@@ -14,6 +14,7 @@ pub mod image_pyramid;
 pub mod laplacian;
 pub mod nested_dissection;
 pub mod outputs;
+pub mod periodic_reference;
 pub mod phase_mask;
 pub mod reference_gradient;
 pub mod rhs_kernel;

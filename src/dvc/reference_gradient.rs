@@ -70,6 +70,14 @@ impl ReferenceGradient {
         ReferenceGradient { data, scale }
     }
 
+    /// A gradient already in fixed point: `data[v] · scale` is `∇f` at voxel index `v` (x
+    /// fastest), as [`crate::dvc::periodic_reference`] fills it from the cell with one scale for
+    /// the whole region. Panics when `scale` is not positive and finite.
+    pub fn from_fixed_point(data: Vec<[i16; 3]>, scale: f32) -> Self {
+        assert!(scale.is_finite() && scale > 0.0, "ReferenceGradient::from_fixed_point: scale {scale}");
+        ReferenceGradient { data, scale }
+    }
+
     /// `∇f` at voxel index `v` (x fastest).
     #[inline(always)]
     pub fn at(&self, v: usize) -> [f32; 3] {
