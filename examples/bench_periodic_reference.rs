@@ -91,24 +91,28 @@ fn main() -> weavemap::Result<()> {
     line("f alone (ideal_slab), parallel", best(3, || slab = cell.ideal_slab(shape, 0..shape[2])));
     let diff = slab.iter().zip(&f).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     println!("    ideal_slab vs fill_box f: max |difference| {diff:e}");
-    // The scalar double-precision evaluation ideal.tif was made with before.
+    // The scalar double-precision evaluation ideal.tif was made with before, on 8 planes.
+    let planes = 8;
+    let mut before = vec![0.0f32; planes * shape[0] * shape[1]];
     let (wall, cpu) = best(1, || {
-        let mut s = 0.0;
-        for k in 0..8 {
-            for j in 0..shape[1] {
-                for i in 0..shape[0] {
-                    s += cell.value([i as f64, j as f64, k as f64]);
-                }
-            }
+        for (v, o) in before.iter_mut().enumerate() {
+            let p = [v % shape[0], (v / shape[0]) % shape[1], v / (shape[0] * shape[1])];
+            *o = cell.value(p.map(|c| c as f64)) as f32;
         }
-        std::hint::black_box(s);
     });
-    let m = 8 * shape[0] * shape[1];
+    let m = before.len();
     println!(
         "{:<44} {:>7.2} ns/voxel wall {:>7.2} ns/voxel cpu",
         "f alone, scalar f64 PeriodicCell::value",
         wall * 1e9 / m as f64,
         cpu * 1e9 / m as f64
+    );
+    let same = before.iter().zip(&f).filter(|(a, b)| a.to_bits() == b.to_bits()).count();
+    let worst =
+        before.iter().zip(&f).map(|(a, b)| (a - b).abs() / a.abs().max(f32::MIN_POSITIVE)).fold(0.0f32, f32::max);
+    println!(
+        "    ideal.tif before vs now: {:.1} % of voxels the same bits, largest relative difference {worst:.2e}",
+        100.0 * same as f64 / m as f64
     );
     let f_arr = Array3::from_shape_vec((shape[2], shape[1], shape[0]), f.clone())
         .unwrap_or_else(|_| unreachable!("the box's values fill its shape"));

@@ -253,6 +253,14 @@ fn register_both(res: &CellResult, g: &Array3<f32>, mask: Option<Array3<u8>>) ->
         }
     }
     eprintln!("  ∇f of the region's spline vs the cell's: RMS difference {:.2e} of the RMS gradient", (d2 / g2).sqrt());
+    // The cell's is the exact gradient of the cell's f (the difference is the region spline's).
+    let scale = from_cell.gradient.scale() as f64;
+    for v in (0..nx * ny * nz).step_by(7) {
+        let p = [v % nx, (v / nx) % ny, v / (nx * ny)].map(|c| c as f64);
+        let (_, exact) = res.periodic.value_gradient(p);
+        let q = from_cell.gradient.at(v);
+        assert!((0..3).all(|a| (q[a] as f64 - exact[a]).abs() <= 0.6 * scale + 1e-5), "{p:?}: {q:?} vs {exact:?}");
+    }
     let t = rigid_translation(res.ideal.view(), g.view(), None).unwrap();
     let mesh = StructuredTetMesh::over_volume(shape, [12.0; 3]).unwrap();
     let opts = RegisterOptions {

@@ -18,9 +18,10 @@
 //! Evaluation: the coordinates are formed and wrapped into one period in `f64` (a region is far
 //! larger than a cell; `f32` coordinates would cost about 10⁻⁵ sample), the weights and sums in
 //! `f32`, eight voxels at a time in eight-wide lanes (each lane a voxel of the row): per lane the
-//! stencil base and the twenty-four one-dimensional weights, then for each of the 64 taps one
-//! eight-wide load of that tap's coefficient for the eight voxels (an AVX2 gather in the AVX2
-//! build), summed axis 1 then axis 2 then axis 3:
+//! stencil base and the twenty-four one-dimensional weights, then for each of the sixteen stencil
+//! rows the four consecutive coefficients of each voxel (cell axis 1 is the padded array's fastest
+//! axis), transposed into four eight-wide tap vectors (in the AVX2 build eight four-wide loads and
+//! a 4 × 4 transpose in each half of the registers), summed axis 1 then axis 2 then axis 3:
 //!
 //! ```text
 //! s_jk = Σᵢ w₁ᵢ p[k][j][i],  s'_jk = Σᵢ w₁ᵢ' p[k][j][i]
@@ -198,7 +199,7 @@ fn dispatch<const GRAD: bool>(
                 f: &mut [f32],
                 g: &mut [&mut [f32]; 3],
             ) {
-                row_impl::<GRAD, Avx2Gather>(s, x0, y, z, f, g)
+                row_impl::<GRAD, Avx2Taps>(s, x0, y, z, f, g)
             }
             // SAFETY: `avx2` is set only when the processor has AVX2 and FMA.
             unsafe { inner::<GRAD>(s, x0, y, z, f, g) };
@@ -206,43 +207,76 @@ fn dispatch<const GRAD: bool>(
         }
     }
     let _ = avx2;
-    row_impl::<GRAD, PortableGather>(s, x0, y, z, f, g)
+    row_impl::<GRAD, PortableTaps>(s, x0, y, z, f, g)
 }
 
-/// Eight coefficients at indices `idx[l] + off` (every index in bounds by construction).
-trait Gather {
-    fn gather(coef: &[f32], idx: &[i32; W], off: i32) -> [f32; W];
+/// The four consecutive coefficients `coef[idx[l] + off + i]`, `i < 4`, of eight voxels `l`,
+/// tap-major (every index in bounds by construction).
+trait Taps {
+    fn taps(coef: &[f32], idx: &[i32; W], off: i32) -> [[f32; W]; 4];
+
+    /// `⌊v⌋` (the same value in every build).
+    fn floor(v: f64) -> f64;
 }
 
-struct PortableGather;
+struct PortableTaps;
 
-impl Gather for PortableGather {
+impl Taps for PortableTaps {
     #[inline(always)]
-    fn gather(coef: &[f32], idx: &[i32; W], off: i32) -> [f32; W] {
-        let mut out = [0.0f32; W];
+    fn floor(v: f64) -> f64 {
+        floor(v)
+    }
+
+    #[inline(always)]
+    fn taps(coef: &[f32], idx: &[i32; W], off: i32) -> [[f32; W]; 4] {
+        let mut out = [[0.0f32; W]; 4];
         for l in 0..W {
-            out[l] = coef[(idx[l] + off) as usize];
+            let o = (idx[l] + off) as usize;
+            let r = &coef[o..o + 4];
+            for i in 0..4 {
+                out[i][l] = r[i];
+            }
         }
         out
     }
 }
 
 #[cfg(target_arch = "x86_64")]
-struct Avx2Gather;
+struct Avx2Taps;
 
 #[cfg(target_arch = "x86_64")]
-impl Gather for Avx2Gather {
-    /// Used only inside the AVX2 build of [`row_impl`].
+impl Taps for Avx2Taps {
+    /// One rounding instruction (SSE4.1, part of the AVX2 build), vectorised with the lanes.
     #[inline(always)]
-    fn gather(coef: &[f32], idx: &[i32; W], off: i32) -> [f32; W] {
+    fn floor(v: f64) -> f64 {
+        v.floor()
+    }
+
+    /// Eight four-wide loads (voxels `l` and `l + 4` in the two halves of one register) and a
+    /// 4 × 4 transpose within each half. Used only inside the AVX2 build of [`row_impl`].
+    #[inline(always)]
+    fn taps(coef: &[f32], idx: &[i32; W], off: i32) -> [[f32; W]; 4] {
         use std::arch::x86_64::*;
-        debug_assert!(idx.iter().all(|&i| i >= 0 && ((i + off) as usize) < coef.len()));
-        let mut out = [0.0f32; W];
-        // SAFETY: the processor has AVX2 (this type is only used by the AVX2 kernel); every index
-        // lies in `coef` (`row_impl` clamps the stencil bases into the padded array).
+        debug_assert!(idx.iter().all(|&i| i + off >= 0 && (i + off) as usize + 4 <= coef.len()));
+        let mut out = [[0.0f32; W]; 4];
+        // SAFETY: the processor has AVX2 (this type is only used by the AVX2 kernel); every run
+        // of four lies in `coef` (`row_impl` clamps the stencil bases into the padded array).
         unsafe {
-            let vi = _mm256_add_epi32(_mm256_loadu_si256(idx.as_ptr() as *const __m256i), _mm256_set1_epi32(off));
-            _mm256_storeu_ps(out.as_mut_ptr(), _mm256_i32gather_ps::<4>(coef.as_ptr(), vi));
+            let p = coef.as_ptr();
+            let row = |l: usize| _mm256_loadu2_m128(p.add((idx[l + 4] + off) as usize), p.add((idx[l] + off) as usize));
+            let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+            let t0 = _mm256_unpacklo_ps(r0, r1);
+            let t1 = _mm256_unpacklo_ps(r2, r3);
+            let t2 = _mm256_unpackhi_ps(r0, r1);
+            let t3 = _mm256_unpackhi_ps(r2, r3);
+            let c0 = _mm256_castpd_ps(_mm256_unpacklo_pd(_mm256_castps_pd(t0), _mm256_castps_pd(t1)));
+            let c1 = _mm256_castpd_ps(_mm256_unpackhi_pd(_mm256_castps_pd(t0), _mm256_castps_pd(t1)));
+            let c2 = _mm256_castpd_ps(_mm256_unpacklo_pd(_mm256_castps_pd(t2), _mm256_castps_pd(t3)));
+            let c3 = _mm256_castpd_ps(_mm256_unpackhi_pd(_mm256_castps_pd(t2), _mm256_castps_pd(t3)));
+            _mm256_storeu_ps(out[0].as_mut_ptr(), c0);
+            _mm256_storeu_ps(out[1].as_mut_ptr(), c1);
+            _mm256_storeu_ps(out[2].as_mut_ptr(), c2);
+            _mm256_storeu_ps(out[3].as_mut_ptr(), c3);
         }
         out
     }
@@ -285,7 +319,7 @@ fn mul_acc(a: &mut [f32; W], b: &[f32; W], c: &[f32; W]) {
 }
 
 #[inline(always)]
-fn row_impl<const GRAD: bool, G: Gather>(
+fn row_impl<const GRAD: bool, G: Taps>(
     s: &IdealSampler,
     x0: usize,
     y: usize,
@@ -297,7 +331,7 @@ fn row_impl<const GRAD: bool, G: Gather>(
     let len = f.len();
     let coef = &s.coef[..];
     let (sy, sz) = (s.stride[1] as i32, s.stride[2] as i32);
-    let top = [0, 1, 2].map(|a| s.period[a] as usize);
+    let top = [0, 1, 2].map(|a| s.period[a] as i32);
     let m = s.m32;
     let mut start = 0;
     while start < len {
@@ -305,18 +339,16 @@ fn row_impl<const GRAD: bool, G: Gather>(
         // end the lanes are computed and dropped: every coordinate is valid in a periodic cell).
         let mut base = [0i32; W];
         let mut t = [[0.0f32; W]; 3];
-        for l in 0..W {
-            let n = (x0 + start + l) as f64;
-            let mut q = 0;
-            for a in 0..3 {
-                let c = c_row[a] + d[a] * n;
+        for a in 0..3 {
+            let (period, inv, top, stride) = (s.period[a], s.inv_period[a], top[a], s.stride[a] as i32);
+            for l in 0..W {
+                let c = c_row[a] + d[a] * (x0 + start + l) as f64;
                 // Into [0, N] (N itself only by rounding; the margin covers it).
-                let w = (c - s.period[a] * floor(c * s.inv_period[a])).max(0.0);
-                let fl = (w as usize).min(top[a]);
+                let w = (c - period * G::floor(c * inv)).max(0.0);
+                let fl = (w as i32).min(top);
                 t[a][l] = (w - fl as f64) as f32;
-                q += fl * s.stride[a];
+                base[l] += fl * stride;
             }
-            base[l] = q as i32;
         }
         let (w1, d1) = weights_lanes(&t[0]);
         let (w2, d2) = weights_lanes(&t[1]);
@@ -328,12 +360,7 @@ fn row_impl<const GRAD: bool, G: Gather>(
             let (mut gxy, mut gyy) = ([0.0f32; W], [0.0f32; W]);
             for j in 0..4 {
                 let o = k as i32 * sz + j as i32 * sy;
-                let taps = [
-                    G::gather(coef, &base, o),
-                    G::gather(coef, &base, o + 1),
-                    G::gather(coef, &base, o + 2),
-                    G::gather(coef, &base, o + 3),
-                ];
+                let taps = G::taps(coef, &base, o);
                 let mut sx = [0.0f32; W];
                 let mut sdx = [0.0f32; W];
                 for l in 0..W {
