@@ -8,7 +8,11 @@
 //! `(M + R) δp = −(Σ φ r + R p)`
 //!
 //! with the matrix `M + R` factorised once per stage (faer sparse Cholesky, on the symbolic
-//! analysis made once per mesh), and only the right-hand side recomputed. A stage stops when the
+//! analysis made once per mesh), and only the right-hand side recomputed; or, as
+//! [`StageOptions::solver`] says, by preconditioned conjugate gradient
+//! ([`super::conjugate_gradient`]) with the factor of an earlier stage of the same level
+//! ([`super::earlier_stage_factor`]) or the two-level preconditioner ([`super::two_level`]), for
+//! meshes whose factor does not fit in memory. A stage stops when the
 //! root mean square nodal displacement update is below the tolerance (absolute, in voxels), when
 //! the residual has not improved for [`StageOptions::patience`] iterations (a stall), after the
 //! iteration limit, or on divergence; the iterate of lowest residual is kept.
@@ -28,6 +32,8 @@ use std::sync::Arc;
 use super::assemble::{
     assemble_matrix, assemble_matrix_over, assemble_rhs_over_into, phase_mask, RhsPass, RhsWorkspace, VoxelCells,
 };
+use super::conjugate_gradient::{self as cg, CgBuffers, CgOptions, Preconditioner, StageOperator, SymmetricRows};
+use super::earlier_stage_factor::{condition_bound, EarlierStageFactor};
 use super::equilibrium_gap::{
     bulk_operator, bulk_wave_energy, face_second_differences, face_second_differences_wave_energy,
 };
@@ -36,6 +42,7 @@ use super::laplacian::{laplacian_matrix, lumped_diagonal, wave_energy, wave_weig
 use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor, SolveBuffers};
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use super::stage_voxels::{stage_voxels, StageVoxels};
+use super::two_level::{CoarseSpace, TwoLevel};
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
 
@@ -321,6 +328,25 @@ pub struct StageOptions {
     /// Voxels of the images per voxel of the full-resolution volume along each axis (1, 2, 4):
     /// update norms are logged in full-resolution voxels.
     pub factor: usize,
+    /// How each Gauss–Newton step is solved.
+    pub solver: StageSolver,
+    /// Stopping rule of the conjugate-gradient solves (when [`StageOptions::solver`] uses them).
+    pub cg: CgOptions,
+}
+
+/// How a stage solves its Gauss–Newton steps.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum StageSolver {
+    /// The Cholesky factor of the stage's `M + R`, made at the stage's start.
+    #[default]
+    Direct,
+    /// The first stage of an image level factorises its `M + R` and keeps the factor; the later
+    /// stages of the level solve by conjugate gradient preconditioned by it
+    /// ([`super::earlier_stage_factor`]): one factorisation per level.
+    EarlierFactor,
+    /// Conjugate gradient with the two-level preconditioner ([`super::two_level`]), its coarse
+    /// space the smallest ratio whose coarse factor fits `max_coarse_factor_bytes`.
+    TwoLevel { max_coarse_factor_bytes: usize },
 }
 
 impl Default for StageOptions {
@@ -333,6 +359,8 @@ impl Default for StageOptions {
             patience: 10,
             backtracks: 3,
             factor: 1,
+            solver: StageSolver::Direct,
+            cg: CgOptions::default(),
         }
     }
 }
@@ -421,6 +449,9 @@ pub struct IterationRecord {
     /// The stage's functional at this iterate, `Σ r² + pᵀ R p`, as an RMS over the voxels
     /// (`√(J / n)`, in grey levels like the residual): what the stage minimises.
     pub functional_rms: f64,
+    /// Conjugate-gradient iterations of the step computed at this iterate (None for a direct
+    /// solve and for the last evaluation).
+    pub cg_iterations: Option<usize>,
 }
 
 /// How a stage ended.
@@ -462,6 +493,30 @@ pub struct GnWorkspace {
     /// The stage's voxel set, one byte per voxel ([`super::stage_voxels`]), written at a
     /// stage's start.
     stage_set: Vec<u8>,
+    /// The conjugate-gradient path's buffers: the solve's vectors, the row index of the pattern
+    /// and the stage's matrix `M + R` (made at the first stage that solves by conjugate gradient).
+    cg: CgBuffers,
+    rows: Option<SymmetricRows>,
+    stage_matrix: Vec<f32>,
+    /// The factor kept for the later stages of its level ([`StageSolver::EarlierFactor`]).
+    kept: Option<KeptFactor>,
+    /// The coarse space of the two-level preconditioner ([`StageSolver::TwoLevel`]).
+    coarse: Option<CoarseSpace>,
+}
+
+/// A factor kept from an earlier stage: the level's system it was made on (its `M`'s address and
+/// the level factor) and the weights of its stage.
+#[derive(Debug)]
+struct KeptFactor {
+    key: (usize, usize),
+    weights: StageWeights,
+    factor: CholeskyFactor,
+}
+
+/// How the steps of a stage are solved, with what they borrow from the workspace.
+enum StageSolve<'a> {
+    Factor(&'a CholeskyFactor, &'a mut SolveBuffers),
+    Cg { op: StageOperator<'a>, precond: Box<dyn Preconditioner + 'a>, bufs: &'a mut CgBuffers },
 }
 
 impl GnWorkspace {
@@ -480,6 +535,11 @@ impl GnWorkspace {
             rp: vec![0.0; n],
             solve: sys.analysis.solve_buffers()?,
             stage_set: Vec::new(),
+            cg: CgBuffers::default(),
+            rows: None,
+            stage_matrix: Vec::new(),
+            kept: None,
+            coarse: None,
         })
     }
 
@@ -494,7 +554,14 @@ impl GnWorkspace {
             v.push((b.as_ptr() as usize, b.capacity()));
         }
         v.push((0, self.solve.capacity()));
+        v.extend(self.cg.buffers());
+        v.push((self.stage_matrix.as_ptr() as usize, self.stage_matrix.capacity()));
         v
+    }
+
+    /// Bytes of the conjugate-gradient path's own buffers (row index, stage matrix, vectors).
+    pub fn cg_bytes(&self) -> usize {
+        self.rows.as_ref().map_or(0, |r| r.bytes()) + 4 * self.stage_matrix.capacity() + 32 * self.cg.buffers().len()
     }
 }
 
@@ -521,7 +588,24 @@ pub fn run_stage(
         )));
     }
     let reg = sys.regulariser(weights);
-    let GnWorkspace { rhs: rws, pass, next, best_pass, p, trial, best, step, rp, solve, stage_set } = ws;
+    let GnWorkspace {
+        rhs: rws,
+        pass,
+        next,
+        best_pass,
+        p,
+        trial,
+        best,
+        step,
+        rp,
+        solve,
+        stage_set,
+        cg: cg_bufs,
+        rows,
+        stage_matrix,
+        kept,
+        coarse,
+    } = ws;
     // M over the voxels the stage's right-hand sides count: the mesh's own M when the start field
     // leaves no voxel of the mask out, else assembled over the stage's set (before the loop).
     let voxels = stage_voxels(images, &sys.mesh, &sys.cells, p0, stage_set);
@@ -531,8 +615,8 @@ pub fn run_stage(
              outside the real volume"
         )));
     }
-    let (llt, mask) = if voxels.left_out == 0 {
-        (sys.factorise(&reg, opts.displacement_only)?, phase_mask(images))
+    let (m_stage, mask) = if voxels.left_out == 0 {
+        (None, phase_mask(images))
     } else {
         let set = Some(stage_set.as_slice());
         let m: Vec<f32> =
@@ -542,8 +626,60 @@ pub fn run_stage(
             voxels.counted,
             voxels.left_out
         );
-        (sys.factorise_with(&m, &reg, opts.displacement_only)?, set)
+        (Some(m), set)
     };
+    let m_used: &[f32] = m_stage.as_deref().unwrap_or(&sys.m);
+    let frozen = opts.displacement_only;
+    let key = (sys.m.as_ptr() as usize, opts.factor);
+    let reuse = matches!(opts.solver, StageSolver::EarlierFactor) && kept.as_ref().is_some_and(|k| k.key == key);
+    let own_factor = match opts.solver {
+        StageSolver::Direct => Some(sys.factorise_with(m_used, &reg, frozen)?),
+        StageSolver::EarlierFactor if !reuse => {
+            *kept = None;
+            let factor = sys.factorise_with(m_used, &reg, frozen)?;
+            *kept = Some(KeptFactor { key, weights: *weights, factor });
+            None
+        }
+        _ => None,
+    };
+    let mut solver = match (opts.solver, &own_factor) {
+        (StageSolver::Direct, Some(f)) => StageSolve::Factor(f, solve),
+        (StageSolver::EarlierFactor, _) if !reuse => {
+            StageSolve::Factor(&kept.as_ref().expect("factor kept above").factor, solve)
+        }
+        _ => {
+            if rows.is_none() {
+                *rows = Some(SymmetricRows::new(&sys.pattern)?);
+            }
+            cg::stage_matrix_into(&sys.pattern, m_used, &reg, stage_matrix);
+            let op = StageOperator {
+                pattern: &sys.pattern,
+                rows: rows.as_ref().expect("row index made above"),
+                vals: stage_matrix,
+                frozen_bc: frozen,
+            };
+            let precond: Box<dyn Preconditioner> = match opts.solver {
+                StageSolver::TwoLevel { max_coarse_factor_bytes } => {
+                    if coarse.is_none() {
+                        *coarse = Some(CoarseSpace::within(&sys.mesh, &sys.pattern, max_coarse_factor_bytes)?);
+                    }
+                    Box::new(TwoLevel::new(op, coarse.as_ref().expect("coarse space made above"))?)
+                }
+                _ => {
+                    let k = kept.as_ref().expect("a kept factor of this level");
+                    let w = |s: &StageWeights| [s.bulk, s.faces, s.b, s.c];
+                    log::debug!(
+                        "stage {stage}: preconditioned by an earlier stage's factor, condition number at most {:.3}",
+                        condition_bound(&w(&k.weights), &w(weights))
+                    );
+                    Box::new(EarlierStageFactor { factor: &k.factor, bufs: solve })
+                }
+            };
+            cg_bufs.ensure(sys.pattern.n_dofs);
+            StageSolve::Cg { op, precond, bufs: cg_bufs }
+        }
+    };
+    let mut cg_total = (0usize, 0usize);
     let kernel = super::rhs_kernel::select();
     let mut monitor = StageMonitor::new(opts.divergence_window, opts.patience);
     log.reserve(opts.max_iterations + 2);
@@ -579,6 +715,7 @@ pub fn run_stage(
             residual_rms: rms,
             factor: opts.factor,
             functional_rms: j_rms,
+            cg_iterations: None,
         };
         match monitor.observe(j_rms, finite, outside) {
             Observation::Diverged(why) => {
@@ -603,9 +740,27 @@ pub fn run_stage(
         for (i, ((d, a), b)) in step.iter_mut().zip(&pass.rhs).zip(rp.iter()).enumerate() {
             *d = if opts.displacement_only && i % DOFS_PER_NODE >= 3 { 0.0 } else { -(a + b) };
         }
-        llt.solve_in_place(step, solve);
+        let cg_iterations = match &mut solver {
+            StageSolve::Factor(f, bufs) => {
+                f.solve_in_place(step, bufs);
+                None
+            }
+            StageSolve::Cg { op, precond, bufs } => {
+                let out = cg::solve_in_place(op, precond.as_mut(), step, &opts.cg, bufs);
+                if !out.converged {
+                    log::debug!(
+                        "{}: conjugate gradient stopped at a relative residual of {:.2e} after {} iterations",
+                        where_(it),
+                        out.relative_residual,
+                        out.iterations
+                    );
+                }
+                cg_total = (cg_total.0 + out.iterations, cg_total.1 + 1);
+                Some(out.iterations)
+            }
+        };
         let norm = System::displacement_rms(step) * scale;
-        let r = record(Some(norm));
+        let r = IterationRecord { cg_iterations, ..record(Some(norm)) };
         log.push(r);
         progress(&r);
         if norm < opts.tolerance {
@@ -644,6 +799,14 @@ pub fn run_stage(
         std::mem::swap(pass, next);
         j_rms = j_next;
         it += 1;
+    }
+    if cg_total.1 > 0 {
+        log::info!(
+            "stage {stage} (l = {length}): {} conjugate-gradient iterations over {} solves ({:.1} per solve)",
+            cg_total.0,
+            cg_total.1,
+            cg_total.0 as f64 / cg_total.1 as f64
+        );
     }
     if !have_best {
         return Err(Error::Numerical(

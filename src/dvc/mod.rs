@@ -5,7 +5,9 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod assemble;
+pub mod conjugate_gradient;
 pub mod cubic_sampler;
+pub mod earlier_stage_factor;
 pub mod equilibrium_gap;
 pub mod functional;
 pub mod gauss_newton;
@@ -13,6 +15,7 @@ pub mod gaussian_prefilter;
 pub mod image_pyramid;
 pub mod laplacian;
 pub mod nested_dissection;
+pub mod node_block_jacobi;
 pub mod outputs;
 pub mod phase_mask;
 pub mod reference_gradient;
@@ -22,7 +25,10 @@ pub mod schedule;
 pub mod sparse_cholesky;
 pub mod sparse_pattern;
 pub mod stage_voxels;
+pub mod two_level;
 
 pub use functional::DvcImages;
 pub use rigid_init::rigid_translation;
-pub use schedule::{register, register_with_progress, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS};
+pub use schedule::{
+    register, register_with_progress, NodalFields, RegisterOptions, Registration, SolverChoice, DEFAULT_LENGTHS,
+};

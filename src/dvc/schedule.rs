@@ -13,10 +13,17 @@
 //! [`MIN_LEVEL_ELEMENT`] level voxels (see [`super::image_pyramid`]); with the defaults (4, 50)
 //! and 16-voxel elements, lengths of 200 and more run at `s = 4`, 100 at `s = 2`, and 50 at full
 //! resolution. Each level's system reuses the full-resolution symbolic analysis.
+//!
+//! Solver ([`SolverChoice`]): by default ([`SolverChoice::Auto`]) the direct Cholesky factor when
+//! the symbolic analysis predicts its single-precision values within the budget
+//! ([`DEFAULT_MAX_FACTOR_BYTES`], 4 GiB), else conjugate gradient with the two-level
+//! preconditioner (its coarse factor within a quarter of the budget); the choice and its reason
+//! are logged at info level.
 
 use super::assemble::{assemble_rhs, RhsWorkspace};
+use super::conjugate_gradient::CgOptions;
 use super::functional::DvcImages;
-use super::gauss_newton::{run_stage, GnWorkspace, IterationRecord, StageOptions, System};
+use super::gauss_newton::{run_stage, GnWorkspace, IterationRecord, StageOptions, StageSolver, System};
 use super::image_pyramid::{downsample, from_level, level_mesh, stage_factor, to_level, MIN_LEVEL_ELEMENT};
 use super::sparse_pattern::DOFS_PER_NODE;
 use crate::error::{Error, Result};
@@ -24,6 +31,107 @@ use crate::mesh::StructuredTetMesh;
 
 /// The paper's default lengths, voxels.
 pub const DEFAULT_LENGTHS: [f64; 7] = [1600.0, 800.0, 600.0, 400.0, 200.0, 100.0, 50.0];
+
+/// Default budget of the direct solver's factor (single-precision values, as predicted by the
+/// symbolic analysis): 4 GiB, a quarter of a 16 GiB machine.
+pub const DEFAULT_MAX_FACTOR_BYTES: usize = 4 << 30;
+
+/// How the Gauss–Newton steps are solved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SolverChoice {
+    /// [`SolverChoice::Direct`] when the predicted factor holds at most `max_factor_bytes`, else
+    /// [`SolverChoice::ConjugateGradient`] with a coarse factor of at most a quarter of it.
+    Auto { max_factor_bytes: usize },
+    /// The Cholesky factor of every stage's matrix.
+    Direct,
+    /// One factor per image level; the later stages of a level by conjugate gradient
+    /// preconditioned by it (see [`super::earlier_stage_factor`]).
+    ReusedFactor,
+    /// Conjugate gradient with the two-level preconditioner, its coarse factor within
+    /// `max_coarse_factor_bytes`.
+    ConjugateGradient { max_coarse_factor_bytes: usize },
+}
+
+impl Default for SolverChoice {
+    fn default() -> Self {
+        SolverChoice::Auto { max_factor_bytes: DEFAULT_MAX_FACTOR_BYTES }
+    }
+}
+
+impl SolverChoice {
+    /// The choice named `name` (`auto`, `direct`, `reuse`, `cg`) with the memory budget
+    /// `max_factor_gib` (GiB; the direct factor's for `auto`, the coarse factor's for `cg`).
+    pub fn parse(name: &str, max_factor_gib: Option<f64>) -> Result<Self> {
+        let bytes = match max_factor_gib {
+            None => None,
+            Some(g) if g.is_finite() && g > 0.0 && g < 1e6 => Some((g * (1u64 << 30) as f64) as usize),
+            Some(g) => {
+                return Err(Error::InvalidInput(format!(
+                    "factor memory budget {g} GiB must be a positive number of GiB"
+                )))
+            }
+        };
+        match name {
+            "auto" => Ok(SolverChoice::Auto { max_factor_bytes: bytes.unwrap_or(DEFAULT_MAX_FACTOR_BYTES) }),
+            "cg" => Ok(SolverChoice::ConjugateGradient {
+                max_coarse_factor_bytes: bytes.unwrap_or(DEFAULT_MAX_FACTOR_BYTES / 4),
+            }),
+            "direct" | "reuse" if bytes.is_some() => Err(Error::InvalidInput(format!(
+                "a factor memory budget applies to the solvers auto and cg, not {name}"
+            ))),
+            "direct" => Ok(SolverChoice::Direct),
+            "reuse" => Ok(SolverChoice::ReusedFactor),
+            _ => Err(Error::InvalidInput(format!("unknown solver {name:?} (auto, direct, reuse or cg)"))),
+        }
+    }
+
+    /// The stage solver for a system whose direct factor is predicted at `factor_bytes`, and the
+    /// reason, for the log.
+    pub fn stage_solver(&self, factor_bytes: usize) -> Result<(StageSolver, String)> {
+        let mb = |b: usize| b as f64 / (1u64 << 20) as f64;
+        match *self {
+            SolverChoice::Auto { max_factor_bytes } | SolverChoice::ConjugateGradient { max_coarse_factor_bytes: max_factor_bytes }
+                if max_factor_bytes == 0 =>
+            {
+                Err(Error::InvalidInput("a factor memory budget of 0 bytes".into()))
+            }
+            SolverChoice::Auto { max_factor_bytes } if factor_bytes <= max_factor_bytes => Ok((
+                StageSolver::Direct,
+                format!(
+                    "direct Cholesky: predicted factor {:.1} MiB within the budget of {:.1} MiB",
+                    mb(factor_bytes),
+                    mb(max_factor_bytes)
+                ),
+            )),
+            SolverChoice::Auto { max_factor_bytes } => Ok((
+                StageSolver::TwoLevel { max_coarse_factor_bytes: max_factor_bytes / 4 },
+                format!(
+                    "conjugate gradient with the two-level preconditioner: predicted factor {:.1} MiB over the budget                      of {:.1} MiB",
+                    mb(factor_bytes),
+                    mb(max_factor_bytes)
+                ),
+            )),
+            SolverChoice::Direct => Ok((
+                StageSolver::Direct,
+                format!("direct Cholesky (as asked): predicted factor {:.1} MiB", mb(factor_bytes)),
+            )),
+            SolverChoice::ReusedFactor => Ok((
+                StageSolver::EarlierFactor,
+                format!(
+                    "one Cholesky factor per image level, conjugate gradient on the later stages (as asked):                      predicted factor {:.1} MiB",
+                    mb(factor_bytes)
+                ),
+            )),
+            SolverChoice::ConjugateGradient { max_coarse_factor_bytes } => Ok((
+                StageSolver::TwoLevel { max_coarse_factor_bytes },
+                format!(
+                    "conjugate gradient with the two-level preconditioner (as asked; the direct factor would be                      {:.1} MiB)",
+                    mb(factor_bytes)
+                ),
+            )),
+        }
+    }
+}
 
 /// Options of a registration.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,6 +156,10 @@ pub struct RegisterOptions {
     pub pyramid_max_factor: usize,
     /// Shortest length, in voxels of a level, that a level may run.
     pub pyramid_min_length: f64,
+    /// How the Gauss–Newton steps are solved.
+    pub solver: SolverChoice,
+    /// Stopping rule of the conjugate-gradient solves.
+    pub cg: CgOptions,
 }
 
 impl Default for RegisterOptions {
@@ -63,6 +175,8 @@ impl Default for RegisterOptions {
             backtracks: 3,
             pyramid_max_factor: 4,
             pyramid_min_length: 50.0,
+            solver: SolverChoice::default(),
+            cg: CgOptions::default(),
         }
     }
 }
@@ -174,6 +288,8 @@ pub fn register_with_progress(
             opts.tolerance
         )));
     }
+    opts.cg.validate()?;
+    opts.solver.stage_solver(1)?;
     let extent = (0..3).map(|a| mesh.cells[a] as f64 * mesh.spacing[a]).fold(0.0, f64::max);
     let lengths = effective_lengths(&opts.lengths, extent);
     let h_min = mesh.spacing.iter().copied().fold(f64::INFINITY, f64::min);
@@ -200,6 +316,8 @@ pub fn register_with_progress(
         sys.analysis.factor_bytes() as f64 / 1e6,
         t0.elapsed().as_secs_f64()
     );
+    let (solver, why) = opts.solver.stage_solver(sys.analysis.factor_bytes())?;
+    log::info!("solver: {why}");
     // The pyramid level in use (its factor, images and system), built when a stage first needs it
     // and released when no later stage does, so that at most one level is held at a time.
     let mut levels: Vec<(usize, DvcImages, System)> = Vec::new();
@@ -240,6 +358,8 @@ pub fn register_with_progress(
             patience: opts.patience,
             backtracks: opts.backtracks,
             factor: s,
+            solver,
+            cg: opts.cg,
         };
         let r = match run_stage(
             level_images,
@@ -290,7 +410,7 @@ pub fn register_with_progress(
     log::info!(
         "set-up {setup:.2} s; {iterations} Gauss-Newton iterations and {} factorisations in {t_all:.2} s \
          ({:.3} s per iteration, factorisations included)",
-        lengths.len(),
+        sys.analysis.factorisations(),
         t_all / iterations.max(1) as f64
     );
     let pass = match last {

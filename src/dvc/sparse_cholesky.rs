@@ -212,6 +212,17 @@ impl CholeskyAnalysis {
         Ok(factor)
     }
 
+    /// Factorises the symmetric matrix whose lower triangle on `pattern` is `values` in double
+    /// precision (a reference for tests and benchmarks of the other solvers).
+    pub fn factorise_double(&self, pattern: &SparsePattern, values: &[f64]) -> Result<CholeskyFactor> {
+        self.factorisations.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let l = self.numeric::<f64>(pattern, values)?;
+        let mut factor = CholeskyFactor { symbolic: self.symbolic.clone(), values: Values::Double(l), test_error: 0.0 };
+        let mut bufs = self.solve_buffers()?;
+        factor.test_error = factor.test_solve(pattern, values, &mut bufs);
+        Ok(factor)
+    }
+
     fn numeric<T: faer::traits::ComplexField + Copy>(&self, pattern: &SparsePattern, values: &[T]) -> Result<Vec<T>> {
         let mut l = Vec::new();
         l.try_reserve_exact(self.symbolic.len_val())

@@ -66,6 +66,16 @@ pub struct Args {
     /// it removes (BENCHMARKS.md); the residual and corrected volumes are those of the filtered pair.
     #[arg(long, value_name = "SIGMA", default_value_t = 0.0, value_parser = parse_sigma)]
     pub smoothing: f64,
+    /// Solver of the Gauss–Newton steps: `auto` (the direct Cholesky factor when it is predicted to
+    /// fit `--max-factor-memory`, else `cg`), `direct`, `reuse` (one factor per image level,
+    /// conjugate gradient preconditioned by it on the later stages) or `cg` (conjugate gradient with
+    /// the two-level preconditioner).
+    #[arg(long, value_name = "auto|direct|reuse|cg", default_value = "auto")]
+    pub solver: String,
+    /// Memory budget of the factor, GiB: of the direct factor for `auto` (default 4), of the
+    /// coarse factor for `cg` (default 1).
+    #[arg(long, value_name = "GIB")]
+    pub max_factor_memory: Option<f64>,
     /// Restrict the correlation sums to the voxels of the reference below (`dark`) or above
     /// (`bright`) the mid-level between its two phases (Otsu classes' medians), and to the mask.
     /// `dark` samples every yarn surface from the matrix side, away from the real yarns' fibre
@@ -187,6 +197,7 @@ pub fn run(args: Args) -> Result<()> {
         max_iterations: args.max_iterations,
         tolerance: args.tolerance,
         pyramid_max_factor: args.pyramid,
+        solver: weavemap::dvc::SolverChoice::parse(&args.solver, args.max_factor_memory)?,
         ..Default::default()
     };
     let initial = NodalFields::translation(mesh.n_nodes(), translation);
