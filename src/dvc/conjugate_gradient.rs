@@ -201,7 +201,7 @@ pub fn project(v: &mut [f64]) {
 
 /// A symmetric positive definite approximation `B` of `A⁻¹`, applied as `z = B r` without
 /// allocating.
-pub trait Preconditioner {
+pub trait Preconditioner: Send {
     fn apply(&mut self, r: &[f64], z: &mut [f64]);
 }
 
@@ -257,7 +257,21 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// Solves `A x = b` in place (`b` in, `x` out) by preconditioned conjugate gradient from `x₀ = 0`
 /// (see the module documentation), with the buffers `bufs` (sized by [`CgBuffers::ensure`]).
+///
+/// The whole solve runs as one task of the thread pool: its parallel loops are then split on the
+/// pool's own queues, and a call from outside the pool hands one job to the pool instead of one
+/// per loop (the pool's shared queue allocates a block every few dozen jobs).
 pub fn solve_in_place(
+    op: &StageOperator<'_>,
+    precond: &mut dyn Preconditioner,
+    b: &mut [f64],
+    opts: &CgOptions,
+    bufs: &mut CgBuffers,
+) -> CgOutcome {
+    rayon::scope(|_| solve_in_pool(op, precond, b, opts, bufs))
+}
+
+fn solve_in_pool(
     op: &StageOperator<'_>,
     precond: &mut dyn Preconditioner,
     b: &mut [f64],
