@@ -204,7 +204,12 @@ fn the_coarse_system_is_the_galerkin_product() {
 
 /// A small registration by `solver`.
 fn registration(images: &DvcImages, mesh: &StructuredTetMesh, solver: SolverChoice) -> NodalFields {
+    registration_with(images, mesh, solver, true)
+}
+
+fn registration_with(images: &DvcImages, mesh: &StructuredTetMesh, solver: SolverChoice, grey: bool) -> NodalFields {
     let opts = RegisterOptions {
+        grey_level_correction: grey,
         lengths: vec![30.0, 15.0],
         tolerance: 1e-4,
         pyramid_max_factor: 1,
@@ -241,6 +246,19 @@ fn registrations_by_conjugate_gradient_agree_with_the_direct_one() {
         eprintln!("{solver:?}: largest nodal displacement difference {diff:.2e} voxel");
         assert!(diff < 1e-3, "{solver:?}: nodal displacements differ by {diff} voxel");
     }
+    // Displacement only: the grey-level unknowns held at zero (projected out of the iteration).
+    let direct = registration_with(&images, &mesh, SolverChoice::Direct, false);
+    let other =
+        registration_with(&images, &mesh, SolverChoice::ConjugateGradient { max_coarse_factor_bytes: 1 << 30 }, false);
+    assert!(other.b.iter().chain(&other.c).all(|&v| v == 0.0));
+    let diff = direct
+        .u
+        .iter()
+        .zip(&other.u)
+        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    eprintln!("displacement only: largest nodal displacement difference {diff:.2e} voxel");
+    assert!(diff < 1e-3, "displacement only: nodal displacements differ by {diff} voxel");
 }
 
 #[test]
