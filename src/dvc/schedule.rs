@@ -106,7 +106,7 @@ impl SolverChoice {
             SolverChoice::Auto { max_factor_bytes } => Ok((
                 StageSolver::TwoLevel { max_coarse_factor_bytes: max_factor_bytes / 4 },
                 format!(
-                    "conjugate gradient with the two-level preconditioner: predicted factor {:.1} MiB over the budget                      of {:.1} MiB",
+                    "conjugate gradient with the two-level preconditioner: predicted factor {:.1} MiB over the budget of {:.1} MiB",
                     mb(factor_bytes),
                     mb(max_factor_bytes)
                 ),
@@ -118,14 +118,14 @@ impl SolverChoice {
             SolverChoice::ReusedFactor => Ok((
                 StageSolver::EarlierFactor,
                 format!(
-                    "one Cholesky factor per image level, conjugate gradient on the later stages (as asked):                      predicted factor {:.1} MiB",
+                    "one Cholesky factor per image level, conjugate gradient on the later stages (as asked): predicted factor {:.1} MiB",
                     mb(factor_bytes)
                 ),
             )),
             SolverChoice::ConjugateGradient { max_coarse_factor_bytes } => Ok((
                 StageSolver::TwoLevel { max_coarse_factor_bytes },
                 format!(
-                    "conjugate gradient with the two-level preconditioner (as asked; the direct factor would be                      {:.1} MiB)",
+                    "conjugate gradient with the two-level preconditioner (as asked; the direct factor would be {:.1} MiB)",
                     mb(factor_bytes)
                 ),
             )),
