@@ -14,6 +14,7 @@
 
 use rayon::prelude::*;
 
+use super::block::VoxelBox;
 use super::functional::DvcImages;
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use crate::mesh::locate::tet_in_cell;
@@ -69,12 +70,14 @@ impl VoxelCells {
 }
 
 /// Calls `visit(voxel_index, [i, j, k], tet, λ)` for every voxel of hexahedron `h` (x fastest),
-/// with the tetrahedron (0..6) holding it and its barycentric coordinates.
+/// with the tetrahedron (0..6) holding it and its barycentric coordinates; `voxel_index` is the
+/// voxel's index in the arrays of the box `vbox` (which holds the hexahedron), `[i, j, k]` its
+/// global voxel indices.
 #[inline(always)]
 pub fn for_each_voxel<F: FnMut(usize, [usize; 3], usize, [f32; 4])>(
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
-    shape: [usize; 3],
+    vbox: VoxelBox,
     h: usize,
     mut visit: F,
 ) {
@@ -87,11 +90,11 @@ pub fn for_each_voxel<F: FnMut(usize, [usize; 3], usize, [f32; 4])>(
         let xz = xi0(2, k);
         for j in ry.0..ry.1 {
             let xy = xi0(1, j);
-            let row = shape[0] * (j + shape[1] * k);
+            let row = vbox.index(rx.0, j, k);
             let mut xx = xi0(0, rx.0);
             for i in rx.0..rx.1 {
                 let (t, l) = tet_in_cell_f32([xx, xy, xz]);
-                visit(row + i, [i, j, k], t, l);
+                visit(row + i - rx.0, [i, j, k], t, l);
                 xx += dxi;
             }
         }
@@ -132,19 +135,35 @@ pub fn assemble_matrix_over(
     cells: &VoxelCells,
     pattern: &SparsePattern,
 ) -> Vec<f64> {
-    let shape = images.shape();
-    let reference = images.reference.as_slice().expect("reference volume is contiguous");
     let mut vals = vec![0.0; pattern.nnz()];
-    let n_cells = mesh.n_cells();
+    add_matrix(images, mask, mesh, cells, pattern, 0..mesh.n_cells(), &mut vals);
+    vals
+}
+
+/// Adds into `vals` (lower triangle on `pattern`) the terms of `M = Σ φ φᵀ` of the hexahedra
+/// `hexahedra` (held by `images`, see [`super::block`]) over the voxels `mask` keeps (indexed like
+/// `images.reference`), hexahedron after hexahedron in ascending order: summed block after block
+/// in ascending order, the result is the whole-region matrix bit for bit.
+pub fn add_matrix(
+    images: &DvcImages,
+    mask: Option<&[u8]>,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    pattern: &SparsePattern,
+    hexahedra: std::ops::Range<usize>,
+    vals: &mut [f64],
+) {
+    let vbox = images.reference_box();
+    let reference = images.reference.as_slice().expect("reference volume is contiguous");
     const CHUNK: usize = 128;
-    let mut buf = vec![[0.0f64; EPACK]; 6 * CHUNK.min(n_cells)];
-    for start in (0..n_cells).step_by(CHUNK) {
-        let end = (start + CHUNK).min(n_cells);
+    let mut buf = vec![[0.0f64; EPACK]; 6 * CHUNK.min(hexahedra.len())];
+    for start in hexahedra.clone().step_by(CHUNK) {
+        let end = (start + CHUNK).min(hexahedra.end);
         buf[..6 * (end - start)].par_chunks_mut(6).enumerate().for_each(|(o, acc)| {
             for a in acc.iter_mut() {
                 a.fill(0.0);
             }
-            for_each_voxel(mesh, cells, shape, start + o, |v, _, t, l| {
+            for_each_voxel(mesh, cells, vbox, start + o, |v, _, t, l| {
                 if mask.is_some_and(|m| m[v] == 0) {
                     return;
                 }
@@ -175,7 +194,7 @@ pub fn assemble_matrix_over(
                 for i in 0..ED {
                     for j in i..ED {
                         if e[p] != 0.0 {
-                            pattern.add(&mut vals, dof(i), dof(j), e[p]);
+                            pattern.add(vals, dof(i), dof(j), e[p]);
                         }
                         p += 1;
                     }
@@ -183,7 +202,6 @@ pub fn assemble_matrix_over(
             }
         }
     }
-    vals
 }
 
 /// Per-hexahedron partial sums of the right-hand side.
@@ -196,11 +214,14 @@ pub struct CellSums {
     pub(crate) count: [u32; 6],
     /// Largest sampling-point excursion outside the real volume (voxels), for divergence checks.
     pub(crate) outside: f32,
+    /// Largest distance (voxels, along z) by which a counted sampling point inside the real
+    /// volume left the planes of `g` held (a block's g box): 0 when none did.
+    pub(crate) g_box_miss: f32,
 }
 
 impl Default for CellSums {
     fn default() -> Self {
-        CellSums { rhs: [[0.0; ED]; 6], r2: [0.0; 6], count: [0; 6], outside: 0.0 }
+        CellSums { rhs: [[0.0; ED]; 6], r2: [0.0; 6], count: [0; 6], outside: 0.0, g_box_miss: 0.0 }
     }
 }
 
@@ -218,12 +239,13 @@ pub struct RhsWorkspace {
 const TASKS_PER_THREAD: usize = 8;
 
 impl RhsWorkspace {
-    /// Hexahedra per task for `n_cells` hexahedra, and the task buffers sized to match.
-    fn prepare(&mut self, n_cells: usize) -> usize {
+    /// Hexahedra per task for `n_block` of the `n_cells` hexahedra, and the task buffers sized to
+    /// match.
+    fn prepare(&mut self, n_cells: usize, n_block: usize) -> usize {
         self.cells.resize(n_cells, CellSums::default());
-        let tasks = (TASKS_PER_THREAD * rayon::current_num_threads()).clamp(1, n_cells.max(1));
-        let per_task = n_cells.div_ceil(tasks).max(1);
-        let tasks = n_cells.div_ceil(per_task);
+        let tasks = (TASKS_PER_THREAD * rayon::current_num_threads()).clamp(1, n_block.max(1));
+        let per_task = n_block.div_ceil(tasks).max(1);
+        let tasks = n_block.div_ceil(per_task);
         if self.scratch.len() < tasks {
             self.scratch.resize_with(tasks, Default::default);
         }
@@ -365,16 +387,44 @@ pub fn assemble_rhs_over_into(
     kernel: super::rhs_kernel::CellKernel,
     out: &mut RhsPass,
 ) {
-    let n_cells = mesh.n_cells();
-    let per_task = ws.prepare(n_cells);
-    ws.cells.par_chunks_mut(per_task).zip(ws.scratch.par_iter_mut()).enumerate().for_each(|(task, (sums, scratch))| {
+    block_rhs(images, mask, mesh, cells, p, 0..mesh.n_cells(), ws, kernel);
+    fold_rhs(mesh, p.len(), ws, out);
+}
+
+/// The per-hexahedron sums of the hexahedra `hexahedra` (held by `images`, see
+/// [`super::block`]) at the unknowns `p`, into the workspace (over the voxels `mask` keeps,
+/// indexed like `images.reference`); returns the largest `g`-box miss of the block (0 when every
+/// counted sampling point found its coefficients, see [`CellSums`]).
+#[allow(clippy::too_many_arguments)]
+pub fn block_rhs(
+    images: &DvcImages,
+    mask: Option<&[u8]>,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    p: &[f64],
+    hexahedra: std::ops::Range<usize>,
+    ws: &mut RhsWorkspace,
+    kernel: super::rhs_kernel::CellKernel,
+) -> f32 {
+    let h0 = hexahedra.start;
+    let per_task = ws.prepare(mesh.n_cells(), hexahedra.len());
+    let RhsWorkspace { cells: sums_all, scratch: scratches } = ws;
+    let block = &mut sums_all[hexahedra];
+    block.par_chunks_mut(per_task).zip(scratches.par_iter_mut()).enumerate().for_each(|(task, (sums, scratch))| {
         for (o, s) in sums.iter_mut().enumerate() {
-            let h = task * per_task + o;
+            let h = h0 + task * per_task + o;
             let loc = gather(mesh, h, p);
             kernel(images, mask, mesh, cells, h, &loc, scratch, s);
         }
     });
-    out.rhs.resize(p.len(), 0.0);
+    block.iter().map(|s| s.g_box_miss).fold(0.0, f32::max)
+}
+
+/// Folds the per-hexahedron sums of the workspace into `out`, hexahedron after hexahedron in
+/// ascending order (whatever the blocks and tasks that computed them: deterministic).
+pub fn fold_rhs(mesh: &StructuredTetMesh, n_dofs: usize, ws: &RhsWorkspace, out: &mut RhsPass) {
+    let n_cells = mesh.n_cells();
+    out.rhs.resize(n_dofs, 0.0);
     out.rhs.fill(0.0);
     out.element_r2.resize(6 * n_cells, 0.0);
     out.element_count.resize(6 * n_cells, 0);
@@ -412,12 +462,14 @@ pub fn cell_rhs_reference(
     _scratch: &mut super::rhs_kernel::RowScratch,
     s: &mut CellSums,
 ) {
-    let shape = images.shape();
+    let vbox = images.reference_box();
     let reference = images.reference.as_slice().expect("reference volume is contiguous");
     let gmax = images.g.shape().map(|n| (n - 1) as f32);
+    let (gz0, gz1) = images.g.z_box();
     *s = CellSums::default();
     let mut outside = 0.0f32;
-    for_each_voxel(mesh, cells, shape, h, |v, ijk, t, l| {
+    let mut miss = 0.0f32;
+    for_each_voxel(mesh, cells, vbox, h, |v, ijk, t, l| {
         if mask.is_some_and(|m| m[v] == 0) {
             return;
         }
@@ -440,6 +492,7 @@ pub fn cell_rhs_reference(
             outside = outside.max(out);
             return;
         }
+        miss = miss.max((gz0 as f32 - x[2]).max(x[2] - (gz1 - 1) as f32));
         let gv = images.g.value(x);
         let fv = reference[v];
         let gr = images.gradient.at(v);
@@ -455,6 +508,7 @@ pub fn cell_rhs_reference(
         s.count[t] += 1;
     });
     s.outside = outside;
+    s.g_box_miss = miss;
 }
 
 #[cfg(test)]

@@ -31,6 +31,11 @@ pub struct CubicCoefficients {
     sz: usize,
     /// `n − 1` along each axis, as f32, for clamping.
     max: [f32; 3],
+    /// First z plane (global voxel index) of the coefficients held: planes `z0 .. z1` of the
+    /// whole volume's coefficients, each side padded by [`PAD`] planes (the whole volume's own,
+    /// mirrored at its ends). `0 .. nz` for the whole volume.
+    z0: usize,
+    z1: usize,
 }
 
 /// Whole-sample mirror of index `i` (may be negative or past the end) into `0..n`.
@@ -116,11 +121,57 @@ impl CubicCoefficients {
             sy: px,
             sz: px * py,
             max: [(nx - 1) as f32, (ny - 1) as f32, (nz - 1) as f32],
+            z0: 0,
+            z1: nz,
         }
     }
 
+    /// The coefficients of planes `z0 .. z1` (global) of a volume of size `shape`, from `planes`,
+    /// the whole volume's coefficients of planes `c0 .. c0 + planes.dim().0` (`[z][y][x]`, whole
+    /// x and y), which must hold every plane the padding mirrors onto.
+    pub(crate) fn from_planes(planes: ArrayView3<f32>, c0: usize, shape: [usize; 3], z0: usize, z1: usize) -> Self {
+        let (nc, ny, nx) = planes.dim();
+        let nz = shape[2];
+        assert!([nx, ny] == [shape[0], shape[1]] && z0 < z1 && z1 <= nz, "coefficient box");
+        let (px, py, pz) = (nx + 2 * PAD, ny + 2 * PAD, z1 - z0 + 2 * PAD);
+        let mut data = vec![0.0f32; px * py * pz];
+        data.par_chunks_mut(px * py).enumerate().for_each(|(kp, plane)| {
+            let k = mirror(z0 as isize + kp as isize - PAD as isize, nz);
+            assert!(k >= c0 && k < c0 + nc, "plane {k} of the coefficient box was not prefiltered");
+            let c = planes.index_axis(ndarray::Axis(0), k - c0);
+            for jp in 0..py {
+                let j = mirror(jp as isize - PAD as isize, ny);
+                let row = &mut plane[jp * px..(jp + 1) * px];
+                for (ip, v) in row.iter_mut().enumerate() {
+                    *v = c[[j, mirror(ip as isize - PAD as isize, nx)]];
+                }
+            }
+        });
+        CubicCoefficients {
+            data,
+            shape,
+            sy: px,
+            sz: px * py,
+            max: [(nx - 1) as f32, (ny - 1) as f32, (nz - 1) as f32],
+            z0,
+            z1,
+        }
+    }
+
+    /// The z planes `z0 .. z1` (global) the coefficients cover; a point is evaluated from them
+    /// when `z0 ≤ z ≤ z1 − 1`.
+    #[inline(always)]
+    pub fn z_box(&self) -> (usize, usize) {
+        (self.z0, self.z1)
+    }
+
+    /// The coefficient of voxel `(i, j, k)` (global; `z0 − PAD ≤ k < z1 + PAD`).
+    pub fn coefficient(&self, i: usize, j: usize, k: usize) -> f32 {
+        self.data[(i + PAD) + self.sy * (j + PAD) + self.sz * (k + PAD - self.z0)]
+    }
+
     /// The padded coefficients (x fastest) and their y and z strides; the coefficient of voxel
-    /// `(i, j, k)` is at `(i + PAD) + sy (j + PAD) + sz (k + PAD)`.
+    /// `(i, j, k)` is at `(i + PAD) + sy (j + PAD) + sz (k − z0 + PAD)` ([`Self::z_box`]).
     #[inline(always)]
     pub(crate) fn padded(&self) -> (&[f32], usize, usize) {
         (&self.data, self.sy, self.sz)
@@ -136,18 +187,21 @@ impl CubicCoefficients {
         self.data.len() * 4
     }
 
-    /// Clamped integer base (padded index of tap 0) and fractional offset along each axis.
+    /// Clamped integer base (padded index of tap 0) and fractional offset along each axis (a
+    /// point is clamped onto the volume, and along z onto the planes held).
     #[inline(always)]
     fn base(&self, p: [f32; 3]) -> (usize, [f32; 3]) {
         let mut t = [0.0f32; 3];
         let mut idx = [0usize; 3];
+        let lo = [0.0, 0.0, self.z0 as f32];
+        let hi = [self.max[0], self.max[1], (self.z1 - 1) as f32];
         for a in 0..3 {
-            let x = p[a].clamp(0.0, self.max[a]);
+            let x = p[a].clamp(lo[a], hi[a]);
             let f = x.floor();
             t[a] = x - f;
             idx[a] = f as usize + PAD - 1;
         }
-        (idx[0] + self.sy * idx[1] + self.sz * idx[2], t)
+        (idx[0] + self.sy * idx[1] + self.sz * (idx[2] - self.z0), t)
     }
 
     /// `g(p)` at `p = [x, y, z]` (voxel coordinates).

@@ -21,26 +21,42 @@
 
 use ndarray::{Array3, ArrayView3};
 
+use super::block::VoxelBox;
 use super::cubic_sampler::CubicCoefficients;
 use super::gaussian_prefilter::gaussian_smooth;
 use super::reference_gradient::ReferenceGradient;
 use crate::error::{Error, Result};
 
-/// The two volumes of a registration, prepared for the correlation loop.
+/// Size of a `[z][y][x]` array along (x, y, z).
+fn shape_xyz<T>(a: &Array3<T>) -> [usize; 3] {
+    let (nz, ny, nx) = a.dim();
+    [nx, ny, nz]
+}
+
+/// The two volumes of a registration, prepared for the correlation loop: over the whole region,
+/// or over one block of it ([`super::block`]).
+///
+/// `f`, `∇f` and the mask cover the reference voxel box [`DvcImages::reference_box`] (the whole
+/// region, or a block's planes), `g`'s coefficients the planes [`CubicCoefficients::z_box`] of
+/// the real volume; every index the passes use is a global voxel index.
 ///
 /// Memory: 10 bytes per reference voxel (`f` in f32, `∇f` in 16-bit fixed point), 4 per real
 /// voxel (the B-spline coefficients of `g`, with a 2-voxel margin) and 1 per voxel for an
 /// optional mask.
 #[derive(Debug, Clone)]
 pub struct DvcImages {
-    /// The reference grey levels `f`, `[z][y][x]`, standard layout.
+    /// The reference grey levels `f` of the box, `[z][y][x]`, standard layout.
     pub reference: Array3<f32>,
-    /// `∇f` at each reference voxel.
+    /// `∇f` at each reference voxel of the box.
     pub gradient: ReferenceGradient,
     /// B-spline coefficients of the real volume.
     pub g: CubicCoefficients,
     /// Voxels that take part in the sums (non-zero), `[z][y][x]`, same shape as `f`.
     pub mask: Option<Array3<u8>>,
+    /// The region's first voxel held (global voxel index of `reference[[0, 0, 0]]`, x, y, z).
+    pub origin: [usize; 3],
+    /// Size of the whole region along (x, y, z).
+    pub region: [usize; 3],
 }
 
 impl DvcImages {
@@ -51,7 +67,8 @@ impl DvcImages {
         let reference = f.as_standard_layout().into_owned();
         let gradient = ReferenceGradient::new(f);
         let g = CubicCoefficients::from_volume(g);
-        Ok(DvcImages { reference, gradient, g, mask })
+        let region = shape_xyz(&reference);
+        Ok(DvcImages { reference, gradient, g, mask, origin: [0; 3], region })
     }
 
     /// Checks sizes, finiteness and the mask's shape.
@@ -92,7 +109,8 @@ impl DvcImages {
         let reference = if f.is_standard_layout() { f } else { f.as_standard_layout().into_owned() };
         let gradient = ReferenceGradient::new(reference.view());
         let g_coef = CubicCoefficients::from_owned(g);
-        DvcImages { reference, gradient, g: g_coef, mask }
+        let region = shape_xyz(&reference);
+        DvcImages { reference, gradient, g: g_coef, mask, origin: [0; 3], region }
     }
 
     /// [`DvcImages::from_volumes`] after convolving both volumes in place with the same Gaussian
@@ -110,10 +128,14 @@ impl DvcImages {
         Ok(DvcImages::from_checked(f, g, mask))
     }
 
-    /// Size of the reference along (x, y, z).
+    /// Size of the whole reference region along (x, y, z).
     pub fn shape(&self) -> [usize; 3] {
-        let (nz, ny, nx) = self.reference.dim();
-        [nx, ny, nz]
+        self.region
+    }
+
+    /// The reference voxels held: the whole region, or a block's box.
+    pub fn reference_box(&self) -> VoxelBox {
+        VoxelBox { origin: self.origin, shape: shape_xyz(&self.reference) }
     }
 
     /// Bytes held by the images.

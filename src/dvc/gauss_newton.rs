@@ -25,17 +25,16 @@
 
 use std::sync::Arc;
 
-use super::assemble::{
-    assemble_matrix, assemble_matrix_over, assemble_rhs_over_into, phase_mask, RhsPass, RhsWorkspace, VoxelCells,
-};
+use super::assemble::{assemble_matrix, RhsPass, RhsWorkspace, VoxelCells};
 use super::equilibrium_gap::{
     bulk_operator, bulk_wave_energy, face_second_differences, face_second_differences_wave_energy,
 };
 use super::functional::DvcImages;
 use super::laplacian::{laplacian_matrix, lumped_diagonal, wave_energy, wave_weight};
+use super::region_images::RegionImages;
 use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor, SolveBuffers};
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
-use super::stage_voxels::{stage_voxels, StageVoxels};
+use super::stage_voxels::StageVoxels;
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
 
@@ -131,10 +130,15 @@ fn single(v: Vec<f64>) -> Arc<Regulariser> {
 impl System {
     /// Builds the system of `mesh` over `images`: symbolic analysis, `M`, and the regularisers.
     pub fn new(images: &DvcImages, mesh: &StructuredTetMesh) -> Result<Self> {
+        Self::over(&RegionImages::whole(images), mesh)
+    }
+
+    /// [`System::new`] over the region's images, whole or by blocks.
+    pub fn over(images: &RegionImages, mesh: &StructuredTetMesh) -> Result<Self> {
         let cells = VoxelCells::new(mesh, images.shape());
         let pattern = SparsePattern::new(mesh)?;
         let analysis = CholeskyAnalysis::new(&pattern, mesh.node_dims())?;
-        let m = assemble_matrix(images, mesh, &cells, &pattern);
+        let m = images.matrix(None, mesh, &cells, &pattern)?;
         let bulk_op = bulk_operator(mesh, POISSON_RATIO);
         let face_op = face_second_differences(mesh);
         let bulk = bulk_op.normal_matrix(&pattern);
@@ -513,6 +517,24 @@ pub fn run_stage(
     log: &mut Vec<IterationRecord>,
     progress: &mut dyn FnMut(&IterationRecord),
 ) -> Result<StageResult> {
+    let images = RegionImages::whole(images);
+    run_stage_over(&images, sys, weights, p0, stage, length, opts, ws, log, progress)
+}
+
+/// [`run_stage`] over the region's images, whole or by blocks.
+#[allow(clippy::too_many_arguments)]
+pub fn run_stage_over(
+    images: &RegionImages,
+    sys: &System,
+    weights: &StageWeights,
+    p0: &[f64],
+    stage: usize,
+    length: f64,
+    opts: &StageOptions,
+    ws: &mut GnWorkspace,
+    log: &mut Vec<IterationRecord>,
+    progress: &mut dyn FnMut(&IterationRecord),
+) -> Result<StageResult> {
     if p0.len() != sys.pattern.n_dofs {
         return Err(Error::InvalidInput(format!(
             "stage {stage}: {} unknowns for a system of {}",
@@ -524,7 +546,7 @@ pub fn run_stage(
     let GnWorkspace { rhs: rws, pass, next, best_pass, p, trial, best, step, rp, solve, stage_set } = ws;
     // M over the voxels the stage's right-hand sides count: the mesh's own M when the start field
     // leaves no voxel of the mask out, else assembled over the stage's set (before the loop).
-    let voxels = stage_voxels(images, &sys.mesh, &sys.cells, p0, stage_set);
+    let voxels = images.stage_voxels(&sys.mesh, &sys.cells, p0, stage_set)?;
     if voxels.counted == 0 {
         return Err(Error::Numerical(format!(
             "stage {stage} (l = {length}): no voxel to correlate: the start field has every sampling point displaced \
@@ -532,11 +554,10 @@ pub fn run_stage(
         )));
     }
     let (llt, mask) = if voxels.left_out == 0 {
-        (sys.factorise(&reg, opts.displacement_only)?, phase_mask(images))
+        (sys.factorise(&reg, opts.displacement_only)?, images.phase_mask())
     } else {
         let set = Some(stage_set.as_slice());
-        let m: Vec<f32> =
-            assemble_matrix_over(images, set, &sys.mesh, &sys.cells, &sys.pattern).iter().map(|&v| v as f32).collect();
+        let m: Vec<f32> = images.matrix(set, &sys.mesh, &sys.cells, &sys.pattern)?.iter().map(|&v| v as f32).collect();
         log::debug!(
             "stage {stage}: {} voxels counted, {} with a sampling point outside g left out of M and the right-hand side",
             voxels.counted,
@@ -550,11 +571,11 @@ pub fn run_stage(
     p.copy_from_slice(p0);
     let mut have_best = false;
     let (mut converged, mut stalled, mut stopped) = (false, false, None);
-    let shape = images.g.shape();
+    let shape = images.g_shape();
     let scale = opts.factor as f64;
     let where_ = |it: usize| format!("stage {stage} (l = {length}), iteration {it}");
     let (mesh, cells) = (&sys.mesh, &sys.cells);
-    assemble_rhs_over_into(images, mask, mesh, cells, p, rws, kernel, pass);
+    images.rhs_into(mask, mesh, cells, p, rws, kernel, pass)?;
     // J as an RMS over the pass's voxels: √((Σ r² + pᵀ R p) / n), with `r_p` = R p.
     let functional_rms = |pass: &RhsPass, p: &[f64], r_p: &[f64]| {
         let quad: f64 = p.iter().zip(r_p).map(|(a, b)| a * b).sum();
@@ -619,7 +640,7 @@ pub fn run_stage(
         let mut j_next;
         loop {
             trial.iter_mut().zip(p.iter()).zip(step.iter()).for_each(|((x, a), d)| *x = a + t * d);
-            assemble_rhs_over_into(images, mask, mesh, cells, trial, rws, kernel, next);
+            images.rhs_into(mask, mesh, cells, trial, rws, kernel, next)?;
             sys.pattern.sym_matvec(&reg, trial, rp);
             j_next = functional_rms(next, trial, rp);
             let rises = j_next.is_finite() && j_next > j_rms;

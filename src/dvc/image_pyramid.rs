@@ -16,7 +16,10 @@
 use ndarray::Array3;
 use rayon::prelude::*;
 
+use super::block::VoxelBox;
+use super::block_source::BlockSource;
 use super::functional::DvcImages;
+use super::reference_gradient::ReferenceGradient;
 use super::sparse_pattern::DOFS_PER_NODE;
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
@@ -73,6 +76,51 @@ pub fn downsample(images: &DvcImages, s: usize) -> Result<DvcImages> {
         let inside = block_average(shape, s, |i, j, k| (m[[k, j, i]] != 0) as u8 as f32);
         inside.mapv(|v| (v >= 0.5) as u8)
     });
+    DvcImages::from_volumes(f, g, mask)
+}
+
+/// [`downsample`] of the images of `source`, read plane range by plane range (`g` from its
+/// samples rather than its spline at the voxel centres: the same up to the prefilter's
+/// rounding); the level is held whole (`1/s³` of the voxels).
+pub fn downsample_source(source: &dyn BlockSource, s: usize) -> Result<DvcImages> {
+    let shape = source.region();
+    let gshape = source.g_shape();
+    if s < 2 || shape.iter().chain(&gshape).any(|&n| n / s < 2) {
+        return Err(Error::InvalidInput(format!(
+            "cannot downsample volumes of {shape:?} and {gshape:?} voxels by {s}"
+        )));
+    }
+    // Level planes per read.
+    const LEVEL_PLANES: usize = 8;
+    let level = |n: [usize; 3], read: &mut dyn FnMut(usize, usize) -> Result<Array3<f32>>| -> Result<Array3<f32>> {
+        let lz = n[2] / s;
+        let mut out = Array3::<f32>::zeros((lz, n[1] / s, n[0] / s));
+        for k0 in (0..lz).step_by(LEVEL_PLANES) {
+            let k1 = (k0 + LEVEL_PLANES).min(lz);
+            let slab = read(s * k0, s * k1)?;
+            let part = block_average([n[0], n[1], s * (k1 - k0)], s, |i, j, k| slab[[k, j, i]]);
+            out.slice_mut(ndarray::s![k0..k1, .., ..]).assign(&part);
+        }
+        Ok(out)
+    };
+    let mut gradient = ReferenceGradient::from_fixed_point(Vec::new(), 1.0);
+    let f = level(shape, &mut |z0, z1| {
+        let vbox = VoxelBox { origin: [0, 0, z0], shape: [shape[0], shape[1], z1 - z0] };
+        let mut f = Array3::zeros((0, 0, 0));
+        source.fill_reference(vbox, &mut f, &mut gradient)?;
+        Ok(f)
+    })?;
+    let g = level(gshape, &mut |z0, z1| source.read_g(z0, z1))?;
+    let mask = match source.mask(VoxelBox::whole(shape)) {
+        Some(_) => {
+            let inside = level(shape, &mut |z0, z1| {
+                let vbox = VoxelBox { origin: [0, 0, z0], shape: [shape[0], shape[1], z1 - z0] };
+                Ok(source.mask(vbox).map(|m| m.mapv(|v| (v != 0) as u8 as f32)).unwrap_or_default())
+            })?;
+            Some(inside.mapv(|v| (v >= 0.5) as u8))
+        }
+        None => None,
+    };
     DvcImages::from_volumes(f, g, mask)
 }
 

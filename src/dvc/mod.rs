@@ -5,17 +5,21 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod assemble;
+pub mod block;
+pub mod block_source;
 pub mod cubic_sampler;
 pub mod equilibrium_gap;
 pub mod functional;
 pub mod gauss_newton;
 pub mod gaussian_prefilter;
+pub mod halo_prefilter;
 pub mod image_pyramid;
 pub mod laplacian;
 pub mod nested_dissection;
 pub mod outputs;
 pub mod phase_mask;
 pub mod reference_gradient;
+pub mod region_images;
 pub mod rhs_kernel;
 pub mod rigid_init;
 pub mod schedule;
@@ -23,6 +27,10 @@ pub mod sparse_cholesky;
 pub mod sparse_pattern;
 pub mod stage_voxels;
 
+pub use block_source::{BlockSource, FileRealSource, InMemorySource};
 pub use functional::DvcImages;
+pub use region_images::RegionImages;
 pub use rigid_init::rigid_translation;
-pub use schedule::{register, register_with_progress, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS};
+pub use schedule::{
+    register, register_source, register_with_progress, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS,
+};

@@ -17,8 +17,13 @@ use std::path::{Path, PathBuf};
 use ndarray::{Array3, Axis};
 use rayon::prelude::*;
 
+use super::block::VoxelBox;
+use super::cubic_sampler::CubicCoefficients;
 use super::functional::DvcImages;
 use super::gauss_newton::IterationRecord;
+use super::halo_prefilter::{halo_planes, read_range, slab_coefficients, HALO_TOLERANCE};
+use super::reference_gradient::ReferenceGradient;
+use super::region_images::RegionImages;
 use super::schedule::{NodalFields, Registration};
 use crate::atomic::{create_dir, write_atomic};
 use crate::error::{Error, Result};
@@ -48,11 +53,68 @@ pub fn field_volume(
 ) -> Array3<f32> {
     let [nx, ny, nz] = images.shape();
     let mut out = Array3::<f32>::zeros((nz, ny, nx));
-    out.axis_iter_mut(Axis(0)).into_par_iter().enumerate().for_each(|(k, mut plane)| {
+    field_planes(&images.reference, images.origin[2], &images.g, mesh, fields, which, &mut out);
+    out
+}
+
+/// [`field_volume`] over the region's images, whole or plane range by plane range (the
+/// reference of each range and the planes of `g` its sampling points reach, with the halo of
+/// [`super::halo_prefilter`]).
+pub fn field_volume_region(
+    images: &RegionImages,
+    mesh: &StructuredTetMesh,
+    fields: &NodalFields,
+    which: FieldVolume,
+) -> Result<Array3<f32>> {
+    let source = match (images.as_whole(), images.source()) {
+        (Some(whole), _) => return Ok(field_volume(whole, mesh, fields, which)),
+        (None, Some(source)) => source,
+        (None, None) => unreachable!("region images are whole or blocked"),
+    };
+    let [nx, ny, nz] = images.shape();
+    let g_shape = images.g_shape();
+    let uz = fields.u.iter().map(|u| u[2]);
+    let (lo, hi) = uz.fold((0.0f64, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
+    let mut out = Array3::<f32>::zeros((nz, ny, nx));
+    const PLANES: usize = 32;
+    for k0 in (0..nz).step_by(PLANES) {
+        let k1 = (k0 + PLANES).min(nz);
+        let vbox = VoxelBox { origin: [0, 0, k0], shape: [nx, ny, k1 - k0] };
+        let mut f = Array3::zeros((0, 0, 0));
+        let mut grad = ReferenceGradient::from_fixed_point(Vec::new(), 1.0);
+        source.fill_reference(vbox, &mut f, &mut grad)?;
+        drop(grad);
+        let clampz = |v: f64| v.clamp(0.0, g_shape[2] as f64) as usize;
+        let z0 = clampz((k0 as f64 + lo).floor() - 2.0).min(g_shape[2] - 1);
+        let z1 = clampz((k1 as f64 + hi).ceil() + 2.0).max(z0 + 1);
+        let (e0, e1) = read_range(z0, z1, g_shape[2], halo_planes(HALO_TOLERANCE));
+        let g = slab_coefficients(source.read_g(e0, e1)?, e0, g_shape, z0, z1)?;
+        let mut part = out.slice_mut(ndarray::s![k0..k1, .., ..]);
+        let mut planes = Array3::<f32>::zeros(part.dim());
+        field_planes(&f, k0, &g, mesh, fields, which, &mut planes);
+        part.assign(&planes);
+    }
+    Ok(out)
+}
+
+/// `which` at the reference voxels of planes `k0 .. k0 + f.dim().0` (`f` their grey levels),
+/// into `out` (the same shape).
+fn field_planes(
+    f: &Array3<f32>,
+    k0: usize,
+    g: &CubicCoefficients,
+    mesh: &StructuredTetMesh,
+    fields: &NodalFields,
+    which: FieldVolume,
+    out: &mut Array3<f32>,
+) {
+    let (_, ny, nx) = f.dim();
+    out.axis_iter_mut(Axis(0)).into_par_iter().enumerate().for_each(|(kl, mut plane)| {
+        let k = k0 + kl;
         for j in 0..ny {
             for i in 0..nx {
                 let x = [i as f64, j as f64, k as f64];
-                let r = images.reference[[k, j, i]];
+                let r = f[[kl, j, i]];
                 let (u, b, c) = match mesh.locate(x) {
                     Some(loc) => {
                         let nodes = mesh.element_nodes(loc.element);
@@ -70,8 +132,7 @@ pub fn field_volume(
                     }
                     None => (None, 0.0, 0.0),
                 };
-                let at =
-                    |d: [f64; 3]| images.g.value([(x[0] + d[0]) as f32, (x[1] + d[1]) as f32, (x[2] + d[2]) as f32]);
+                let at = |d: [f64; 3]| g.value([(x[0] + d[0]) as f32, (x[1] + d[1]) as f32, (x[2] + d[2]) as f32]);
                 plane[[j, i]] = match (which, u) {
                     (FieldVolume::InitialDifference, _) => r - at([0.0; 3]),
                     (FieldVolume::Residual, Some(u)) => (r as f64 * (1.0 + c) + b - at(u) as f64) as f32,
@@ -82,7 +143,6 @@ pub fn field_volume(
             }
         }
     });
-    out
 }
 
 /// Writes the convergence log as CSV.
@@ -130,6 +190,16 @@ pub fn write_convergence_plot(path: &Path, log: &[IterationRecord]) -> Result<()
 
 /// Writes every output of `reg` into `dir` (created if needed); returns the paths written.
 pub fn write_outputs(dir: &Path, images: &DvcImages, reg: &Registration, meta: &VolumeMeta) -> Result<Vec<PathBuf>> {
+    write_outputs_region(dir, &RegionImages::whole(images), reg, meta)
+}
+
+/// [`write_outputs`] over the region's images, whole or by plane ranges.
+pub fn write_outputs_region(
+    dir: &Path,
+    images: &RegionImages,
+    reg: &Registration,
+    meta: &VolumeMeta,
+) -> Result<Vec<PathBuf>> {
     create_dir(dir)?;
     let mesh = &reg.mesh;
     let mut written = Vec::new();
@@ -152,7 +222,7 @@ pub fn write_outputs(dir: &Path, images: &DvcImages, reg: &Registration, meta: &
         ("corrected.tif", FieldVolume::Corrected),
     ] {
         let path = dir.join(name);
-        let data = field_volume(images, mesh, &reg.fields, which);
+        let data = field_volume_region(images, mesh, &reg.fields, which)?;
         write_volume(&path, &Volume { data, meta: meta.clone() })?;
         written.push(path);
     }

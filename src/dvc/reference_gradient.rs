@@ -94,6 +94,18 @@ impl ReferenceGradient {
         &self.data
     }
 
+    /// The voxels `v.start .. v.end` (x fastest) with the same step: the gradient of a box of
+    /// whole planes of the volume.
+    pub fn voxels(&self, v: std::ops::Range<usize>) -> Self {
+        ReferenceGradient { data: self.data[v].to_vec(), scale: self.scale }
+    }
+
+    /// A gradient from its fixed-point values (`∂f = scale · q`, one `[i16; 3]` per voxel, x
+    /// fastest) and step `scale`.
+    pub fn from_fixed_point(data: Vec<[i16; 3]>, scale: f32) -> Self {
+        ReferenceGradient { data, scale }
+    }
+
     /// The fixed-point step: values are multiples of it.
     pub fn scale(&self) -> f32 {
         self.scale

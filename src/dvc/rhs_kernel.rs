@@ -257,10 +257,14 @@ fn cell_rhs_impl(
     out: &mut CellSums,
 ) {
     *out = CellSums::default();
-    let shape = images.shape();
+    let rbox = images.reference_box();
     let reference = images.reference.as_slice().expect("reference volume is contiguous");
     let (coef, sy, sz) = images.g.padded();
     let gmax = images.g.shape().map(|n| (n - 1) as f32);
+    // The planes of g's coefficients held (the whole volume's, or a block's g box).
+    let (gz0, gz1) = images.g.z_box();
+    let (zlo, zhi) = (gz0 as f32, (gz1 - 1) as f32);
+    let mut box_miss = 0.0f32;
     let c = mesh.cell_ijk(h);
     let [rx, ry, rz] = cells.of(c);
     let len = rx.1 - rx.0;
@@ -291,9 +295,10 @@ fn cell_rhs_impl(
         let xz = xi_of(2, k);
         for j in ry.0..ry.1 {
             let xy = xi_of(1, j);
-            let row = shape[0] * (j + shape[1] * k) + rx.0;
+            let row = rbox.index(rx.0, j, k);
             // The reference rows of a hexahedron are far apart in memory: ask for the next one now.
-            let next = if j + 1 < ry.1 { row + shape[0] } else { row + shape[0] * (shape[1] - (ry.1 - ry.0 - 1)) };
+            let (sx0, sx1) = (rbox.shape[0], rbox.shape[1]);
+            let next = if j + 1 < ry.1 { row + sx0 } else { row + sx0 * (sx1 - (ry.1 - ry.0 - 1)) };
             prefetch(reference, next, len);
             prefetch(images.gradient.raw(), next, len);
             // (a) Runs of one tetrahedron, and the sampling points and grey-level fields.
@@ -408,8 +413,8 @@ fn cell_rhs_impl(
                         && bx[l] <= gmax[0]
                         && by[l] >= 0.0
                         && by[l] <= gmax[1]
-                        && bz[l] >= 0.0
-                        && bz[l] <= gmax[2];
+                        && bz[l] >= zlo
+                        && bz[l] <= zhi;
                 }
                 let same = inside
                     && (1..W).all(|l| fl[0][l] - l as f32 == fl[0][0] && fl[1][l] == fl[1][0] && fl[2][l] == fl[2][0]);
@@ -422,7 +427,7 @@ fn cell_rhs_impl(
                     // Padded index of tap 0 of lane 0.
                     let base = (fl[0][0] as usize + PAD - 1)
                         + sy * (fl[1][0] as usize + PAD - 1)
-                        + sz * (fl[2][0] as usize + PAD - 1);
+                        + sz * (fl[2][0] as usize + PAD - 1 - gz0);
                     if b0 == 0 {
                         // The next row of voxels needs one coefficient row further along y in
                         // each of its four z planes: ask for them now.
@@ -449,7 +454,14 @@ fn cell_rhs_impl(
                     *gv = acc;
                 } else {
                     for l in 0..W {
-                        gv[l] = if scratch.w[b0 + l] != 0.0 { images.g.value([bx[l], by[l], bz[l]]) } else { 0.0 };
+                        gv[l] = if scratch.w[b0 + l] != 0.0 {
+                            // A point inside g but outside the planes held: the block's g box must
+                            // grow (the caller redoes the block).
+                            box_miss = box_miss.max((zlo - bz[l]).max(bz[l] - zhi));
+                            images.g.value([bx[l], by[l], bz[l]])
+                        } else {
+                            0.0
+                        };
                     }
                 }
             }
@@ -549,6 +561,7 @@ fn cell_rhs_impl(
         out.count[t] = count.round() as u32;
     }
     out.outside = outside;
+    out.g_box_miss = box_miss;
     debug_assert_eq!(ED, 4 * DOFS_PER_NODE);
 }
 

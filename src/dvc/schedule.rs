@@ -14,10 +14,13 @@
 //! and 16-voxel elements, lengths of 200 and more run at `s = 4`, 100 at `s = 2`, and 50 at full
 //! resolution. Each level's system reuses the full-resolution symbolic analysis.
 
-use super::assemble::{assemble_rhs, RhsWorkspace};
+use super::block_source::BlockSource;
 use super::functional::DvcImages;
-use super::gauss_newton::{run_stage, GnWorkspace, IterationRecord, StageOptions, System};
-use super::image_pyramid::{downsample, from_level, level_mesh, stage_factor, to_level, MIN_LEVEL_ELEMENT};
+use super::gauss_newton::{run_stage_over, GnWorkspace, IterationRecord, StageOptions, System};
+use super::image_pyramid::{
+    downsample, downsample_source, from_level, level_mesh, stage_factor, to_level, MIN_LEVEL_ELEMENT,
+};
+use super::region_images::RegionImages;
 use super::sparse_pattern::DOFS_PER_NODE;
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
@@ -48,6 +51,10 @@ pub struct RegisterOptions {
     pub pyramid_max_factor: usize,
     /// Shortest length, in voxels of a level, that a level may run.
     pub pyramid_min_length: f64,
+    /// Hexahedron layers per block of the full-resolution passes of [`register_source`] (0: one
+    /// block), and the bytes the blocks' images may hold together to be kept between passes.
+    pub block_layers: usize,
+    pub block_keep_bytes: usize,
 }
 
 impl Default for RegisterOptions {
@@ -63,6 +70,8 @@ impl Default for RegisterOptions {
             backtracks: 3,
             pyramid_max_factor: 4,
             pyramid_min_length: 50.0,
+            block_layers: 0,
+            block_keep_bytes: 1 << 30,
         }
     }
 }
@@ -158,6 +167,31 @@ pub fn register_with_progress(
     opts: &RegisterOptions,
     progress: &mut dyn FnMut(&IterationRecord),
 ) -> Result<Registration> {
+    register_region(&RegionImages::whole(images), mesh, initial, opts, progress)
+}
+
+/// [`register_with_progress`] on the images of `source`, the full-resolution passes block by
+/// block ([`RegisterOptions::block_layers`]; see [`super::region_images`]); the pyramid levels
+/// are built from the source plane range by plane range and held whole.
+pub fn register_source(
+    source: Box<dyn BlockSource>,
+    mesh: &StructuredTetMesh,
+    initial: &NodalFields,
+    opts: &RegisterOptions,
+    progress: &mut dyn FnMut(&IterationRecord),
+) -> Result<Registration> {
+    let images = RegionImages::blocked(source, opts.block_layers, opts.block_keep_bytes);
+    register_region(&images, mesh, initial, opts, progress)
+}
+
+/// [`register_with_progress`] over the region's images, whole or by blocks.
+pub fn register_region(
+    images: &RegionImages,
+    mesh: &StructuredTetMesh,
+    initial: &NodalFields,
+    opts: &RegisterOptions,
+    progress: &mut dyn FnMut(&IterationRecord),
+) -> Result<Registration> {
     if initial.u.len() != mesh.n_nodes() {
         return Err(Error::InvalidInput(format!(
             "initial field has {} nodes, the mesh {}",
@@ -182,14 +216,14 @@ pub fn register_with_progress(
         .iter()
         .map(|&l| {
             let mut s = stage_factor(l, h_min, opts.pyramid_max_factor, opts.pyramid_min_length);
-            while s > 1 && shape.iter().chain(&images.g.shape()).any(|&n| n / s < 2 * MIN_LEVEL_ELEMENT as usize) {
+            while s > 1 && shape.iter().chain(&images.g_shape()).any(|&n| n / s < 2 * MIN_LEVEL_ELEMENT as usize) {
                 s /= 2;
             }
             s
         })
         .collect();
     let t0 = std::time::Instant::now();
-    let sys = System::new(images, mesh)?;
+    let sys = System::over(images, mesh)?;
     log::info!(
         "correlation system: {} nodes, {} unknowns, {} stored entries ({:.1} MB with the regularisers; factor \
          {:.1} MB), built in {:.2} s",
@@ -208,14 +242,18 @@ pub fn register_with_progress(
     let setup = t0.elapsed().as_secs_f64();
     let t_iter = std::time::Instant::now();
     let mut p = initial.to_unknowns();
-    let initial_residual_rms = assemble_rhs(images, mesh, &sys.cells, &p, &mut RhsWorkspace::default()).rms();
+    let initial_residual_rms = images.rhs(mesh, &sys.cells, &p)?.rms();
     let mut log = Vec::new();
     let mut stopped = None;
     let mut last = None;
     for (stage, (&l, &s)) in lengths.iter().zip(&factors).enumerate() {
         if s > 1 && !levels.iter().any(|(f, _, _)| *f == s) {
             let t = std::time::Instant::now();
-            let level_images = downsample(images, s)?;
+            let level_images = match (images.as_whole(), images.source()) {
+                (Some(whole), _) => downsample(whole, s)?,
+                (None, Some(source)) => downsample_source(source, s)?,
+                (None, None) => unreachable!("region images are whole or blocked"),
+            };
             let level_sys = sys.for_level(&level_images, &level_mesh(mesh, s))?;
             log::info!(
                 "pyramid level {s}: {:?} voxels, built in {:.2} s",
@@ -224,8 +262,12 @@ pub fn register_with_progress(
             );
             levels.push((s, level_images, level_sys));
         }
+        let level_region;
         let (level_images, level_sys) = match levels.iter().find(|(f, _, _)| *f == s) {
-            Some((_, i, y)) => (i, y),
+            Some((_, i, y)) => {
+                level_region = RegionImages::whole(i);
+                (&level_region, y)
+            }
             None => (images, &sys),
         };
         let sf = s as f64;
@@ -241,7 +283,7 @@ pub fn register_with_progress(
             backtracks: opts.backtracks,
             factor: s,
         };
-        let r = match run_stage(
+        let r = match run_stage_over(
             level_images,
             level_sys,
             &w,
@@ -296,7 +338,7 @@ pub fn register_with_progress(
     let pass = match last {
         Some((r, 1)) => r.best_pass,
         // The residual of the result is reported at full resolution.
-        Some(_) => assemble_rhs(images, mesh, &sys.cells, &p, &mut RhsWorkspace::default()),
+        Some(_) => images.rhs(mesh, &sys.cells, &p)?,
         None => return Err(Error::Numerical("no registration stage ran".into())),
     };
     let element_residual = pass

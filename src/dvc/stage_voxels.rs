@@ -41,16 +41,34 @@ pub fn stage_voxels(
     set: &mut Vec<u8>,
 ) -> StageVoxels {
     let shape = images.shape();
-    let plane = shape[0] * shape[1];
     set.clear();
-    set.resize(plane * shape[2], 0);
+    set.resize(shape.iter().product(), 0);
+    stage_voxels_of_block(images, mesh, cells, p, 0..mesh.cells[2], set)
+}
+
+/// [`stage_voxels`] of the hexahedron layers `layers` (held by `images`, see [`super::block`]):
+/// writes their voxels of `S` into `set` (the whole region's, `[z][y][x]`, already sized and
+/// zeroed) and returns their counts.
+pub fn stage_voxels_of_block(
+    images: &DvcImages,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    p: &[f64],
+    layer_range: std::ops::Range<usize>,
+    set: &mut [u8],
+) -> StageVoxels {
+    let shape = images.shape();
+    let plane = shape[0] * shape[1];
+    let vbox = images.reference_box();
+    // Index in `set` of the box's first voxel (whole x–y planes).
+    let box_start = plane * vbox.origin[2];
     let mask = phase_mask(images);
     let gmax = images.g.shape().map(|n| (n - 1) as f32);
     // The layers of hexahedra along z own disjoint, ascending runs of z planes.
     let mut layers: Vec<(usize, usize, &mut [u8])> = Vec::with_capacity(mesh.cells[2]);
     let mut rest: &mut [u8] = set;
     let mut consumed = 0;
-    for cz in 0..mesh.cells[2] {
+    for cz in layer_range {
         let (k0, k1) = cells.of([0, 0, cz])[2];
         if k1 <= k0 {
             continue;
@@ -70,7 +88,7 @@ pub fn stage_voxels(
                 for cx in 0..mesh.cells[0] {
                     let h = mesh.cell_index([cx, cy, cz]);
                     let loc = gather(mesh, h, p);
-                    for_each_voxel(mesh, cells, shape, h, |v, ijk, t, l| {
+                    for_each_voxel(mesh, cells, vbox, h, |v, ijk, t, l| {
                         if mask.is_some_and(|m| m[v] == 0) {
                             return;
                         }
@@ -86,7 +104,7 @@ pub fn stage_voxels(
                             x >= 0.0 && x <= gmax[k]
                         });
                         if inside {
-                            layer[v - base] = 1;
+                            layer[v + box_start - base] = 1;
                             counted += 1;
                         } else {
                             left_out += 1;

@@ -15,11 +15,15 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Args as ClapArgs;
 use weavemap::atomic::write_atomic;
+use weavemap::dvc::block_source::WholeReference;
 use weavemap::dvc::gauss_newton::IterationRecord;
-use weavemap::dvc::outputs::write_outputs;
+use weavemap::dvc::gaussian_prefilter::gaussian_smooth;
+use weavemap::dvc::outputs::write_outputs_region;
 use weavemap::dvc::phase_mask::{phase_mask, Phase, PhaseLevels};
+use weavemap::dvc::schedule::register_region;
 use weavemap::dvc::{
-    register_with_progress, rigid_translation, DvcImages, NodalFields, RegisterOptions, Registration, DEFAULT_LENGTHS,
+    rigid_translation, BlockSource, DvcImages, FileRealSource, InMemorySource, NodalFields, RegionImages,
+    RegisterOptions, Registration, DEFAULT_LENGTHS,
 };
 use weavemap::mesh::StructuredTetMesh;
 
@@ -75,6 +79,11 @@ pub struct Args {
     /// Initial translation x,y,z in voxels (default: from the FFT cross-correlation of the two).
     #[arg(long, value_name = "TX,TY,TZ", value_parser = parse_triple)]
     pub translation: Option<[f64; 3]>,
+    /// Hexahedron layers per block of the full-resolution passes (0: the whole volume at once).
+    /// By blocks the real volume is read from its file plane range by plane range, not held
+    /// whole (except with --smoothing, and once for the rigid start without --translation).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub block_layers: usize,
     #[command(flatten)]
     pub input: VolumeArgs,
 }
@@ -139,17 +148,23 @@ fn read_mask(args: &Args, path: &Path, shape: [usize; 3]) -> Result<ndarray::Arr
 pub fn run(args: Args) -> Result<()> {
     let t0 = Instant::now();
     let f = args.input.read(&args.reference)?.into_f32();
-    let g = args.input.read(&args.real)?.into_f32();
+    let blocked = args.block_layers > 0;
+    let g = match blocked && args.smoothing == 0.0 && args.translation.is_some() {
+        true => None,
+        false => Some(args.input.read(&args.real)?.into_f32()),
+    };
     let meta = f.meta.clone();
-    let (f_shape, g_shape) = (f.shape_xyz(), g.shape_xyz());
+    let f_shape = f.shape_xyz();
     let mask = match &args.mask {
         Some(p) => Some(read_mask(&args, p, f_shape)?),
         None => None,
     };
     let translation = match args.translation {
         Some(t) => t,
-        None => rigid_translation(f.data.view(), g.data.view(), None)
-            .context("cannot estimate the initial rigid translation")?,
+        None => {
+            rigid_translation(f.data.view(), g.as_ref().expect("g is read without --translation").data.view(), None)
+                .context("cannot estimate the initial rigid translation")?
+        }
     };
     let (mask, levels) = match args.phase_mask.0 {
         Some(phase) => {
@@ -167,8 +182,32 @@ pub fn run(args: Args) -> Result<()> {
         }
         None => (mask, None),
     };
-    let images = DvcImages::from_volumes_smoothed(f.data, g.data, mask, args.smoothing)
-        .with_context(|| format!("cannot register {} onto {}", args.reference.display(), args.real.display()))?;
+    let cannot = || format!("cannot register {} onto {}", args.reference.display(), args.real.display());
+    let whole_images;
+    let images = match (blocked, g) {
+        (false, Some(g)) => {
+            whole_images =
+                DvcImages::from_volumes_smoothed(f.data, g.data, mask, args.smoothing).with_context(cannot)?;
+            RegionImages::whole(&whole_images)
+        }
+        (_, g) => {
+            let source: Box<dyn BlockSource> = match g {
+                Some(mut g) if args.smoothing > 0.0 => {
+                    let mut f = f.data;
+                    gaussian_smooth(&mut f, args.smoothing)?;
+                    gaussian_smooth(&mut g.data, args.smoothing)?;
+                    Box::new(InMemorySource::new(f, g.data, mask).with_context(cannot)?)
+                }
+                // The real volume read for the rigid start is released: the blocks read their planes.
+                _ => {
+                    let reference = WholeReference::new(f.data, mask).with_context(cannot)?;
+                    Box::new(FileRealSource::new(reference, &args.real, &args.input.options()?).with_context(cannot)?)
+                }
+            };
+            RegionImages::blocked(source, args.block_layers, RegisterOptions::default().block_keep_bytes)
+        }
+    };
+    let g_shape = images.g_shape();
     let mesh = StructuredTetMesh::over_volume(images.shape(), args.element_size)?;
     let quality = mesh.quality();
     let mesh_line = format!(
@@ -187,6 +226,7 @@ pub fn run(args: Args) -> Result<()> {
         max_iterations: args.max_iterations,
         tolerance: args.tolerance,
         pyramid_max_factor: args.pyramid,
+        block_layers: args.block_layers,
         ..Default::default()
     };
     let initial = NodalFields::translation(mesh.n_nodes(), translation);
@@ -194,7 +234,7 @@ pub fn run(args: Args) -> Result<()> {
     let n_stages = weavemap::dvc::schedule::effective_lengths(&opts.lengths, extent).len();
     let pb = weavemap::progress::bar(n_stages as u64, "register");
     let mut stage = None;
-    let reg = register_with_progress(&images, &mesh, &initial, &opts, &mut |r: &IterationRecord| {
+    let reg = register_region(&images, &mesh, &initial, &opts, &mut |r: &IterationRecord| {
         if stage != Some(r.stage) {
             if stage.is_some() {
                 pb.inc(1);
@@ -205,7 +245,7 @@ pub fn run(args: Args) -> Result<()> {
     })?;
     pb.finish_and_clear();
     let t_reg = t0.elapsed().as_secs_f64();
-    let written = write_outputs(&args.out, &images, &reg, &meta)?;
+    let written = write_outputs_region(&args.out, &images, &reg, &meta)?;
     let log_path = args.out.join("register.log");
     let text = run_log(&args, f_shape, g_shape, translation, &mesh_line, levels, &reg, t_reg, &written);
     write_atomic(&log_path, |w| w.write_all(text.as_bytes()).map_err(|e| weavemap::error::Error::io(&log_path, e)))?;
