@@ -52,8 +52,11 @@ pub struct BlockedImages {
     /// Bytes the blocks' images may hold together to be kept between passes.
     keep_bytes: usize,
     /// The blocks of the mesh last seen and their kept images.
-    kept: Mutex<(Vec<Block>, Vec<Option<Arc<DvcImages>>>)>,
+    kept: Mutex<KeptBlocks>,
 }
+
+/// Blocks and their images kept between passes.
+type KeptBlocks = (Vec<Block>, Vec<Option<Arc<DvcImages>>>);
 
 /// What one block contributes to a pass.
 pub enum BlockWork<'w> {
@@ -300,11 +303,12 @@ impl BlockedImages {
             };
             loop {
                 let miss = f(&images, block);
-                if miss <= 0.0 {
+                let (z0, z1) = images.g.z_box();
+                // The whole of g holds every point inside it: a miss there cannot be grown away.
+                if miss <= 0.0 || (z0, z1) == (0, nz) {
                     break;
                 }
                 // A sampling point inside g outside the box: grow it by the miss and redo.
-                let (z0, z1) = images.g.z_box();
                 let grow = miss.ceil() as usize + 2;
                 let wide = (z0.saturating_sub(grow), (z1 + grow).min(nz));
                 log::debug!("block {b}: g box {z0}..{z1} missed a sampling point by {miss} planes; grown");
