@@ -84,6 +84,10 @@ pub struct Args {
     /// whole (except with --smoothing, and once for the rigid start without --translation).
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub block_layers: usize,
+    /// Memory the blocks' images may hold together to be kept between passes, MiB (otherwise
+    /// each pass reads and prefilters every block anew).
+    #[arg(long, value_name = "MIB", default_value_t = 1024)]
+    pub block_keep_mib: usize,
     #[command(flatten)]
     pub input: VolumeArgs,
 }
@@ -204,7 +208,7 @@ pub fn run(args: Args) -> Result<()> {
                     Box::new(FileRealSource::new(reference, &args.real, &args.input.options()?).with_context(cannot)?)
                 }
             };
-            RegionImages::blocked(source, args.block_layers, RegisterOptions::default().block_keep_bytes)
+            RegionImages::blocked(source, args.block_layers, args.block_keep_mib << 20)
         }
     };
     let g_shape = images.g_shape();
