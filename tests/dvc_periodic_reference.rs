@@ -84,7 +84,7 @@ fn f_from_the_cell_is_the_periodic_spline_at_every_voxel_and_the_ideal_volume() 
     eprintln!("f from the cell vs the f64 spline: max {worst:.3e} (tolerance {tol:.3e})");
     assert!(worst <= tol, "{worst} > {tol}");
     // A box off the origin and a slab are the same values.
-    let bx = VoxelBox { lo: [5, 3, 7], hi: [29, 20, 30] };
+    let bx = VoxelBox::between([5, 3, 7], [29, 20, 30]);
     let (fb, _) = fill(&r, &bx, Evaluation::default());
     let sub = res.ideal.slice(s![7..30, 3..20, 5..29]);
     assert!(fb.iter().zip(sub.iter()).all(|(a, b)| a.to_bits() == b.to_bits()));
@@ -96,17 +96,17 @@ fn f_from_the_cell_is_the_periodic_spline_at_every_voxel_and_the_ideal_volume() 
 fn gradient_is_the_derivative_of_the_cells_f() {
     let (res, r) = skewed();
     let (pmax, bound) = magnitudes(&res);
-    let bx = VoxelBox { lo: [3, 2, 4], hi: [23, 18, 21] };
+    let bx = VoxelBox::between([3, 2, 4], [23, 18, 21]);
     let (_, g) = fill(&r, &bx, Evaluation::default());
     let scale = r.scale() as f64;
     // The fixed point (half a step), single-precision sums (as for f, scaled by the map's
     // entries, at most 2 here), and for the finite differences their truncation error
     // h²/6 |f'''| (under 10⁻⁶ |∇f| for h = 10⁻³ and periods over 4 voxels).
     let tol = 0.5 * scale + 2.0 * (16.0 * EPS * pmax + 4.0 * EPS * bound) + 1e-5 * bound;
-    let [nx, ny, _] = bx.shape();
+    let [nx, ny, _] = bx.shape;
     let (mut worst_exact, mut worst_fd) = (0.0f64, 0.0f64);
     for (v, q) in g.iter().enumerate() {
-        let p = [bx.lo[0] + v % nx, bx.lo[1] + (v / nx) % ny, bx.lo[2] + v / (nx * ny)].map(|c| c as f64);
+        let p = [bx.origin[0] + v % nx, bx.origin[1] + (v / nx) % ny, bx.origin[2] + v / (nx * ny)].map(|c| c as f64);
         let (_, exact) = res.periodic.value_gradient(p);
         for a in 0..3 {
             let h = 1e-3;
@@ -164,19 +164,20 @@ fn gradient_agrees_with_the_region_splines_gradient_in_the_interior() {
 #[test]
 fn boxes_tile_the_region_bit_for_bit() {
     let (_, r) = skewed();
-    let union = VoxelBox { lo: [2, 1, 3], hi: [37, 30, 33] };
+    let union = VoxelBox::between([2, 1, 3], [37, 30, 33]);
     let (fu, gu) = fill(&r, &union, Evaluation::default());
-    let [ux, uy, _] = union.shape();
+    let [ux, uy, _] = union.shape;
     for (axis, cut) in [(0, 19), (1, 8), (2, 20), (0, 3)] {
-        let (mut a, mut b) = (union, union);
-        a.hi[axis] = cut;
-        b.lo[axis] = cut;
+        let (mut a_hi, mut b_lo) = (union.end(), union.origin);
+        a_hi[axis] = cut;
+        b_lo[axis] = cut;
+        let (a, b) = (VoxelBox::between(union.origin, a_hi), VoxelBox::between(b_lo, union.end()));
         for part in [a, b] {
             let (f, g) = fill(&r, &part, Evaluation::default());
-            let [px, py, _] = part.shape();
+            let [px, py, _] = part.shape;
             for (v, (fv, gv)) in f.iter().zip(&g).enumerate() {
-                let p = [part.lo[0] + v % px, part.lo[1] + (v / px) % py, part.lo[2] + v / (px * py)];
-                let w = (p[0] - union.lo[0]) + ux * ((p[1] - union.lo[1]) + uy * (p[2] - union.lo[2]));
+                let p = [part.origin[0] + v % px, part.origin[1] + (v / px) % py, part.origin[2] + v / (px * py)];
+                let w = (p[0] - union.origin[0]) + ux * ((p[1] - union.origin[1]) + uy * (p[2] - union.origin[2]));
                 assert_eq!(fv.to_bits(), fu[w].to_bits(), "f at {p:?}, cut {cut} along {axis}");
                 assert_eq!(*gv, gu[w], "∇f at {p:?}, cut {cut} along {axis}");
             }
@@ -187,7 +188,7 @@ fn boxes_tile_the_region_bit_for_bit() {
 #[test]
 fn serial_parallel_portable_and_avx2_give_the_same_bits() {
     let (_, r) = skewed();
-    let bx = VoxelBox { lo: [1, 0, 2], hi: [44, 33, 27] };
+    let bx = VoxelBox::between([1, 0, 2], [44, 33, 27]);
     let base = fill(&r, &bx, Evaluation { parallel: false, kernel: RowKernel::Portable });
     for how in [
         Evaluation { parallel: true, kernel: RowKernel::Portable },
@@ -211,15 +212,15 @@ fn f_and_its_gradient_repeat_under_every_lattice_vector() {
     let res = build(pattern_volume(&l, shape).view(), &l, &CellOptions::default()).unwrap();
     let r = PeriodicReference::new(&res.periodic, shape);
     let (pmax, bound) = magnitudes(&res);
-    let bx = VoxelBox { lo: [20, 4, 4], hi: [40, 20, 24] };
+    let bx = VoxelBox::between([20, 4, 4], [40, 20, 24]);
     let (f0, g0) = fill(&r, &bx, Evaluation::default());
     for (a, v) in vectors.iter().enumerate() {
         for sign in [1.0, 2.0] {
             let shift = v.map(|c| (c * sign) as isize);
-            let moved = VoxelBox {
-                lo: [0, 1, 2].map(|d| (bx.lo[d] as isize + shift[d]) as usize),
-                hi: [0, 1, 2].map(|d| (bx.hi[d] as isize + shift[d]) as usize),
-            };
+            let moved = VoxelBox::between(
+                [0, 1, 2].map(|d| (bx.origin[d] as isize + shift[d]) as usize),
+                [0, 1, 2].map(|d| (bx.end()[d] as isize + shift[d]) as usize),
+            );
             let (f1, g1) = fill(&r, &moved, Evaluation::default());
             let df = f0.iter().zip(&f1).map(|(x, y)| (x - y).abs() as f64).fold(0.0, f64::max);
             let dg = g0.iter().zip(&g1).flat_map(|(x, y)| (0..3).map(move |c| (x[c] - y[c]).abs())).max().unwrap_or(0);

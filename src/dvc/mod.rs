@@ -5,6 +5,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod assemble;
+pub mod block;
+pub mod block_source;
 pub mod conjugate_gradient;
 pub mod cubic_sampler;
 pub mod earlier_stage_factor;
@@ -12,6 +14,7 @@ pub mod equilibrium_gap;
 pub mod functional;
 pub mod gauss_newton;
 pub mod gaussian_prefilter;
+pub mod halo_prefilter;
 pub mod image_pyramid;
 pub mod laplacian;
 pub mod nested_dissection;
@@ -20,6 +23,7 @@ pub mod outputs;
 pub mod periodic_reference;
 pub mod phase_mask;
 pub mod reference_gradient;
+pub mod region_images;
 pub mod rhs_kernel;
 pub mod rigid_init;
 pub mod schedule;
@@ -28,8 +32,11 @@ pub mod sparse_pattern;
 pub mod stage_voxels;
 pub mod two_level;
 
+pub use block_source::{BlockSource, FileRealSource, InMemorySource};
 pub use functional::DvcImages;
+pub use region_images::RegionImages;
 pub use rigid_init::rigid_translation;
 pub use schedule::{
-    register, register_with_progress, NodalFields, RegisterOptions, Registration, SolverChoice, DEFAULT_LENGTHS,
+    register, register_source, register_with_progress, NodalFields, RegisterOptions, Registration, SolverChoice,
+    DEFAULT_LENGTHS,
 };

@@ -37,34 +37,7 @@ use crate::cell::ideal_sampler::{IdealSampler, RowKernel};
 use crate::cell::PeriodicCell;
 use crate::error::{Error, Result};
 
-/// The half-open box of voxels `[lo_x, hi_x) × [lo_y, hi_y) × [lo_z, hi_z)` of the region.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct VoxelBox {
-    pub lo: [usize; 3],
-    pub hi: [usize; 3],
-}
-
-impl VoxelBox {
-    /// The whole region of `shape_xyz` voxels.
-    pub fn whole(shape_xyz: [usize; 3]) -> Self {
-        VoxelBox { lo: [0; 3], hi: shape_xyz }
-    }
-
-    /// Size along (x, y, z) (zero along an axis where `hi ≤ lo`).
-    pub fn shape(&self) -> [usize; 3] {
-        [0, 1, 2].map(|a| self.hi[a].saturating_sub(self.lo[a]))
-    }
-
-    /// Number of voxels.
-    pub fn len(&self) -> usize {
-        self.shape().iter().product()
-    }
-
-    /// True when the box holds no voxel.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
+pub use super::block::VoxelBox;
 
 /// How a box is filled. The results are the same bits for every choice.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -125,17 +98,17 @@ impl PeriodicReference {
             f.len(),
             grad.len()
         );
-        let [nx, ny, _] = bx.shape();
+        let [nx, ny, _] = bx.shape;
         if n == 0 {
             return;
         }
         let inv = 1.0 / self.scale;
         let fill_row = |buf: &mut Vec<f32>, r: usize, f_row: &mut [f32], g_row: &mut [[i16; 3]]| {
-            let (y, z) = (bx.lo[1] + r % ny, bx.lo[2] + r / ny);
+            let (y, z) = (bx.origin[1] + r % ny, bx.origin[2] + r / ny);
             buf.resize(3 * nx, 0.0);
             let (gx, rest) = buf.split_at_mut(nx);
             let (gy, gz) = rest.split_at_mut(nx);
-            self.sampler.row_with(how.kernel, bx.lo[0], y, z, f_row, Some([&mut *gx, &mut *gy, &mut *gz]));
+            self.sampler.row_with(how.kernel, bx.origin[0], y, z, f_row, Some([&mut *gx, &mut *gy, &mut *gz]));
             for (i, q) in g_row.iter_mut().enumerate() {
                 *q = [quantise(gx[i] * inv), quantise(gy[i] * inv), quantise(gz[i] * inv)];
             }
@@ -188,7 +161,14 @@ impl PeriodicReference {
             }
         }
         let (reference, gradient) = self.whole();
-        Ok(DvcImages { reference, gradient, g: CubicCoefficients::from_owned(g), mask })
+        Ok(DvcImages {
+            reference,
+            gradient,
+            g: CubicCoefficients::from_owned(g),
+            mask,
+            origin: [0; 3],
+            region: self.shape,
+        })
     }
 }
 

@@ -102,6 +102,12 @@ impl ReferenceGradient {
         &self.data
     }
 
+    /// The voxels `v.start .. v.end` (x fastest) with the same step: the gradient of a box of
+    /// whole planes of the volume.
+    pub fn voxels(&self, v: std::ops::Range<usize>) -> Self {
+        ReferenceGradient { data: self.data[v].to_vec(), scale: self.scale }
+    }
+
     /// The fixed-point step: values are multiples of it.
     pub fn scale(&self) -> f32 {
         self.scale
