@@ -130,22 +130,21 @@ impl BlockSource for InMemorySource {
     }
 }
 
-/// The reference in memory, the real volume read from its file by plane ranges (raw, NRRD,
-/// MetaImage and uncompressed TIFF read only the planes asked for).
+/// The real volume in its file, read by plane ranges (raw, NRRD, MetaImage and uncompressed TIFF
+/// read only the planes asked for): never held whole.
 #[derive(Debug, Clone)]
-pub struct FileRealSource {
-    pub reference: WholeReference,
+pub struct RealFile {
     path: PathBuf,
     opts: ReadOptions,
     /// The region of the file read as the real volume (the whole file without a ROI).
     roi: Roi,
-    g_shape: [usize; 3],
+    shape: [usize; 3],
 }
 
-impl FileRealSource {
-    /// The source of the reference `reference` and the real volume in the file `path` (read
-    /// with `opts`: with a region of interest, that region is the real volume).
-    pub fn new(reference: WholeReference, path: &Path, opts: &ReadOptions) -> Result<Self> {
+impl RealFile {
+    /// The real volume in the file `path` (read with `opts`: with a region of interest, that
+    /// region is the real volume). Only the header is read here.
+    pub fn open(path: &Path, opts: &ReadOptions) -> Result<Self> {
         let whole = ReadOptions { roi: None, ..opts.clone() };
         let info = probe(path, &whole)?;
         let roi = opts.roi.clone().unwrap_or_else(|| Roi::full(info.shape));
@@ -163,30 +162,18 @@ impl FileRealSource {
                 info.shape
             )));
         }
-        let g_shape = [roi.x.len(), roi.y.len(), roi.z.len()];
-        Ok(FileRealSource { reference, path: path.to_path_buf(), opts: whole, roi, g_shape })
-    }
-}
-
-impl BlockSource for FileRealSource {
-    fn region(&self) -> [usize; 3] {
-        self.reference.region()
+        let shape = [roi.x.len(), roi.y.len(), roi.z.len()];
+        Ok(RealFile { path: path.to_path_buf(), opts: whole, roi, shape })
     }
 
-    fn g_shape(&self) -> [usize; 3] {
-        self.g_shape
+    /// Size of the real volume along (x, y, z).
+    pub fn shape(&self) -> [usize; 3] {
+        self.shape
     }
 
-    fn fill_reference(&self, vbox: VoxelBox, f: &mut Array3<f32>, grad: &mut ReferenceGradient) -> Result<()> {
-        self.reference.fill(vbox, f, grad)
-    }
-
-    fn mask(&self, vbox: VoxelBox) -> Option<Array3<u8>> {
-        self.reference.mask_of(vbox)
-    }
-
-    fn read_g(&self, z0: usize, z1: usize) -> Result<Array3<f32>> {
-        let [nx, ny, nz] = self.g_shape;
+    /// Planes `z0 .. z1` (whole x–y planes), `[z][y][x]`, finite.
+    pub fn read_planes(&self, z0: usize, z1: usize) -> Result<Array3<f32>> {
+        let [nx, ny, nz] = self.shape;
         if z0 >= z1 || z1 > nz {
             return Err(Error::InvalidInput(format!(
                 "planes {z0}..{z1} of the real volume {} of {nz} planes",
@@ -212,5 +199,42 @@ impl BlockSource for FileRealSource {
             )));
         }
         Ok(if data.is_standard_layout() { data } else { data.as_standard_layout().into_owned() })
+    }
+}
+
+/// The reference in memory, the real volume read from its file by plane ranges ([`RealFile`]).
+#[derive(Debug, Clone)]
+pub struct FileRealSource {
+    pub reference: WholeReference,
+    real: RealFile,
+}
+
+impl FileRealSource {
+    /// The source of the reference `reference` and the real volume in the file `path` (read
+    /// with `opts`: with a region of interest, that region is the real volume).
+    pub fn new(reference: WholeReference, path: &Path, opts: &ReadOptions) -> Result<Self> {
+        Ok(FileRealSource { reference, real: RealFile::open(path, opts)? })
+    }
+}
+
+impl BlockSource for FileRealSource {
+    fn region(&self) -> [usize; 3] {
+        self.reference.region()
+    }
+
+    fn g_shape(&self) -> [usize; 3] {
+        self.real.shape()
+    }
+
+    fn fill_reference(&self, vbox: VoxelBox, f: &mut Array3<f32>, grad: &mut ReferenceGradient) -> Result<()> {
+        self.reference.fill(vbox, f, grad)
+    }
+
+    fn mask(&self, vbox: VoxelBox) -> Option<Array3<u8>> {
+        self.reference.mask_of(vbox)
+    }
+
+    fn read_g(&self, z0: usize, z1: usize) -> Result<Array3<f32>> {
+        self.real.read_planes(z0, z1)
     }
 }

@@ -7,6 +7,7 @@
 pub mod assemble;
 pub mod block;
 pub mod block_source;
+pub mod cell_source;
 pub mod conjugate_gradient;
 pub mod cubic_sampler;
 pub mod earlier_stage_factor;
