@@ -48,3 +48,39 @@ fn blocks_from_the_cell_and_the_file_register_as_the_whole_reference_does() {
         assert!((a.residual_rms - b.residual_rms).abs() <= 1e-6 * a.residual_rms.max(1e-12));
     }
 }
+
+#[test]
+fn output_volumes_by_slabs_from_the_cell_equal_the_whole_ones() {
+    use weavemap::dvc::outputs::{field_volume, field_volume_region, write_outputs_region, FieldVolume};
+    use weavemap::dvc::RegionImages;
+    let model = Model::new(&SynthConfig::preset(Preset::Tiny)).unwrap();
+    let real = model.render(&RenderOptions::real()).unwrap().image.data;
+    let res = build(real.view(), &model.lattice, &CellOptions::default()).unwrap();
+    let shape = model.config.shape;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("real.tif");
+    write_volume(&path, &Volume::new(real.clone())).unwrap();
+    let reference = PeriodicReference::new(&res.periodic, shape);
+    let whole = reference.images(real.clone(), None).unwrap();
+    let mesh = StructuredTetMesh::over_volume(shape, [12.0; 3]).unwrap();
+    let t = rigid_translation(res.ideal.view(), real.view(), None).unwrap();
+    let start = NodalFields::translation(mesh.n_nodes(), t);
+    let opts = RegisterOptions { lengths: vec![48.0], max_iterations: 5, ..Default::default() };
+    let reg = register(&whole, &mesh, &start, &opts).unwrap();
+    let source = CellSource::new(reference.clone(), RealFile::open(&path, &Default::default()).unwrap());
+    let blocked = RegionImages::blocked(Box::new(source), 2, 0);
+    for which in [FieldVolume::Residual, FieldVolume::InitialDifference, FieldVolume::Corrected] {
+        let a = field_volume(&whole, &mesh, &reg.fields, which);
+        let b = field_volume_region(&blocked, &mesh, &reg.fields, which).unwrap();
+        assert_eq!(a.dim(), b.dim());
+        let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let worst = a.iter().zip(&b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(worst <= 1e-5 * scale.max(1.0), "{which:?}: slabs differ by {worst} (values up to {scale})");
+    }
+    // The streamed files are the slabs' volumes.
+    let out = dir.path().join("out");
+    write_outputs_region(&out, &blocked, &reg, &Default::default()).unwrap();
+    let written = weavemap::volume::io::read_volume(&out.join("residual.tif"), &Default::default()).unwrap().into_f32();
+    let expected = field_volume_region(&blocked, &mesh, &reg.fields, FieldVolume::Residual).unwrap();
+    assert_eq!(written.data, expected);
+}

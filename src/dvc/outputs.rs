@@ -30,7 +30,7 @@ use crate::error::{Error, Result};
 use crate::mesh::vtu::{write_vtu, DataArray};
 use crate::mesh::StructuredTetMesh;
 use crate::report::plot::{line_plot, PlotSpec, Series};
-use crate::volume::io::write_volume;
+use crate::volume::io::{write_volume, SlabWriteOptions, SlabWriter};
 use crate::volume::{Volume, VolumeMeta};
 
 /// Which volume to compute on the reference grid.
@@ -66,8 +66,41 @@ pub fn field_volume_region(
     fields: &NodalFields,
     which: FieldVolume,
 ) -> Result<Array3<f32>> {
+    if let Some(whole) = images.as_whole() {
+        return Ok(field_volume(whole, mesh, fields, which));
+    }
+    let [nx, ny, nz] = images.shape();
+    let mut out = Array3::<f32>::zeros((nz, ny, nx));
+    field_volume_slabs(images, mesh, fields, which, &mut |k0, planes| {
+        out.slice_mut(ndarray::s![k0..k0 + planes.dim().0, .., ..]).assign(&planes);
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// Planes of voxels in each slab of [`field_volume_slabs`].
+pub const FIELD_SLAB_PLANES: usize = 32;
+
+/// `which` at the region's voxels, [`FIELD_SLAB_PLANES`] z-planes at a time, handed to `sink` in
+/// order with the first plane's index: each slab's `f` (from the source) and `g` (its planes,
+/// prefiltered with the halo) are made, used and dropped, so the region is never held. On whole
+/// images the slabs are cut from the whole computation.
+pub fn field_volume_slabs(
+    images: &RegionImages,
+    mesh: &StructuredTetMesh,
+    fields: &NodalFields,
+    which: FieldVolume,
+    sink: &mut dyn FnMut(usize, Array3<f32>) -> Result<()>,
+) -> Result<()> {
     let source = match (images.as_whole(), images.source()) {
-        (Some(whole), _) => return Ok(field_volume(whole, mesh, fields, which)),
+        (Some(whole), _) => {
+            let all = field_volume(whole, mesh, fields, which);
+            for k0 in (0..all.dim().0).step_by(FIELD_SLAB_PLANES) {
+                let k1 = (k0 + FIELD_SLAB_PLANES).min(all.dim().0);
+                sink(k0, all.slice(ndarray::s![k0..k1, .., ..]).to_owned())?;
+            }
+            return Ok(());
+        }
         (None, Some(source)) => source,
         (None, None) => unreachable!("region images are whole or blocked"),
     };
@@ -75,10 +108,8 @@ pub fn field_volume_region(
     let g_shape = images.g_shape();
     let uz = fields.u.iter().map(|u| u[2]);
     let (lo, hi) = uz.fold((0.0f64, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
-    let mut out = Array3::<f32>::zeros((nz, ny, nx));
-    const PLANES: usize = 32;
-    for k0 in (0..nz).step_by(PLANES) {
-        let k1 = (k0 + PLANES).min(nz);
+    for k0 in (0..nz).step_by(FIELD_SLAB_PLANES) {
+        let k1 = (k0 + FIELD_SLAB_PLANES).min(nz);
         let vbox = VoxelBox { origin: [0, 0, k0], shape: [nx, ny, k1 - k0] };
         let mut f = Array3::zeros((0, 0, 0));
         let mut grad = ReferenceGradient::from_fixed_point(Vec::new(), 1.0);
@@ -89,12 +120,11 @@ pub fn field_volume_region(
         let z1 = clampz((k1 as f64 + hi).ceil() + 2.0).max(z0 + 1);
         let (e0, e1) = read_range(z0, z1, g_shape[2], halo_planes(HALO_TOLERANCE));
         let g = slab_coefficients(source.read_g(e0, e1)?, e0, g_shape, z0, z1)?;
-        let mut part = out.slice_mut(ndarray::s![k0..k1, .., ..]);
-        let mut planes = Array3::<f32>::zeros(part.dim());
+        let mut planes = Array3::<f32>::zeros((k1 - k0, ny, nx));
         field_planes(&f, k0, &g, mesh, fields, which, &mut planes);
-        part.assign(&planes);
+        sink(k0, planes)?;
     }
-    Ok(out)
+    Ok(())
 }
 
 /// `which` at the reference voxels of planes `k0 .. k0 + f.dim().0` (`f` their grey levels),
@@ -222,8 +252,15 @@ pub fn write_outputs_region(
         ("corrected.tif", FieldVolume::Corrected),
     ] {
         let path = dir.join(name);
-        let data = field_volume_region(images, mesh, &reg.fields, which)?;
-        write_volume(&path, &Volume { data, meta: meta.clone() })?;
+        if images.as_whole().is_some() {
+            let data = field_volume_region(images, mesh, &reg.fields, which)?;
+            write_volume(&path, &Volume { data, meta: meta.clone() })?;
+        } else {
+            // By blocks, each volume is computed and written slab by slab.
+            let mut writer = SlabWriter::<f32>::create(&path, images.shape(), meta, &SlabWriteOptions::default())?;
+            field_volume_slabs(images, mesh, &reg.fields, which, &mut |_, planes| writer.write_slab(planes.view()))?;
+            writer.finish()?;
+        }
         written.push(path);
     }
     let csv = dir.join("convergence.csv");
