@@ -15,6 +15,7 @@
 //! array is `[c₃][c₂][c₁]` with c₁ along a1 fastest.
 
 pub mod cell_average;
+pub mod cell_folder;
 pub mod ideal_sampler;
 pub mod lattice_resample;
 pub mod periodicity_map;

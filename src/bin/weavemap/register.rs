@@ -15,10 +15,13 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Args as ClapArgs;
 use weavemap::atomic::write_atomic;
-use weavemap::dvc::block_source::WholeReference;
+use weavemap::dvc::block::VoxelBox;
+use weavemap::dvc::block_source::{RealFile, WholeReference};
+use weavemap::dvc::cell_source::CellSource;
 use weavemap::dvc::gauss_newton::IterationRecord;
 use weavemap::dvc::gaussian_prefilter::gaussian_smooth;
 use weavemap::dvc::outputs::write_outputs_region;
+use weavemap::dvc::periodic_reference::PeriodicReference;
 use weavemap::dvc::phase_mask::{phase_mask, Phase, PhaseLevels};
 use weavemap::dvc::schedule::register_region;
 use weavemap::dvc::{
@@ -26,12 +29,17 @@ use weavemap::dvc::{
     RegisterOptions, Registration, DEFAULT_LENGTHS,
 };
 use weavemap::mesh::StructuredTetMesh;
+use weavemap::volume::io::{probe, read_volume, ReadOptions};
+use weavemap::volume::Roi;
 
 use crate::input::VolumeArgs;
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
-    /// The reference volume f (the ideal periodic volume).
+    /// The reference volume f (the ideal periodic volume), or the output folder of `weavemap cell`
+    /// (cell.tif, cell.json): then f and its gradient are evaluated from the cell block by block, the
+    /// real volume is read plane range by plane range, and no volume of the region's size is held
+    /// (the way to register a whole scan; without --phase-mask, --mask or --smoothing).
     pub reference: PathBuf,
     /// The real volume g, registered so that g(x + u(x)) matches f(x)(1 + c(x)) + b(x).
     pub real: PathBuf,
@@ -161,6 +169,9 @@ fn read_mask(args: &Args, path: &Path, shape: [usize; 3]) -> Result<ndarray::Arr
 
 pub fn run(args: Args) -> Result<()> {
     let t0 = Instant::now();
+    if args.reference.is_dir() {
+        return run_on_cell(args, t0);
+    }
     let f = args.input.read(&args.reference)?.into_f32();
     let blocked = args.block_layers > 0;
     let g = match blocked && args.smoothing == 0.0 && args.translation.is_some() {
@@ -221,6 +232,20 @@ pub fn run(args: Args) -> Result<()> {
             RegionImages::blocked(source, args.block_layers, args.block_keep_mib << 20)
         }
     };
+    register_and_write(&args, &images, translation, &meta, f_shape, levels, t0)
+}
+
+/// Registers `images` from `translation`, writes the outputs and `register.log`.
+#[allow(clippy::too_many_arguments)]
+fn register_and_write(
+    args: &Args,
+    images: &RegionImages,
+    translation: [f64; 3],
+    meta: &weavemap::volume::VolumeMeta,
+    f_shape: [usize; 3],
+    levels: Option<PhaseLevels>,
+    t0: Instant,
+) -> Result<()> {
     let g_shape = images.g_shape();
     let mesh = StructuredTetMesh::over_volume(images.shape(), args.element_size)?;
     let quality = mesh.quality();
@@ -249,7 +274,7 @@ pub fn run(args: Args) -> Result<()> {
     let n_stages = weavemap::dvc::schedule::effective_lengths(&opts.lengths, extent).len();
     let pb = weavemap::progress::bar(n_stages as u64, "register");
     let mut stage = None;
-    let reg = register_region(&images, &mesh, &initial, &opts, &mut |r: &IterationRecord| {
+    let reg = register_region(images, &mesh, &initial, &opts, &mut |r: &IterationRecord| {
         if stage != Some(r.stage) {
             if stage.is_some() {
                 pb.inc(1);
@@ -260,9 +285,9 @@ pub fn run(args: Args) -> Result<()> {
     })?;
     pb.finish_and_clear();
     let t_reg = t0.elapsed().as_secs_f64();
-    let written = write_outputs_region(&args.out, &images, &reg, &meta)?;
+    let written = write_outputs_region(&args.out, images, &reg, meta)?;
     let log_path = args.out.join("register.log");
-    let text = run_log(&args, f_shape, g_shape, translation, &mesh_line, levels, &reg, t_reg, &written);
+    let text = run_log(args, f_shape, g_shape, translation, &mesh_line, levels, &reg, t_reg, &written);
     write_atomic(&log_path, |w| w.write_all(text.as_bytes()).map_err(|e| weavemap::error::Error::io(&log_path, e)))?;
     log::info!(
         "registered over lengths {:?} in {} iterations: residual RMS {:.4} (initial {:.4}); wrote {} and {}",
@@ -280,6 +305,85 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Hexahedron layers per block of a registration on a cell's reference when `--block-layers` is
+/// 0: with 16-voxel elements, 64 voxel planes per block.
+const CELL_BLOCK_LAYERS: usize = 4;
+
+/// Largest side of the central box the rigid start correlates on a cell's reference, voxels.
+const RIGID_BOX: usize = 160;
+
+/// `register CELL_DIR REAL`: f and ∇f of each block from the cell (`cell.tif`, `cell.json` of
+/// `weavemap cell`), g read from its file plane range by plane range; no volume of the region's
+/// size is held. The registration region is the real volume (or its `--roi`); the cell is placed
+/// by the lattice of `cell.json` moved by where the cell's region and this region start in the
+/// volume (`region_start_in_volume` of `cell.json`, the `--roi`'s first voxel).
+fn run_on_cell(args: Args, t0: Instant) -> Result<()> {
+    let dir = &args.reference;
+    for (given, what) in [
+        (args.mask.is_some(), "--mask"),
+        (args.phase_mask.0.is_some(), "--phase-mask"),
+        (args.smoothing > 0.0, "--smoothing"),
+    ] {
+        if given {
+            anyhow::bail!(
+                "{what} is not available with a cell folder as the reference ({}): register on the cell's ideal.tif \
+                 instead",
+                dir.display()
+            );
+        }
+    }
+    let cell = weavemap::cell::cell_folder::read_cell_folder(dir)?;
+    let read = args.input.options()?;
+    let real = RealFile::open(&args.real, &read).with_context(|| format!("cannot open {}", args.real.display()))?;
+    let shape = real.shape();
+    let region_start = read.roi.as_ref().map_or([0; 3], |r| [r.x.start, r.y.start, r.z.start]);
+    let periodic = cell.placed(region_start)?;
+    let reference = PeriodicReference::new(&periodic, shape);
+    let meta = probe(&args.real, &ReadOptions { roi: None, ..read.clone() })?.meta;
+    let translation = match args.translation {
+        Some(t) => t,
+        None => central_rigid_translation(&reference, &args.real, &read, shape)?,
+    };
+    let layers = if args.block_layers == 0 { CELL_BLOCK_LAYERS } else { args.block_layers };
+    log::info!(
+        "reference from the cell in {} ({:?} samples) over the {shape:?}-voxel region, {layers} hexahedron layers per \
+         block",
+        dir.display(),
+        cell.grid.shape
+    );
+    let source = CellSource::new(reference, real);
+    let images = RegionImages::blocked(Box::new(source), layers, args.block_keep_mib << 20);
+    let args = Args { block_layers: layers, ..args };
+    register_and_write(&args, &images, translation, &meta, shape, None, t0)
+}
+
+/// The rigid translation from the FFT cross-correlation of f (from the cell) and g on a central
+/// box of at most [`RIGID_BOX`] voxels a side: bounded memory on any region.
+fn central_rigid_translation(
+    reference: &PeriodicReference,
+    real: &Path,
+    read: &ReadOptions,
+    shape: [usize; 3],
+) -> Result<[f64; 3]> {
+    let side = shape.map(|n| n.min(RIGID_BOX));
+    let lo = [0, 1, 2].map(|a| (shape[a] - side[a]) / 2);
+    let bx = VoxelBox { origin: lo, shape: side };
+    let mut f = vec![0.0f32; bx.len()];
+    let mut grad = vec![[0i16; 3]; bx.len()];
+    reference.fill_box(&bx, &mut f, &mut grad);
+    let f = ndarray::Array3::from_shape_vec((side[2], side[1], side[0]), f)?;
+    let start = read.roi.as_ref().map_or([0; 3], |r| [r.x.start, r.y.start, r.z.start]);
+    let roi = Roi {
+        x: start[0] + lo[0]..start[0] + lo[0] + side[0],
+        y: start[1] + lo[1]..start[1] + lo[1] + side[1],
+        z: start[2] + lo[2]..start[2] + lo[2] + side[2],
+    };
+    let g = read_volume(real, &ReadOptions { roi: Some(roi), ..read.clone() })
+        .with_context(|| format!("cannot read the central box of {}", real.display()))?
+        .into_f32();
+    rigid_translation(f.view(), g.data.view(), None).context("cannot estimate the initial rigid translation")
 }
 
 /// The text of `register.log`.
