@@ -41,7 +41,7 @@ pub struct Args {
     pub fast: bool,
     /// Voxel type of real.tif with --fast: u8, u16 or f32 (integer levels map back through
     /// truth.json's `quantisation`).
-    #[arg(long, default_value = "f32", requires = "fast")]
+    #[arg(long, default_value = "f32")]
     pub dtype: DType,
     /// With --fast, also write labels.tif (yarn id per voxel; a second pass over the volume).
     #[arg(long, requires = "fast")]
@@ -80,6 +80,9 @@ pub fn run(args: Args) -> Result<()> {
     let [nx, ny, nz] = cfg.shape;
     log::info!("generating {name}: {nx} x {ny} x {nz} voxels, seed {}", cfg.seed);
     let t0 = Instant::now();
+    if !args.fast && args.dtype != DType::F32 {
+        anyhow::bail!("--dtype {} needs --fast (the exact renderer writes f32)", args.dtype);
+    }
     if args.fast {
         let opts = StreamedOptions {
             dtype: args.dtype,
