@@ -6,7 +6,7 @@
 #
 # synth --fast writes the u8 scan slab by slab; lattice runs on it whole (--downsample auto); cell
 # on a central ROI; register on the cell folder (f from the cell, the scan read by plane ranges);
-# segment on the cell; transport labels the whole scan slab by slab. Needs GNU time (/usr/bin/time).
+# segment on the cell (transport: see the end). Needs GNU time (/usr/bin/time).
 set -euo pipefail
 shape=${1:?shape NX,NY,NZ}
 work=${2:?work folder}
@@ -54,6 +54,8 @@ stage cell "$bin" -q cell "$work/synth/real.tif" --roi "$x0:$((x0 + rx)),$y0:$((
 stage register "$bin" -v register "$work/cell" "$work/synth/real.tif" --element-size "$element" --out "$work/register"
 grep -E "Gauss-Newton iterations|solver:" "$work/register.err" | sed 's/^/    /' || true
 stage segment "$bin" -q segment "$work/cell" --out "$work/segment"
-if [ "${SKIP_TRANSPORT:-0}" != 1 ]; then
+# transport refuses a model segmented on a ROI's cell against a registration of the whole scan (the
+# model is in the ROI's coordinates); with TRANSPORT=1 it is tried anyway.
+if [ "${TRANSPORT:-0}" = 1 ]; then
   stage transport "$bin" -q transport "$work/segment/cell_yarns.json" "$work/register" --out "$work/transport"
 fi

@@ -11,15 +11,29 @@ use weavemap::synth::{Model, Preset, RenderOptions, SynthConfig};
 use weavemap::volume::io::write_volume;
 use weavemap::volume::Volume;
 
-#[test]
-fn blocks_from_the_cell_and_the_file_register_as_the_whole_reference_does() {
+/// The `tiny` preset's real volume, in memory and as a TIFF file, and its cell.
+struct Case {
+    real: ndarray::Array3<f32>,
+    res: weavemap::cell::CellResult,
+    shape: [usize; 3],
+    dir: tempfile::TempDir,
+    path: std::path::PathBuf,
+}
+
+fn tiny_case() -> Case {
     let model = Model::new(&SynthConfig::preset(Preset::Tiny)).unwrap();
     let real = model.render(&RenderOptions::real()).unwrap().image.data;
     let res = build(real.view(), &model.lattice, &CellOptions::default()).unwrap();
-    let shape = model.config.shape;
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("real.tif");
     write_volume(&path, &Volume::new(real.clone())).unwrap();
+    Case { real, res, shape: model.config.shape, dir, path }
+}
+
+#[test]
+fn blocks_from_the_cell_and_the_file_register_as_the_whole_reference_does() {
+    let Case { real, res, shape, dir, path } = tiny_case();
+    let _ = &dir;
 
     let reference = PeriodicReference::new(&res.periodic, shape);
     let whole = reference.images(real.clone(), None).unwrap();
@@ -53,13 +67,7 @@ fn blocks_from_the_cell_and_the_file_register_as_the_whole_reference_does() {
 fn output_volumes_by_slabs_from_the_cell_equal_the_whole_ones() {
     use weavemap::dvc::outputs::{field_volume, field_volume_region, write_outputs_region, FieldVolume};
     use weavemap::dvc::RegionImages;
-    let model = Model::new(&SynthConfig::preset(Preset::Tiny)).unwrap();
-    let real = model.render(&RenderOptions::real()).unwrap().image.data;
-    let res = build(real.view(), &model.lattice, &CellOptions::default()).unwrap();
-    let shape = model.config.shape;
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("real.tif");
-    write_volume(&path, &Volume::new(real.clone())).unwrap();
+    let Case { real, res, shape, dir, path } = tiny_case();
     let reference = PeriodicReference::new(&res.periodic, shape);
     let whole = reference.images(real.clone(), None).unwrap();
     let mesh = StructuredTetMesh::over_volume(shape, [12.0; 3]).unwrap();
