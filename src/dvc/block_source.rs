@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use ndarray::{s, Array3};
 
 use super::block::VoxelBox;
+use super::functional::check_mask_shape;
 use super::reference_gradient::ReferenceGradient;
 use crate::error::{Error, Result};
 use crate::volume::io::{probe, read_volume, ReadOptions};
@@ -48,15 +49,7 @@ impl WholeReference {
         if !f.iter().all(|v| v.is_finite()) {
             return Err(Error::Data("the reference volume holds NaN or infinite grey levels".into()));
         }
-        if let Some(m) = &mask {
-            if m.dim() != f.dim() {
-                return Err(Error::InvalidInput(format!(
-                    "mask of {:?} voxels does not match the reference's {:?}",
-                    m.dim(),
-                    f.dim()
-                )));
-            }
-        }
+        check_mask_shape(mask.as_ref(), f.dim())?;
         let f = if f.is_standard_layout() { f } else { f.as_standard_layout().into_owned() };
         let gradient = ReferenceGradient::new(f.view());
         Ok(WholeReference { f, gradient, mask })
@@ -148,21 +141,8 @@ impl RealFile {
         let whole = ReadOptions { roi: None, ..opts.clone() };
         let info = probe(path, &whole)?;
         let roi = opts.roi.clone().unwrap_or_else(|| Roi::full(info.shape));
-        let [nx, ny, nz] = info.shape;
-        if roi.x.end > nx
-            || roi.y.end > ny
-            || roi.z.end > nz
-            || roi.x.is_empty()
-            || roi.y.is_empty()
-            || roi.z.is_empty()
-        {
-            return Err(Error::InvalidInput(format!(
-                "{}: region {roi:?} is not inside its {:?} voxels",
-                path.display(),
-                info.shape
-            )));
-        }
-        let shape = [roi.x.len(), roi.y.len(), roi.z.len()];
+        roi.check_inside(info.shape).map_err(|e| Error::format(path, e.to_string()))?;
+        let shape = roi.shape_xyz();
         Ok(RealFile { path: path.to_path_buf(), opts: whole, roi, shape })
     }
 

@@ -99,31 +99,11 @@ impl CubicCoefficients {
         Self::from_spline(&spline)
     }
 
-    /// The padded copy of a spline's coefficients.
+    /// The padded copy of a spline's coefficients: every plane of the whole volume.
     fn from_spline(spline: &BSpline3) -> Self {
         let c = spline.coefficients();
         let (nz, ny, nx) = c.dim();
-        let (px, py, pz) = (nx + 2 * PAD, ny + 2 * PAD, nz + 2 * PAD);
-        let mut data = vec![0.0f32; px * py * pz];
-        data.par_chunks_mut(px * py).enumerate().for_each(|(kp, plane)| {
-            let k = mirror(kp as isize - PAD as isize, nz);
-            for jp in 0..py {
-                let j = mirror(jp as isize - PAD as isize, ny);
-                let row = &mut plane[jp * px..(jp + 1) * px];
-                for (ip, v) in row.iter_mut().enumerate() {
-                    *v = c[[k, j, mirror(ip as isize - PAD as isize, nx)]];
-                }
-            }
-        });
-        CubicCoefficients {
-            data,
-            shape: [nx, ny, nz],
-            sy: px,
-            sz: px * py,
-            max: [(nx - 1) as f32, (ny - 1) as f32, (nz - 1) as f32],
-            z0: 0,
-            z1: nz,
-        }
+        Self::from_planes(c, 0, [nx, ny, nz], 0, nz)
     }
 
     /// The coefficients of planes `z0 .. z1` (global) of a volume of size `shape`, from `planes`,

@@ -84,15 +84,7 @@ impl DvcImages {
         if !finite(&f) || !finite(&g) {
             return Err(Error::Data("a volume to register holds NaN or infinite grey levels".into()));
         }
-        if let Some(m) = mask {
-            if m.dim() != f.dim() {
-                return Err(Error::InvalidInput(format!(
-                    "mask of {:?} voxels does not match the reference's {:?}",
-                    m.dim(),
-                    f.dim()
-                )));
-            }
-        }
+        check_mask_shape(mask, f.dim())?;
         Ok(())
     }
 
@@ -141,5 +133,15 @@ impl DvcImages {
     /// Bytes held by the images.
     pub fn bytes(&self) -> usize {
         self.reference.len() * 4 + self.gradient.bytes() + self.g.bytes() + self.mask.as_ref().map_or(0, |m| m.len())
+    }
+}
+
+/// An error unless `mask` (when given) has the reference's shape `dim` (`[z][y][x]`).
+pub fn check_mask_shape(mask: Option<&Array3<u8>>, dim: (usize, usize, usize)) -> Result<()> {
+    match mask {
+        Some(m) if m.dim() != dim => {
+            Err(Error::InvalidInput(format!("mask of {:?} voxels does not match the reference's {dim:?}", m.dim())))
+        }
+        _ => Ok(()),
     }
 }

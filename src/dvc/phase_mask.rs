@@ -24,6 +24,7 @@
 //! reference lies a little below the midpoint of the pure grey levels (the classes' medians
 //! include edge voxels), which keeps the cut on the matrix side of the yarn surfaces.
 
+use super::functional::check_mask_shape;
 use ndarray::{Array3, ArrayView3};
 use rayon::prelude::*;
 
@@ -129,15 +130,7 @@ pub fn phase_levels(f: ArrayView3<f32>) -> Result<PhaseLevels> {
 /// The mask of the voxels of `f` in `phase` and in `mask` (when given, same shape as `f`,
 /// non-zero inside), with the levels it was cut at.
 pub fn phase_mask(f: ArrayView3<f32>, mask: Option<Array3<u8>>, phase: Phase) -> Result<(Array3<u8>, PhaseLevels)> {
-    if let Some(m) = &mask {
-        if m.dim() != f.dim() {
-            return Err(Error::InvalidInput(format!(
-                "mask of {:?} voxels does not match the reference's {:?}",
-                m.dim(),
-                f.dim()
-            )));
-        }
-    }
+    check_mask_shape(mask.as_ref(), f.dim())?;
     let levels = phase_levels(f)?;
     let mid = levels.mid as f32;
     let keep = |v: f32| match phase {

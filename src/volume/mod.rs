@@ -341,6 +341,11 @@ impl Roi {
         Roi { x: 0..shape[0], y: 0..shape[1], z: 0..shape[2] }
     }
 
+    /// The first voxel (x, y, z).
+    pub fn start(&self) -> [usize; 3] {
+        [self.x.start, self.y.start, self.z.start]
+    }
+
     /// Size along (x, y, z).
     pub fn shape_xyz(&self) -> [usize; 3] {
         [self.x.len(), self.y.len(), self.z.len()]

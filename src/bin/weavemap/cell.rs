@@ -25,7 +25,7 @@ use weavemap::cell::{build, CellOptions, CellResult, Combine};
 use weavemap::lattice::Lattice;
 use weavemap::report::picture::Picture;
 use weavemap::volume::io::{read_volume, write_volume, ReadOptions};
-use weavemap::volume::{AnyVolume, Volume, VolumeMeta};
+use weavemap::volume::{AnyVolume, Roi, Volume, VolumeMeta};
 
 use crate::input::VolumeArgs;
 
@@ -182,7 +182,7 @@ pub fn run(args: Args) -> Result<()> {
         "grid_origin_voxel": res.cell.grid.cell_start(res.cell.anchor).as_slice(),
         // Where the region starts in the input volume (the --roi's first voxel): a registration on
         // the whole volume places the cell by it.
-        "region_start_in_volume": args.input.roi.as_ref().map_or([0; 3], |r| [r.x.start, r.y.start, r.z.start]),
+        "region_start_in_volume": args.input.roi.as_ref().map_or([0; 3], Roi::start),
         "ideal_vs_region_ncc": ncc,
         "periodicity": { "stride": res.periodicity.stride, "windows_scored": scored.len(),
                          "min": pmin, "median": pmed, "max": pmax },

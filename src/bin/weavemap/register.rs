@@ -338,13 +338,13 @@ fn run_on_cell(args: Args, t0: Instant) -> Result<()> {
     let read = args.input.options()?;
     let real = RealFile::open(&args.real, &read).with_context(|| format!("cannot open {}", args.real.display()))?;
     let shape = real.shape();
-    let region_start = read.roi.as_ref().map_or([0; 3], |r| [r.x.start, r.y.start, r.z.start]);
+    let region_start = read.roi.as_ref().map_or([0; 3], Roi::start);
     let periodic = cell.placed(region_start)?;
     let reference = PeriodicReference::new(&periodic, shape);
     let meta = probe(&args.real, &ReadOptions { roi: None, ..read.clone() })?.meta;
     let translation = match args.translation {
         Some(t) => t,
-        None => central_rigid_translation(&reference, &args.real, &read, shape)?,
+        None => central_rigid_translation(&reference, &args.real, &read, region_start, shape)?,
     };
     let layers = if args.block_layers == 0 { CELL_BLOCK_LAYERS } else { args.block_layers };
     log::info!(
@@ -360,11 +360,13 @@ fn run_on_cell(args: Args, t0: Instant) -> Result<()> {
 }
 
 /// The rigid translation from the FFT cross-correlation of f (from the cell) and g on a central
-/// box of at most [`RIGID_BOX`] voxels a side: bounded memory on any region.
+/// box of at most [`RIGID_BOX`] voxels a side: bounded memory on any region (`start`: the
+/// region's first voxel in the file).
 fn central_rigid_translation(
     reference: &PeriodicReference,
     real: &Path,
     read: &ReadOptions,
+    start: [usize; 3],
     shape: [usize; 3],
 ) -> Result<[f64; 3]> {
     let side = shape.map(|n| n.min(RIGID_BOX));
@@ -374,7 +376,6 @@ fn central_rigid_translation(
     let mut grad = vec![[0i16; 3]; bx.len()];
     reference.fill_box(&bx, &mut f, &mut grad);
     let f = ndarray::Array3::from_shape_vec((side[2], side[1], side[0]), f)?;
-    let start = read.roi.as_ref().map_or([0; 3], |r| [r.x.start, r.y.start, r.z.start]);
     let roi = Roi {
         x: start[0] + lo[0]..start[0] + lo[0] + side[0],
         y: start[1] + lo[1]..start[1] + lo[1] + side[1],

@@ -184,7 +184,7 @@ pub fn read_volume(path: &Path, opts: &ReadOptions) -> Result<AnyVolume> {
     if let Some(vs) = opts.voxel_size {
         let meta = vol.meta_mut();
         // The origin of a ROI moves by whole voxels: recompute it with the new voxel size.
-        let start = opts.roi.as_ref().map(|r| [r.x.start, r.y.start, r.z.start]).unwrap_or([0; 3]);
+        let start = opts.roi.as_ref().map_or([0; 3], Roi::start);
         let old = meta.voxel_size.unwrap_or([0.0; 3]);
         for a in 0..3 {
             meta.origin[a] += (vs[a] - old[a]) * start[a] as f64;
