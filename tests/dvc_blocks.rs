@@ -132,8 +132,10 @@ fn blockwise_passes_equal_the_whole_ones() {
         let region = RegionImages::whole(&whole);
         let m_whole = region.matrix(region.phase_mask(), &mesh, &cells, &pattern).unwrap();
         let r_whole = assemble_rhs(&whole, &mesh, &cells, &u, &mut RhsWorkspace::default());
-        let mut set_whole = Vec::new();
-        let s_whole = stage_voxels(&whole, &mesh, &cells, &u, &mut set_whole);
+        let (mut set_whole, mut terms_whole) = (Vec::new(), Vec::new());
+        let s_whole =
+            region.stage_voxels(&mesh, &cells, &u, &mut set_whole, Some((&pattern, &mut terms_whole))).unwrap();
+        assert_eq!(s_whole, stage_voxels(&whole, &mesh, &cells, &u, &mut Vec::new()));
         assert!(s_whole.left_out > 0, "the field pushes some sampling points out of g");
         let scale = r_whole.rhs.iter().map(|v| v.abs()).fold(0.0, f64::max);
         for layers in [1, 2, 3, 0] {
@@ -153,10 +155,12 @@ fn blockwise_passes_equal_the_whole_ones() {
                     }
                     assert_eq!(r.outside, r_whole.outside);
                 }
-                let mut set = Vec::new();
-                let s = blocked.stage_voxels(&mesh, &cells, &u, &mut set).unwrap();
+                let (mut set, mut terms) = (Vec::new(), Vec::new());
+                let s = blocked.stage_voxels(&mesh, &cells, &u, &mut set, Some((&pattern, &mut terms))).unwrap();
                 assert_eq!(s, s_whole);
                 assert!(set == set_whole);
+                // The terms of the voxels left out, summed in the same order: bit for bit.
+                assert!(terms == terms_whole, "{layers} layers");
             }
         }
     }

@@ -9,7 +9,7 @@ use weavemap::dvc::gauss_newton::{run_stage, GnWorkspace, StageOptions, System};
 use weavemap::dvc::rhs_kernel;
 use weavemap::dvc::sparse_pattern::DOFS_PER_NODE;
 use weavemap::dvc::stage_voxels::stage_voxels;
-use weavemap::dvc::{DvcImages, NodalFields};
+use weavemap::dvc::{DvcImages, NodalFields, RegionImages};
 use weavemap::mesh::StructuredTetMesh;
 
 const SHAPE: [usize; 3] = [48, 40, 44];
@@ -67,6 +67,25 @@ fn the_stage_matrix_counts_exactly_the_voxels_of_the_right_hand_side() {
     assert!((in_stage - inside as f64).abs() < 1e-6 * inside as f64, "{in_stage} vs {inside}");
     // The mesh's M (what every stage used before) holds the band the right-hand side leaves out.
     assert!((in_mesh - all as f64).abs() < 1e-6 * all as f64, "{in_mesh} vs {all}");
+
+    // What a stage uses: the mesh's M less the terms of the voxels left out, summed by the pass
+    // that finds the set, equals M assembled over the set.
+    let region = RegionImages::whole(&images);
+    let (mut set2, mut terms) = (Vec::new(), Vec::new());
+    let v2 = region.stage_voxels(&mesh, &sys.cells, &p0, &mut set2, Some((&sys.pattern, &mut terms))).unwrap();
+    assert_eq!(v2, v);
+    assert!(set2 == set);
+    assert!((voxels_in(&sys, &terms) - v.left_out as f64).abs() < 1e-6 * all as f64);
+    let scale = m_mesh.iter().map(|a| a.abs()).fold(0.0, f64::max);
+    let mut worst = 0.0f64;
+    for ((a, b), c) in m_mesh.iter().zip(&terms).zip(&m_stage) {
+        worst = worst.max((a - b - c).abs());
+    }
+    eprintln!(
+        "M − left-out terms against M over the set: largest difference {:.2e} of the largest entry",
+        worst / scale
+    );
+    assert!(worst <= 1e-12 * scale, "{worst} of {scale}");
 }
 
 /// RMS over the nodes of `u − SHIFT`.

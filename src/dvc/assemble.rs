@@ -23,7 +23,7 @@ use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 /// Element unknowns: four nodes × five fields.
 pub(crate) const ED: usize = 4 * DOFS_PER_NODE;
 /// Packed upper triangle of a 20 × 20 element matrix.
-const EPACK: usize = ED * (ED + 1) / 2;
+pub(crate) const EPACK: usize = ED * (ED + 1) / 2;
 
 /// For each axis and each cell, the half-open range of voxel indices whose centres fall in it.
 #[derive(Debug, Clone)]
@@ -167,38 +167,59 @@ pub fn add_matrix(
                 if mask.is_some_and(|m| m[v] == 0) {
                     return;
                 }
-                let gr = images.gradient.at(v);
-                let q = [-gr[0], -gr[1], -gr[2], 1.0, reference[v]];
-                let mut phi = [0.0f64; ED];
-                for a in 0..4 {
-                    for k in 0..DOFS_PER_NODE {
-                        phi[DOFS_PER_NODE * a + k] = (l[a] * q[k]) as f64;
-                    }
-                }
-                let e = &mut acc[t];
-                let mut p = 0;
-                for i in 0..ED {
-                    let pi = phi[i];
-                    for &pj in &phi[i..] {
-                        e[p] += pi * pj;
-                        p += 1;
-                    }
-                }
+                add_voxel_term(images, reference, v, l, &mut acc[t]);
             });
         });
         for (o, acc) in buf[..6 * (end - start)].chunks(6).enumerate() {
-            let hex = mesh.cell_nodes(start + o);
-            for (t, e) in acc.iter().enumerate() {
-                let dof = |i: usize| DOFS_PER_NODE * hex[KUHN_TETS[t][i / DOFS_PER_NODE]] + i % DOFS_PER_NODE;
-                let mut p = 0;
-                for i in 0..ED {
-                    for j in i..ED {
-                        if e[p] != 0.0 {
-                            pattern.add(vals, dof(i), dof(j), e[p]);
-                        }
-                        p += 1;
-                    }
+            add_element_terms(mesh, pattern, start + o, acc, vals);
+        }
+    }
+}
+
+/// Packed element matrices (upper triangles of the 20 × 20 `Σ φ φᵀ`), one per tetrahedron of a
+/// hexahedron.
+pub(crate) type HexTerms = [[f64; EPACK]; 6];
+
+/// Adds the voxel `v`'s `φ φᵀ` (barycentric coordinates `l` in its tetrahedron) to the packed
+/// element matrix `e`: `φ = λ_a ⊗ (−∇f, 1, f)`.
+#[inline(always)]
+pub(crate) fn add_voxel_term(images: &DvcImages, reference: &[f32], v: usize, l: [f32; 4], e: &mut [f64; EPACK]) {
+    let gr = images.gradient.at(v);
+    let q = [-gr[0], -gr[1], -gr[2], 1.0, reference[v]];
+    let mut phi = [0.0f64; ED];
+    for a in 0..4 {
+        for k in 0..DOFS_PER_NODE {
+            phi[DOFS_PER_NODE * a + k] = (l[a] * q[k]) as f64;
+        }
+    }
+    let mut p = 0;
+    for i in 0..ED {
+        let pi = phi[i];
+        for &pj in &phi[i..] {
+            e[p] += pi * pj;
+            p += 1;
+        }
+    }
+}
+
+/// Adds the element matrices `acc` of hexahedron `h` into `vals` (lower triangle on `pattern`).
+pub(crate) fn add_element_terms(
+    mesh: &StructuredTetMesh,
+    pattern: &SparsePattern,
+    h: usize,
+    acc: &[[f64; EPACK]],
+    vals: &mut [f64],
+) {
+    let hex = mesh.cell_nodes(h);
+    for (t, e) in acc.iter().enumerate() {
+        let dof = |i: usize| DOFS_PER_NODE * hex[KUHN_TETS[t][i / DOFS_PER_NODE]] + i % DOFS_PER_NODE;
+        let mut p = 0;
+        for i in 0..ED {
+            for j in i..ED {
+                if e[p] != 0.0 {
+                    pattern.add(vals, dof(i), dof(j), e[p]);
                 }
+                p += 1;
             }
         }
     }

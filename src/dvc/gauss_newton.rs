@@ -497,6 +497,8 @@ pub struct GnWorkspace {
     /// The stage's voxel set, one byte per voxel ([`super::stage_voxels`]), written at a
     /// stage's start.
     stage_set: Vec<u8>,
+    /// The terms of `M` of the voxels the stage's set leaves out, on the pattern.
+    stage_terms: Vec<f64>,
     /// The conjugate-gradient path's buffers: the solve's vectors, the row index of the pattern
     /// and the stage's matrix `M + R` (made at the first stage that solves by conjugate gradient).
     cg: CgBuffers,
@@ -539,6 +541,7 @@ impl GnWorkspace {
             rp: vec![0.0; n],
             solve: sys.analysis.solve_buffers()?,
             stage_set: Vec::new(),
+            stage_terms: Vec::new(),
             cg: CgBuffers::default(),
             rows: None,
             stage_matrix: Vec::new(),
@@ -622,6 +625,7 @@ pub fn run_stage_over(
         rp,
         solve,
         stage_set,
+        stage_terms,
         cg: cg_bufs,
         rows,
         stage_matrix,
@@ -630,7 +634,7 @@ pub fn run_stage_over(
     } = ws;
     // M over the voxels the stage's right-hand sides count: the mesh's own M when the start field
     // leaves no voxel of the mask out, else assembled over the stage's set (before the loop).
-    let voxels = images.stage_voxels(&sys.mesh, &sys.cells, p0, stage_set)?;
+    let voxels = images.stage_voxels(&sys.mesh, &sys.cells, p0, stage_set, Some((&sys.pattern, stage_terms)))?;
     if voxels.counted == 0 {
         return Err(Error::Numerical(format!(
             "stage {stage} (l = {length}): no voxel to correlate: the start field has every sampling point displaced \
@@ -641,7 +645,8 @@ pub fn run_stage_over(
         (None, images.phase_mask())
     } else {
         let set = Some(stage_set.as_slice());
-        let m: Vec<f32> = images.matrix(set, &sys.mesh, &sys.cells, &sys.pattern)?.iter().map(|&v| v as f32).collect();
+        // M over the set: the mesh's M less the terms of the voxels left out.
+        let m: Vec<f32> = sys.m.iter().zip(stage_terms.iter()).map(|(&a, &b)| (a as f64 - b) as f32).collect();
         log::debug!(
             "stage {stage}: {} voxels counted, {} with a sampling point outside g left out of M and the right-hand side",
             voxels.counted,

@@ -14,7 +14,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use ndarray::{Array3, Axis};
+use ndarray::{Array3, ArrayView3, Axis};
 use rayon::prelude::*;
 
 use super::block::VoxelBox;
@@ -30,18 +30,27 @@ use crate::error::{Error, Result};
 use crate::mesh::vtu::{write_vtu, DataArray};
 use crate::mesh::StructuredTetMesh;
 use crate::report::plot::{line_plot, PlotSpec, Series};
-use crate::volume::io::{write_volume, SlabWriteOptions, SlabWriter};
-use crate::volume::{Volume, VolumeMeta};
+use crate::volume::io::{SlabWriteOptions, SlabWriter};
+use crate::volume::VolumeMeta;
 
 /// Which volume to compute on the reference grid.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FieldVolume {
     /// `f(1 + c) + b − g(x + u)` (0 outside the mesh).
     Residual,
-    /// `g(x + u)` (`g(x)` outside the mesh).
-    Corrected,
     /// `f − g`.
     InitialDifference,
+    /// `g(x + u)` (`g(x)` outside the mesh).
+    Corrected,
+}
+
+impl FieldVolume {
+    /// The three volumes, in the order of [`field_volumes_slabs`]' slabs.
+    pub const ALL: [FieldVolume; 3] = [FieldVolume::Residual, FieldVolume::InitialDifference, FieldVolume::Corrected];
+
+    fn index(self) -> usize {
+        self as usize
+    }
 }
 
 /// Computes `which` at every reference voxel.
@@ -52,14 +61,14 @@ pub fn field_volume(
     which: FieldVolume,
 ) -> Array3<f32> {
     let [nx, ny, nz] = images.shape();
-    let mut out = Array3::<f32>::zeros((nz, ny, nx));
-    field_planes(&images.reference, images.origin[2], &images.g, mesh, fields, which, &mut out);
-    out
+    let mut out: [Array3<f32>; 3] = std::array::from_fn(|_| Array3::zeros((nz, ny, nx)));
+    field_planes(images.reference.view(), images.origin[2], &images.g, mesh, fields, &mut out);
+    let [r, d, c] = out;
+    [r, d, c].into_iter().nth(which.index()).expect("three volumes")
 }
 
-/// [`field_volume`] over the region's images, whole or plane range by plane range (the
-/// reference of each range and the planes of `g` its sampling points reach, with the halo of
-/// [`super::halo_prefilter`]).
+/// [`field_volume`] over the region's images, whole or plane range by plane range (see
+/// [`field_volumes_slabs`]).
 pub fn field_volume_region(
     images: &RegionImages,
     mesh: &StructuredTetMesh,
@@ -71,40 +80,45 @@ pub fn field_volume_region(
     }
     let [nx, ny, nz] = images.shape();
     let mut out = Array3::<f32>::zeros((nz, ny, nx));
-    field_volume_slabs(images, mesh, fields, which, &mut |k0, planes| {
-        out.slice_mut(ndarray::s![k0..k0 + planes.dim().0, .., ..]).assign(&planes);
+    field_volumes_slabs(images, mesh, fields, &mut |k0, planes| {
+        let p = &planes[which.index()];
+        out.slice_mut(ndarray::s![k0..k0 + p.dim().0, .., ..]).assign(p);
         Ok(())
     })?;
     Ok(out)
 }
 
-/// Planes of voxels in each slab of [`field_volume_slabs`].
+/// Planes of voxels in each slab of [`field_volumes_slabs`].
 pub const FIELD_SLAB_PLANES: usize = 32;
 
-/// `which` at the region's voxels, [`FIELD_SLAB_PLANES`] z-planes at a time, handed to `sink` in
-/// order with the first plane's index: each slab's `f` (from the source) and `g` (its planes,
-/// prefiltered with the halo) are made, used and dropped, so the region is never held. On whole
-/// images the slabs are cut from the whole computation.
-pub fn field_volume_slabs(
+/// The three volumes of [`FieldVolume::ALL`] at the region's voxels, [`FIELD_SLAB_PLANES`]
+/// z-planes at a time, handed to `sink` in order with the first plane's index. Each voxel is
+/// located in the mesh once and `g` sampled at `x` and at `x + u(x)` once for all three. By
+/// blocks, each slab's `f` (from the source) and `g` (its planes, prefiltered with the halo of
+/// [`super::halo_prefilter`]) are made, used and dropped, so the region is never held; on whole
+/// images the slabs are cut from the held `f` and `g`.
+pub fn field_volumes_slabs(
     images: &RegionImages,
     mesh: &StructuredTetMesh,
     fields: &NodalFields,
-    which: FieldVolume,
-    sink: &mut dyn FnMut(usize, Array3<f32>) -> Result<()>,
+    sink: &mut dyn FnMut(usize, [Array3<f32>; 3]) -> Result<()>,
 ) -> Result<()> {
+    let [nx, ny, nz] = images.shape();
+    let new_slab = |planes: usize| -> [Array3<f32>; 3] { std::array::from_fn(|_| Array3::zeros((planes, ny, nx))) };
     let source = match (images.as_whole(), images.source()) {
         (Some(whole), _) => {
-            let all = field_volume(whole, mesh, fields, which);
-            for k0 in (0..all.dim().0).step_by(FIELD_SLAB_PLANES) {
-                let k1 = (k0 + FIELD_SLAB_PLANES).min(all.dim().0);
-                sink(k0, all.slice(ndarray::s![k0..k1, .., ..]).to_owned())?;
+            for k0 in (0..nz).step_by(FIELD_SLAB_PLANES) {
+                let k1 = (k0 + FIELD_SLAB_PLANES).min(nz);
+                let mut out = new_slab(k1 - k0);
+                let f = whole.reference.slice(ndarray::s![k0..k1, .., ..]);
+                field_planes(f, whole.origin[2] + k0, &whole.g, mesh, fields, &mut out);
+                sink(k0, out)?;
             }
             return Ok(());
         }
         (None, Some(source)) => source,
         (None, None) => unreachable!("region images are whole or blocked"),
     };
-    let [nx, ny, nz] = images.shape();
     let g_shape = images.g_shape();
     let uz = fields.u.iter().map(|u| u[2]);
     let (lo, hi) = uz.fold((0.0f64, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
@@ -120,32 +134,36 @@ pub fn field_volume_slabs(
         let z1 = clampz((k1 as f64 + hi).ceil() + 2.0).max(z0 + 1);
         let (e0, e1) = read_range(z0, z1, g_shape[2], halo_planes(HALO_TOLERANCE));
         let g = slab_coefficients(source.read_g(e0, e1)?, e0, g_shape, z0, z1)?;
-        let mut planes = Array3::<f32>::zeros((k1 - k0, ny, nx));
-        field_planes(&f, k0, &g, mesh, fields, which, &mut planes);
-        sink(k0, planes)?;
+        let mut out = new_slab(k1 - k0);
+        field_planes(f.view(), k0, &g, mesh, fields, &mut out);
+        sink(k0, out)?;
     }
     Ok(())
 }
 
-/// `which` at the reference voxels of planes `k0 .. k0 + f.dim().0` (`f` their grey levels),
-/// into `out` (the same shape).
+/// The three volumes of [`FieldVolume::ALL`] at the reference voxels of planes
+/// `k0 .. k0 + f.dim().0` (`f` their grey levels), into `out` (each of `f`'s shape).
 fn field_planes(
-    f: &Array3<f32>,
+    f: ArrayView3<f32>,
     k0: usize,
     g: &CubicCoefficients,
     mesh: &StructuredTetMesh,
     fields: &NodalFields,
-    which: FieldVolume,
-    out: &mut Array3<f32>,
+    out: &mut [Array3<f32>; 3],
 ) {
     let (_, ny, nx) = f.dim();
-    out.axis_iter_mut(Axis(0)).into_par_iter().enumerate().for_each(|(kl, mut plane)| {
+    let [res, diff, corr] = out;
+    let planes = res.axis_iter_mut(Axis(0)).zip(diff.axis_iter_mut(Axis(0))).zip(corr.axis_iter_mut(Axis(0)));
+    planes.collect::<Vec<_>>().into_par_iter().enumerate().for_each(|(kl, ((mut res, mut diff), mut corr))| {
         let k = k0 + kl;
         for j in 0..ny {
             for i in 0..nx {
                 let x = [i as f64, j as f64, k as f64];
                 let r = f[[kl, j, i]];
-                let (u, b, c) = match mesh.locate(x) {
+                let at = |d: [f64; 3]| g.value([(x[0] + d[0]) as f32, (x[1] + d[1]) as f32, (x[2] + d[2]) as f32]);
+                let g0 = at([0.0; 3]);
+                diff[[j, i]] = r - g0;
+                match mesh.locate(x) {
                     Some(loc) => {
                         let nodes = mesh.element_nodes(loc.element);
                         let mut u = [0.0; 3];
@@ -158,18 +176,15 @@ fn field_planes(
                             b += l * fields.b[nodes[a]];
                             c += l * fields.c[nodes[a]];
                         }
-                        (Some(u), b, c)
+                        let gu = at(u);
+                        res[[j, i]] = (r as f64 * (1.0 + c) + b - gu as f64) as f32;
+                        corr[[j, i]] = gu;
                     }
-                    None => (None, 0.0, 0.0),
-                };
-                let at = |d: [f64; 3]| g.value([(x[0] + d[0]) as f32, (x[1] + d[1]) as f32, (x[2] + d[2]) as f32]);
-                plane[[j, i]] = match (which, u) {
-                    (FieldVolume::InitialDifference, _) => r - at([0.0; 3]),
-                    (FieldVolume::Residual, Some(u)) => (r as f64 * (1.0 + c) + b - at(u) as f64) as f32,
-                    (FieldVolume::Residual, None) => 0.0,
-                    (FieldVolume::Corrected, Some(u)) => at(u),
-                    (FieldVolume::Corrected, None) => at([0.0; 3]),
-                };
+                    None => {
+                        res[[j, i]] = 0.0;
+                        corr[[j, i]] = g0;
+                    }
+                }
             }
         }
     });
@@ -246,23 +261,33 @@ pub fn write_outputs_region(
         &[DataArray { name: "residual", components: 1, values: &reg.element_residual }],
     )?;
     written.push(vtu);
-    for (name, which) in [
-        ("residual.tif", FieldVolume::Residual),
-        ("initial_difference.tif", FieldVolume::InitialDifference),
-        ("corrected.tif", FieldVolume::Corrected),
-    ] {
-        let path = dir.join(name);
-        if images.as_whole().is_some() {
-            let data = field_volume_region(images, mesh, &reg.fields, which)?;
-            write_volume(&path, &Volume { data, meta: meta.clone() })?;
-        } else {
-            // By blocks, each volume is computed and written slab by slab.
-            let mut writer = SlabWriter::<f32>::create(&path, images.shape(), meta, &SlabWriteOptions::default())?;
-            field_volume_slabs(images, mesh, &reg.fields, which, &mut |_, planes| writer.write_slab(planes.view()))?;
-            writer.finish()?;
-        }
-        written.push(path);
+    // The three volumes in one pass over slabs; the slabs are written by a second thread while the
+    // next ones are computed.
+    let names = ["residual.tif", "initial_difference.tif", "corrected.tif"];
+    let paths = names.map(|n| dir.join(n));
+    let mut writers = Vec::with_capacity(3);
+    for p in &paths {
+        writers.push(SlabWriter::<f32>::create(p, images.shape(), meta, &SlabWriteOptions::default())?);
     }
+    let (send, receive) = std::sync::mpsc::sync_channel::<[Array3<f32>; 3]>(1);
+    std::thread::scope(|scope| -> Result<()> {
+        let writing = scope.spawn(move || -> Result<()> {
+            for slabs in receive {
+                for (w, s) in writers.iter_mut().zip(&slabs) {
+                    w.write_slab(s.view())?;
+                }
+            }
+            writers.into_iter().try_for_each(|w| w.finish())
+        });
+        let computed = field_volumes_slabs(images, mesh, &reg.fields, &mut |_, slabs| {
+            // A closed channel means the writer stopped on an error, which `join` reports.
+            send.send(slabs).map_err(|_| Error::Numerical("the output writer stopped".into()))
+        });
+        drop(send);
+        let written = writing.join().map_err(|_| Error::Numerical("the output writer thread panicked".into()))?;
+        written.and(computed)
+    })?;
+    written.extend(paths);
     let csv = dir.join("convergence.csv");
     write_convergence_csv(&csv, &reg.log)?;
     written.push(csv);

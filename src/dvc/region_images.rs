@@ -65,8 +65,14 @@ pub enum BlockWork<'w> {
     /// The right-hand-side sums of the block's hexahedra at `p`, into the workspace; `miss`
     /// receives the largest g-box miss.
     Rhs { p: &'w [f64], ws: &'w mut RhsWorkspace, kernel: CellKernel, miss: &'w mut f32 },
-    /// The stage voxels of the block's layers at `p`, into the region's `set`.
-    StageVoxels { p: &'w [f64], set: &'w mut [u8], counts: &'w mut StageVoxels },
+    /// The stage voxels of the block's layers at `p`, into the region's `set`; with `terms`, the
+    /// terms of `M` of the voxels left out, into the lower triangle on the pattern.
+    StageVoxels {
+        p: &'w [f64],
+        set: &'w mut [u8],
+        counts: &'w mut StageVoxels,
+        terms: Option<(&'w SparsePattern, &'w mut [f64])>,
+    },
 }
 
 /// One block through a pass: `images` hold the block (or the whole region), `hexahedra` its
@@ -93,8 +99,8 @@ pub fn block_pass(
         BlockWork::Rhs { p, ws, kernel, miss } => {
             *miss = block_rhs(images, mask, mesh, cells, p, hexahedra, ws, kernel)
         }
-        BlockWork::StageVoxels { p, set, counts } => {
-            let c = stage_voxels_of_block(images, mesh, cells, p, block.layers.0..block.layers.1, set);
+        BlockWork::StageVoxels { p, set, counts, terms } => {
+            let c = stage_voxels_of_block(images, mesh, cells, p, block.layers.0..block.layers.1, set, terms);
             counts.counted += c.counted;
             counts.left_out += c.left_out;
         }
@@ -222,19 +228,27 @@ impl<'a> RegionImages<'a> {
         Ok(out)
     }
 
-    /// The stage voxel set of `p` ([`super::stage_voxels`]) into `set` (the region's voxels).
+    /// The stage voxel set of `p` ([`super::stage_voxels`]) into `set` (the region's voxels); with
+    /// `left_out_terms`, also the terms `Σ φ φᵀ` of the mask's voxels left out of it, on the
+    /// pattern (resized to its entries and zeroed first), so that `M − terms` is `M` over `set`.
     pub fn stage_voxels(
         &self,
         mesh: &StructuredTetMesh,
         cells: &VoxelCells,
         p: &[f64],
         set: &mut Vec<u8>,
+        mut left_out_terms: Option<(&SparsePattern, &mut Vec<f64>)>,
     ) -> Result<StageVoxels> {
         set.clear();
         set.resize(self.shape().iter().product(), 0);
+        if let Some((pattern, vals)) = left_out_terms.as_mut() {
+            vals.clear();
+            vals.resize(pattern.nnz(), 0.0);
+        }
         let mut counts = StageVoxels { counted: 0, left_out: 0 };
         self.for_each_block(mesh, cells, Some(p), &mut |images, block| {
-            block_pass(images, mesh, cells, block, None, BlockWork::StageVoxels { p, set, counts: &mut counts });
+            let terms = left_out_terms.as_mut().map(|(pattern, vals)| (*pattern, vals.as_mut_slice()));
+            block_pass(images, mesh, cells, block, None, BlockWork::StageVoxels { p, set, counts: &mut counts, terms });
             0.0
         })?;
         Ok(counts)

@@ -17,9 +17,11 @@
 
 use rayon::prelude::*;
 
-use super::assemble::{for_each_voxel, gather, phase_mask, VoxelCells};
+use super::assemble::{
+    add_element_terms, add_voxel_term, for_each_voxel, gather, phase_mask, HexTerms, VoxelCells, EPACK,
+};
 use super::functional::DvcImages;
-use super::sparse_pattern::DOFS_PER_NODE;
+use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 
 /// How many voxels a stage's set keeps and how many voxels of the mask it leaves out.
@@ -43,12 +45,14 @@ pub fn stage_voxels(
     let shape = images.shape();
     set.clear();
     set.resize(shape.iter().product(), 0);
-    stage_voxels_of_block(images, mesh, cells, p, 0..mesh.cells[2], set)
+    stage_voxels_of_block(images, mesh, cells, p, 0..mesh.cells[2], set, None)
 }
 
 /// [`stage_voxels`] of the hexahedron layers `layers` (held by `images`, see [`super::block`]):
 /// writes their voxels of `S` into `set` (the whole region's, `[z][y][x]`, already sized and
-/// zeroed) and returns their counts.
+/// zeroed) and returns their counts. With `left_out_terms`, the terms `φ φᵀ` of the voxels of
+/// the mask left out are added into its values (lower triangle on its pattern), hexahedron after
+/// hexahedron in ascending order (so that block after block gives the whole region's sums).
 pub fn stage_voxels_of_block(
     images: &DvcImages,
     mesh: &StructuredTetMesh,
@@ -56,7 +60,10 @@ pub fn stage_voxels_of_block(
     p: &[f64],
     layer_range: std::ops::Range<usize>,
     set: &mut [u8],
+    left_out_terms: Option<(&SparsePattern, &mut [f64])>,
 ) -> StageVoxels {
+    let with_terms = left_out_terms.is_some();
+    let reference = images.reference.as_slice().expect("reference volume is contiguous");
     let shape = images.shape();
     let plane = shape[0] * shape[1];
     let vbox = images.reference_box();
@@ -80,14 +87,17 @@ pub fn stage_voxels_of_block(
         consumed = k1 * plane;
         layers.push((cz, k0 * plane, layer));
     }
-    let counts: Vec<(u64, u64)> = layers
+    type LayerCounts = (u64, u64, Vec<(usize, Box<HexTerms>)>);
+    let counts: Vec<LayerCounts> = layers
         .into_par_iter()
         .map(|(cz, base, layer)| {
             let (mut counted, mut left_out) = (0u64, 0u64);
+            let mut terms = Vec::new();
             for cy in 0..mesh.cells[1] {
                 for cx in 0..mesh.cells[0] {
                     let h = mesh.cell_index([cx, cy, cz]);
                     let loc = gather(mesh, h, p);
+                    let mut hex_terms: Option<Box<HexTerms>> = None;
                     for_each_voxel(mesh, cells, vbox, h, |v, ijk, t, l| {
                         if mask.is_some_and(|m| m[v] == 0) {
                             return;
@@ -108,14 +118,26 @@ pub fn stage_voxels_of_block(
                             counted += 1;
                         } else {
                             left_out += 1;
+                            if with_terms {
+                                let e = hex_terms.get_or_insert_with(|| Box::new([[0.0; EPACK]; 6]));
+                                add_voxel_term(images, reference, v, l, &mut e[t]);
+                            }
                         }
                     });
+                    if let Some(e) = hex_terms {
+                        terms.push((h, e));
+                    }
                 }
             }
-            (counted, left_out)
+            (counted, left_out, terms)
         })
         .collect();
-    let (counted, left_out) = counts.iter().fold((0, 0), |(c, o), &(a, b)| (c + a, o + b));
+    let (counted, left_out) = counts.iter().fold((0, 0), |(c, o), (a, b, _)| (c + a, o + b));
+    if let Some((pattern, vals)) = left_out_terms {
+        for (h, e) in counts.iter().flat_map(|c| &c.2) {
+            add_element_terms(mesh, pattern, *h, &e[..], vals);
+        }
+    }
     debug_assert_eq!(p.len() % DOFS_PER_NODE, 0);
     StageVoxels { counted, left_out }
 }
