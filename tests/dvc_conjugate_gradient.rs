@@ -210,7 +210,8 @@ fn registration(images: &DvcImages, mesh: &StructuredTetMesh, solver: SolverChoi
 fn registration_with(images: &DvcImages, mesh: &StructuredTetMesh, solver: SolverChoice, grey: bool) -> NodalFields {
     let opts = RegisterOptions {
         grey_level_correction: grey,
-        lengths: vec![30.0, 15.0],
+        // 30 → 22 within the reuse bound (the reused factor's conjugate gradient runs), 15 maybe not.
+        lengths: vec![30.0, 22.0, 15.0],
         tolerance: 1e-4,
         pyramid_max_factor: 1,
         solver,
@@ -270,10 +271,17 @@ fn bad_solver_options_are_errors() {
     assert!(SolverChoice::parse("direct", Some(2.0)).is_err(), "a budget means nothing to the direct solver");
     assert_eq!(SolverChoice::parse("auto", Some(1.0)).unwrap(), SolverChoice::Auto { max_factor_bytes: 1 << 30 });
     assert_eq!(SolverChoice::parse("direct", None).unwrap(), SolverChoice::Direct);
-    // Auto takes the direct factor within the budget and conjugate gradient over it.
+    // Auto takes the direct factor within the budget (reused across stages when it is large) and
+    // conjugate gradient over it.
+    use weavemap::dvc::gauss_newton::StageSolver;
+    use weavemap::dvc::schedule::REUSE_FROM_FACTOR_BYTES;
     let auto = SolverChoice::Auto { max_factor_bytes: 1000 };
-    assert!(matches!(auto.stage_solver(1000).unwrap().0, weavemap::dvc::gauss_newton::StageSolver::Direct));
-    assert!(matches!(auto.stage_solver(1001).unwrap().0, weavemap::dvc::gauss_newton::StageSolver::TwoLevel { .. }));
+    assert!(matches!(auto.stage_solver(1000).unwrap().0, StageSolver::Direct));
+    assert!(matches!(auto.stage_solver(1001).unwrap().0, StageSolver::TwoLevel { .. }));
+    let auto = SolverChoice::Auto { max_factor_bytes: 4 * REUSE_FROM_FACTOR_BYTES };
+    assert!(matches!(auto.stage_solver(REUSE_FROM_FACTOR_BYTES).unwrap().0, StageSolver::Direct));
+    assert!(matches!(auto.stage_solver(REUSE_FROM_FACTOR_BYTES + 1).unwrap().0, StageSolver::EarlierFactor));
+    assert!(matches!(auto.stage_solver(4 * REUSE_FROM_FACTOR_BYTES + 1).unwrap().0, StageSolver::TwoLevel { .. }));
     assert!(SolverChoice::Auto { max_factor_bytes: 0 }.stage_solver(10).is_err());
     for cg in [
         CgOptions { tolerance: 0.0, max_iterations: 10 },
@@ -289,4 +297,55 @@ fn bad_solver_options_are_errors() {
         let initial = NodalFields::translation(mesh.n_nodes(), [0.0; 3]);
         assert!(register(&images, &mesh, &initial, &opts).is_err(), "{cg:?} accepted");
     }
+}
+
+/// A reused factor serves the later stages of its level while the bound `κ ≤ ρ_max / ρ_min` of
+/// their weights against its stage's stays within `REUSE_CONDITION_BOUND`; the first stage beyond
+/// it factorises its own matrix, which the next stages then measure against.
+#[test]
+fn a_reused_factor_is_renewed_where_the_condition_bound_exceeds_its_limit() {
+    use weavemap::dvc::earlier_stage_factor::condition_bound;
+    use weavemap::dvc::gauss_newton::REUSE_CONDITION_BOUND;
+    let shape = [48, 40, 44];
+    let images = images(shape);
+    let mesh = StructuredTetMesh::over_box([5.0; 3], shape.map(|n| (n - 6) as f64), [6.0; 3]).unwrap();
+    let sys = System::new(&images, &mesh).unwrap();
+    let lengths = vec![40.0, 36.0, 31.0, 26.0, 20.0, 18.0];
+    // The rule, from the stages' weights: the factorisations it makes.
+    let w = |l: f64| {
+        let s = sys.weights(l, l);
+        [s.bulk, s.faces, s.b, s.c]
+    };
+    let (mut kept, mut expected) = (w(lengths[0]), 1);
+    for &l in &lengths[1..] {
+        if condition_bound(&kept, &w(l)) > REUSE_CONDITION_BOUND {
+            expected += 1;
+            kept = w(l);
+        }
+    }
+    assert!(expected > 1 && expected < lengths.len(), "the lengths exercise reuse and renewal: {expected}");
+    let opts = |solver| RegisterOptions {
+        lengths: lengths.clone(),
+        tolerance: 1e-3,
+        max_iterations: 6,
+        pyramid_max_factor: 1,
+        solver,
+        cg: CgOptions { tolerance: 1e-6, max_iterations: 500 },
+        ..Default::default()
+    };
+    let initial = NodalFields::translation(mesh.n_nodes(), [1.0, -0.5, 0.0]);
+    let reused = register(&images, &mesh, &initial, &opts(SolverChoice::ReusedFactor)).unwrap();
+    let direct = register(&images, &mesh, &initial, &opts(SolverChoice::Direct)).unwrap();
+    eprintln!("factorisations: reused {} (rule: {expected}), direct {}", reused.factorisations, direct.factorisations);
+    assert_eq!(reused.factorisations, expected);
+    assert_eq!(direct.factorisations, lengths.len());
+    let diff = direct
+        .fields
+        .u
+        .iter()
+        .zip(&reused.fields.u)
+        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    eprintln!("largest nodal displacement difference {diff:.2e} voxel");
+    assert!(diff < 1e-3, "{diff}");
 }

@@ -338,6 +338,12 @@ pub struct StageOptions {
     pub cg: CgOptions,
 }
 
+/// Largest bound `κ ≤ ρ_max / ρ_min` ([`super::earlier_stage_factor::condition_bound`]) at which a
+/// stage is solved with an earlier stage's factor: 8, about `√κ/2 · ln(2/tol) ≈ 14` conjugate
+/// gradient iterations at a tolerance of `10⁻⁴`; the default lengths 1600 → 800 (κ 16) and
+/// 400 → 200 refactorise, 800 → 600 (3.2) and 600 → 400 (5.1) reuse.
+pub const REUSE_CONDITION_BOUND: f64 = 8.0;
+
 /// How a stage solves its Gauss–Newton steps.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum StageSolver {
@@ -346,7 +352,9 @@ pub enum StageSolver {
     Direct,
     /// The first stage of an image level factorises its `M + R` and keeps the factor; the later
     /// stages of the level solve by conjugate gradient preconditioned by it
-    /// ([`super::earlier_stage_factor`]): one factorisation per level.
+    /// ([`super::earlier_stage_factor`]) while the bound on the preconditioned condition number
+    /// stays within [`REUSE_CONDITION_BOUND`]; a stage beyond it factorises its own matrix and
+    /// keeps that factor instead.
     EarlierFactor,
     /// Conjugate gradient with the two-level preconditioner ([`super::two_level`]), its coarse
     /// space the smallest ratio whose coarse factor fits `max_coarse_factor_bytes`.
@@ -657,7 +665,11 @@ pub fn run_stage_over(
     let m_used: &[f32] = m_stage.as_deref().unwrap_or(&sys.m);
     let frozen = opts.displacement_only;
     let key = (sys.m.as_ptr() as usize, opts.factor);
-    let reuse = matches!(opts.solver, StageSolver::EarlierFactor) && kept.as_ref().is_some_and(|k| k.key == key);
+    let w4 = |s: &StageWeights| [s.bulk, s.faces, s.b, s.c];
+    let reuse = matches!(opts.solver, StageSolver::EarlierFactor)
+        && kept
+            .as_ref()
+            .is_some_and(|k| k.key == key && condition_bound(&w4(&k.weights), &w4(weights)) <= REUSE_CONDITION_BOUND);
     let own_factor = match opts.solver {
         StageSolver::Direct => Some(sys.factorise_with(m_used, &reg, frozen)?),
         StageSolver::EarlierFactor if !reuse => {
@@ -693,10 +705,9 @@ pub fn run_stage_over(
                 }
                 _ => {
                     let k = kept.as_ref().expect("a kept factor of this level");
-                    let w = |s: &StageWeights| [s.bulk, s.faces, s.b, s.c];
                     log::debug!(
                         "stage {stage}: preconditioned by an earlier stage's factor, condition number at most {:.3}",
-                        condition_bound(&w(&k.weights), &w(weights))
+                        condition_bound(&w4(&k.weights), &w4(weights))
                     );
                     Box::new(EarlierStageFactor { factor: &k.factor, bufs: solve })
                 }

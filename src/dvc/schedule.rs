@@ -16,7 +16,9 @@
 //!
 //! Solver ([`SolverChoice`]): by default ([`SolverChoice::Auto`]) the direct Cholesky factor when
 //! the symbolic analysis predicts its single-precision values within the budget
-//! ([`DEFAULT_MAX_FACTOR_BYTES`], 4 GiB), else conjugate gradient with the two-level
+//! ([`DEFAULT_MAX_FACTOR_BYTES`], 4 GiB) — a new factor per stage below
+//! [`REUSE_FROM_FACTOR_BYTES`], above it a factor reused by the later stages of its image level
+//! while their condition bound allows — else conjugate gradient with the two-level
 //! preconditioner (its coarse factor within a quarter of the budget); the choice and its reason
 //! are logged at info level.
 
@@ -39,16 +41,26 @@ pub const DEFAULT_LENGTHS: [f64; 7] = [1600.0, 800.0, 600.0, 400.0, 200.0, 100.0
 /// symbolic analysis): 4 GiB, a quarter of a 16 GiB machine.
 pub const DEFAULT_MAX_FACTOR_BYTES: usize = 4 << 30;
 
+/// Predicted factor size from which [`SolverChoice::Auto`] reuses factors across the stages of an
+/// image level ([`StageSolver::EarlierFactor`]): 256 MiB. A factorisation's cost grows faster
+/// than its solve's (on this machine one factorisation of a 3.1 GiB factor costs about 1000
+/// solves, BENCHMARKS.md "Step solvers"), so above it the dozen conjugate-gradient solves of a
+/// reused factor per step cost less than a new factor per stage; below it, about as much.
+pub const REUSE_FROM_FACTOR_BYTES: usize = 256 << 20;
+
 /// How the Gauss–Newton steps are solved.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SolverChoice {
-    /// [`SolverChoice::Direct`] when the predicted factor holds at most `max_factor_bytes`, else
-    /// [`SolverChoice::ConjugateGradient`] with a coarse factor of at most a quarter of it.
+    /// [`SolverChoice::Direct`] when the predicted factor holds at most `max_factor_bytes` and
+    /// [`REUSE_FROM_FACTOR_BYTES`], [`SolverChoice::ReusedFactor`] when it holds at most
+    /// `max_factor_bytes` only, else [`SolverChoice::ConjugateGradient`] with a coarse factor of at
+    /// most a quarter of it.
     Auto { max_factor_bytes: usize },
     /// The Cholesky factor of every stage's matrix.
     Direct,
-    /// One factor per image level; the later stages of a level by conjugate gradient
-    /// preconditioned by it (see [`super::earlier_stage_factor`]).
+    /// A factor reused by the later stages of its image level, by conjugate gradient
+    /// preconditioned by it, while their condition bound stays within
+    /// [`super::gauss_newton::REUSE_CONDITION_BOUND`] (see [`super::earlier_stage_factor`]).
     ReusedFactor,
     /// Conjugate gradient with the two-level preconditioner, its coarse factor within
     /// `max_coarse_factor_bytes`.
@@ -98,12 +110,26 @@ impl SolverChoice {
             {
                 Err(Error::InvalidInput("a factor memory budget of 0 bytes".into()))
             }
+            SolverChoice::Auto { max_factor_bytes } if factor_bytes <= max_factor_bytes.min(REUSE_FROM_FACTOR_BYTES) => {
+                Ok((
+                    StageSolver::Direct,
+                    format!(
+                        "direct Cholesky: predicted factor {:.1} MiB within the budget of {:.1} MiB",
+                        mb(factor_bytes),
+                        mb(max_factor_bytes)
+                    ),
+                ))
+            }
             SolverChoice::Auto { max_factor_bytes } if factor_bytes <= max_factor_bytes => Ok((
-                StageSolver::Direct,
+                StageSolver::EarlierFactor,
                 format!(
-                    "direct Cholesky: predicted factor {:.1} MiB within the budget of {:.1} MiB",
+                    "Cholesky factors reused across stages: predicted factor {:.1} MiB within the budget of {:.1} MiB \
+                     and above {:.0} MiB, where a factorisation costs many solves; a stage reuses an earlier stage's \
+                     factor as the preconditioner of conjugate gradient while its condition bound stays within {}",
                     mb(factor_bytes),
-                    mb(max_factor_bytes)
+                    mb(max_factor_bytes),
+                    mb(REUSE_FROM_FACTOR_BYTES),
+                    super::gauss_newton::REUSE_CONDITION_BOUND
                 ),
             )),
             SolverChoice::Auto { max_factor_bytes } => Ok((
@@ -121,7 +147,7 @@ impl SolverChoice {
             SolverChoice::ReusedFactor => Ok((
                 StageSolver::EarlierFactor,
                 format!(
-                    "one Cholesky factor per image level, conjugate gradient on the later stages (as asked): predicted factor {:.1} MiB",
+                    "Cholesky factors reused across the stages of an image level, conjugate gradient on the later stages (as asked): predicted factor {:.1} MiB",
                     mb(factor_bytes)
                 ),
             )),

@@ -79,9 +79,10 @@ pub struct Args {
     #[arg(long, value_name = "SIGMA", default_value_t = 0.0, value_parser = parse_sigma)]
     pub smoothing: f64,
     /// Solver of the Gauss–Newton steps: `auto` (the direct Cholesky factor when it is predicted to
-    /// fit `--max-factor-memory`, else `cg`), `direct`, `reuse` (one factor per image level,
-    /// conjugate gradient preconditioned by it on the later stages) or `cg` (conjugate gradient with
-    /// the two-level preconditioner).
+    /// fit `--max-factor-memory`, reused across stages as `reuse` does when it is above 256 MiB;
+    /// else `cg`), `direct` (a factor per stage), `reuse` (a factor reused by the later stages of
+    /// its image level, by conjugate gradient preconditioned by it, while their condition bound
+    /// stays within 8) or `cg` (conjugate gradient with the two-level preconditioner).
     #[arg(long, value_name = "auto|direct|reuse|cg", default_value = "auto")]
     pub solver: String,
     /// Memory budget of the factor, GiB: of the direct factor for `auto` (default 4), of the
