@@ -11,6 +11,7 @@ use weavemap::dvc::cubic_sampler::CubicCoefficients;
 use weavemap::dvc::halo_prefilter::{halo_planes, read_range, slab_coefficients, HALO_TOLERANCE};
 use weavemap::dvc::sparse_pattern::SparsePattern;
 use weavemap::dvc::stage_voxels::stage_voxels;
+use weavemap::dvc::voxel_set::VoxelBits;
 use weavemap::dvc::{
     register, register_source, DvcImages, FileRealSource, InMemorySource, NodalFields, RegionImages, RegisterOptions,
 };
@@ -132,10 +133,10 @@ fn blockwise_passes_equal_the_whole_ones() {
         let region = RegionImages::whole(&whole);
         let m_whole = region.matrix(region.phase_mask(), &mesh, &cells, &pattern).unwrap();
         let r_whole = assemble_rhs(&whole, &mesh, &cells, &u, &mut RhsWorkspace::default());
-        let (mut set_whole, mut terms_whole) = (Vec::new(), Vec::new());
+        let (mut set_whole, mut terms_whole) = (VoxelBits::default(), Vec::new());
         let s_whole =
             region.stage_voxels(&mesh, &cells, &u, &mut set_whole, Some((&pattern, &mut terms_whole))).unwrap();
-        assert_eq!(s_whole, stage_voxels(&whole, &mesh, &cells, &u, &mut Vec::new()));
+        assert_eq!(s_whole, stage_voxels(&whole, &mesh, &cells, &u, &mut VoxelBits::default()));
         assert!(s_whole.left_out > 0, "the field pushes some sampling points out of g");
         let scale = r_whole.rhs.iter().map(|v| v.abs()).fold(0.0, f64::max);
         for layers in [1, 2, 3, 0] {
@@ -155,7 +156,7 @@ fn blockwise_passes_equal_the_whole_ones() {
                     }
                     assert_eq!(r.outside, r_whole.outside);
                 }
-                let (mut set, mut terms) = (Vec::new(), Vec::new());
+                let (mut set, mut terms) = (VoxelBits::default(), Vec::new());
                 let s = blocked.stage_voxels(&mesh, &cells, &u, &mut set, Some((&pattern, &mut terms))).unwrap();
                 assert_eq!(s, s_whole);
                 assert!(set == set_whole);

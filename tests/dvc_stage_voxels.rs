@@ -9,6 +9,7 @@ use weavemap::dvc::gauss_newton::{run_stage, GnWorkspace, StageOptions, System};
 use weavemap::dvc::rhs_kernel;
 use weavemap::dvc::sparse_pattern::DOFS_PER_NODE;
 use weavemap::dvc::stage_voxels::stage_voxels;
+use weavemap::dvc::voxel_set::VoxelBits;
 use weavemap::dvc::{DvcImages, NodalFields, RegionImages};
 use weavemap::mesh::StructuredTetMesh;
 
@@ -27,10 +28,19 @@ fn setup() -> (DvcImages, StructuredTetMesh) {
 }
 
 /// One right-hand side pass at `p` over the voxels `set` keeps.
-fn rhs_over(images: &DvcImages, set: &[u8], mesh: &StructuredTetMesh, sys: &System, p: &[f64]) -> RhsPass {
+fn rhs_over(images: &DvcImages, set: &VoxelBits, mesh: &StructuredTetMesh, sys: &System, p: &[f64]) -> RhsPass {
     let mut pass = RhsPass::zeros(p.len(), mesh.n_cells());
     let kernel = rhs_kernel::select();
-    assemble_rhs_over_into(images, Some(set), mesh, &sys.cells, p, &mut RhsWorkspace::default(), kernel, &mut pass);
+    assemble_rhs_over_into(
+        images,
+        Some(set.view()),
+        mesh,
+        &sys.cells,
+        p,
+        &mut RhsWorkspace::default(),
+        kernel,
+        &mut pass,
+    );
     pass
 }
 
@@ -48,7 +58,7 @@ fn the_stage_matrix_counts_exactly_the_voxels_of_the_right_hand_side() {
     let (images, mesh) = setup();
     let sys = System::new(&images, &mesh).unwrap();
     let p0 = NodalFields::translation(mesh.n_nodes(), SHIFT).to_unknowns();
-    let mut set = Vec::new();
+    let mut set = VoxelBits::default();
     let v = stage_voxels(&images, &mesh, &sys.cells, &p0, &mut set);
     // Known truth: voxel i counts along an axis when 0 ≤ i + t ≤ n − 1.
     let along =
@@ -57,10 +67,10 @@ fn the_stage_matrix_counts_exactly_the_voxels_of_the_right_hand_side() {
     let all = SHAPE.iter().product::<usize>() as u64;
     assert_eq!(v.counted, inside);
     assert_eq!(v.counted + v.left_out, all);
-    assert_eq!(set.iter().filter(|&&s| s != 0).count() as u64, inside);
+    assert_eq!(set.count(), inside);
     let pass = rhs_over(&images, &set, &mesh, &sys, &p0);
     assert_eq!(pass.count, inside, "the right-hand side counts the stage's voxels");
-    let m_stage = assemble_matrix_over(&images, Some(&set), &mesh, &sys.cells, &sys.pattern);
+    let m_stage = assemble_matrix_over(&images, Some(set.view()), &mesh, &sys.cells, &sys.pattern);
     let m_mesh = assemble_matrix(&images, &mesh, &sys.cells, &sys.pattern);
     let (in_stage, in_mesh) = (voxels_in(&sys, &m_stage), voxels_in(&sys, &m_mesh));
     eprintln!("voxels: right-hand side {}, stage M {in_stage:.3}, mesh M {in_mesh:.3}", pass.count);
@@ -71,7 +81,7 @@ fn the_stage_matrix_counts_exactly_the_voxels_of_the_right_hand_side() {
     // What a stage uses: the mesh's M less the terms of the voxels left out, summed by the pass
     // that finds the set, equals M assembled over the set.
     let region = RegionImages::whole(&images);
-    let (mut set2, mut terms) = (Vec::new(), Vec::new());
+    let (mut set2, mut terms) = (VoxelBits::default(), Vec::new());
     let v2 = region.stage_voxels(&mesh, &sys.cells, &p0, &mut set2, Some((&sys.pattern, &mut terms))).unwrap();
     assert_eq!(v2, v);
     assert!(set2 == set);
@@ -102,7 +112,7 @@ fn a_step_on_the_counted_voxels_lands_nearer_the_known_translation() {
     let p0 = NodalFields::translation(mesh.n_nodes(), start).to_unknowns();
     let w = sys.weights(40.0, 40.0);
     let reg = sys.regulariser(&w);
-    let mut set = Vec::new();
+    let mut set = VoxelBits::default();
     stage_voxels(&images, &mesh, &sys.cells, &p0, &mut set);
     let pass = rhs_over(&images, &set, &mesh, &sys, &p0);
     let mut rp = vec![0.0; p0.len()];
@@ -122,8 +132,10 @@ fn a_step_on_the_counted_voxels_lands_nearer_the_known_translation() {
         let p: Vec<f64> = p0.iter().zip(&d).map(|(a, b)| a + b).collect();
         error(&p)
     };
-    let m_stage: Vec<f32> =
-        assemble_matrix_over(&images, Some(&set), &mesh, &sys.cells, &sys.pattern).iter().map(|&v| v as f32).collect();
+    let m_stage: Vec<f32> = assemble_matrix_over(&images, Some(set.view()), &mesh, &sys.cells, &sys.pattern)
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
     let (before, on_counted, on_all) = (error(&p0), step(&m_stage), step(&sys.m));
     eprintln!("RMS error: start {before:.4}, one step with M on the counted voxels {on_counted:.4}, with M on all {on_all:.4}");
     assert!(on_counted < 0.5 * on_all, "{on_counted} vs {on_all}");
@@ -138,5 +150,5 @@ fn a_step_on_the_counted_voxels_lands_nearer_the_known_translation() {
     eprintln!("stage: {iterations} iterations, RMS error {:.5}, {:?}", error(&r.best), r.voxels);
     // (Not 0: the spline of g is less exact within two voxels of its faces, where the band lies.)
     assert!(r.converged && error(&r.best) < 0.02, "error {} after {iterations} iterations", error(&r.best));
-    assert!(r.voxels.left_out > 0 && r.voxels.counted == set.iter().filter(|&&s| s != 0).count() as u64);
+    assert!(r.voxels.left_out > 0 && r.voxels.counted == set.count());
 }

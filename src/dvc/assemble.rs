@@ -17,6 +17,7 @@ use rayon::prelude::*;
 use super::block::VoxelBox;
 use super::functional::DvcImages;
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
+use super::voxel_set::VoxelSet;
 use crate::mesh::locate::tet_in_cell;
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 
@@ -121,8 +122,8 @@ pub fn assemble_matrix(
 }
 
 /// The images' phase mask as a slice, `[z][y][x]`.
-pub fn phase_mask(images: &DvcImages) -> Option<&[u8]> {
-    images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous"))
+pub fn phase_mask(images: &DvcImages) -> Option<VoxelSet<'_>> {
+    images.mask.as_ref().map(|m| VoxelSet::Bytes(m.as_slice().expect("mask is contiguous")))
 }
 
 /// `M = Σ φ φᵀ` over the voxels of the mesh's cells that `mask` keeps (non-zero; `None`: every
@@ -130,7 +131,7 @@ pub fn phase_mask(images: &DvcImages) -> Option<&[u8]> {
 /// stage's right-hand side counts.
 pub fn assemble_matrix_over(
     images: &DvcImages,
-    mask: Option<&[u8]>,
+    mask: Option<VoxelSet<'_>>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     pattern: &SparsePattern,
@@ -146,7 +147,7 @@ pub fn assemble_matrix_over(
 /// in ascending order, the result is the whole-region matrix bit for bit.
 pub fn add_matrix(
     images: &DvcImages,
-    mask: Option<&[u8]>,
+    mask: Option<VoxelSet<'_>>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     pattern: &SparsePattern,
@@ -164,7 +165,7 @@ pub fn add_matrix(
                 a.fill(0.0);
             }
             for_each_voxel(mesh, cells, vbox, start + o, |v, _, t, l| {
-                if mask.is_some_and(|m| m[v] == 0) {
+                if mask.is_some_and(|m| !m.contains(v)) {
                     return;
                 }
                 add_voxel_term(images, reference, v, l, &mut acc[t]);
@@ -400,7 +401,7 @@ pub fn assemble_rhs_into(
 #[allow(clippy::too_many_arguments)]
 pub fn assemble_rhs_over_into(
     images: &DvcImages,
-    mask: Option<&[u8]>,
+    mask: Option<VoxelSet<'_>>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     p: &[f64],
@@ -419,7 +420,7 @@ pub fn assemble_rhs_over_into(
 #[allow(clippy::too_many_arguments)]
 pub fn block_rhs(
     images: &DvcImages,
-    mask: Option<&[u8]>,
+    mask: Option<VoxelSet<'_>>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     p: &[f64],
@@ -475,7 +476,7 @@ pub fn fold_rhs(mesh: &StructuredTetMesh, n_dofs: usize, ws: &RhsWorkspace, out:
 #[allow(clippy::too_many_arguments)]
 pub fn cell_rhs_reference(
     images: &DvcImages,
-    mask: Option<&[u8]>,
+    mask: Option<VoxelSet<'_>>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     h: usize,
@@ -491,7 +492,7 @@ pub fn cell_rhs_reference(
     let mut outside = 0.0f32;
     let mut miss = 0.0f32;
     for_each_voxel(mesh, cells, vbox, h, |v, ijk, t, l| {
-        if mask.is_some_and(|m| m[v] == 0) {
+        if mask.is_some_and(|m| !m.contains(v)) {
             return;
         }
         let cs = &KUHN_TETS[t];

@@ -42,6 +42,7 @@ use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor, SolveBuffers};
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use super::stage_voxels::StageVoxels;
 use super::two_level::{CoarseSpace, TwoLevel};
+use super::voxel_set::VoxelBits;
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
 
@@ -502,9 +503,9 @@ pub struct GnWorkspace {
     step: Vec<f64>,
     rp: Vec<f64>,
     solve: SolveBuffers,
-    /// The stage's voxel set, one byte per voxel ([`super::stage_voxels`]), written at a
+    /// The stage's voxel set, one bit per voxel ([`super::stage_voxels`]), written at a
     /// stage's start.
-    stage_set: Vec<u8>,
+    stage_set: VoxelBits,
     /// The terms of `M` of the voxels the stage's set leaves out, on the pattern.
     stage_terms: Vec<f64>,
     /// The conjugate-gradient path's buffers: the solve's vectors, the row index of the pattern
@@ -548,7 +549,7 @@ impl GnWorkspace {
             step: vec![0.0; n],
             rp: vec![0.0; n],
             solve: sys.analysis.solve_buffers()?,
-            stage_set: Vec::new(),
+            stage_set: VoxelBits::default(),
             stage_terms: Vec::new(),
             cg: CgBuffers::default(),
             rows: None,
@@ -652,7 +653,7 @@ pub fn run_stage_over(
     let (m_stage, mask) = if voxels.left_out == 0 {
         (None, images.phase_mask())
     } else {
-        let set = Some(stage_set.as_slice());
+        let set = Some(stage_set.view());
         // M over the set: the mesh's M less the terms of the voxels left out.
         let m: Vec<f32> = sys.m.iter().zip(stage_terms.iter()).map(|(&a, &b)| (a as f64 - b) as f32).collect();
         log::debug!(

@@ -32,6 +32,7 @@ pub mod sparse_cholesky;
 pub mod sparse_pattern;
 pub mod stage_voxels;
 pub mod two_level;
+pub mod voxel_set;
 
 pub use block_source::{BlockSource, FileRealSource, InMemorySource};
 pub use functional::DvcImages;

@@ -30,6 +30,7 @@ use super::reference_gradient::ReferenceGradient;
 use super::rhs_kernel::CellKernel;
 use super::sparse_pattern::SparsePattern;
 use super::stage_voxels::{stage_voxels_of_block, StageVoxels};
+use super::voxel_set::{VoxelBits, VoxelSet};
 use crate::error::Result;
 use crate::mesh::StructuredTetMesh;
 
@@ -69,7 +70,7 @@ pub enum BlockWork<'w> {
     /// terms of `M` of the voxels left out, into the lower triangle on the pattern.
     StageVoxels {
         p: &'w [f64],
-        set: &'w mut [u8],
+        set: &'w VoxelBits,
         counts: &'w mut StageVoxels,
         terms: Option<(&'w SparsePattern, &'w mut [f64])>,
     },
@@ -83,15 +84,15 @@ pub fn block_pass(
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     block: &Block,
-    set: Option<&[u8]>,
+    set: Option<VoxelSet<'_>>,
     work: BlockWork<'_>,
 ) {
     let vbox = images.reference_box();
     let plane = vbox.shape[0] * vbox.shape[1];
     let start = plane * vbox.origin[2];
     let mask = match set {
-        Some(s) => Some(&s[start..start + vbox.len()]),
-        None => images.mask.as_ref().map(|m| m.as_slice().expect("mask is contiguous")),
+        Some(s) => Some(s.from_voxel(start)),
+        None => super::assemble::phase_mask(images),
     };
     let hexahedra = block.hexahedra(mesh);
     match work {
@@ -157,7 +158,7 @@ impl<'a> RegionImages<'a> {
     }
 
     /// The phase mask of the whole images (`None` when blocked: each block uses its own).
-    pub fn phase_mask(&self) -> Option<&[u8]> {
+    pub fn phase_mask(&self) -> Option<VoxelSet<'_>> {
         match self {
             RegionImages::Whole(i) => super::assemble::phase_mask(i),
             RegionImages::Blocked(_) => None,
@@ -186,7 +187,7 @@ impl<'a> RegionImages<'a> {
     /// `M = Σ φ φᵀ` over `set` (the region's voxel set; `None`: the phase mask), lower triangle.
     pub fn matrix(
         &self,
-        set: Option<&[u8]>,
+        set: Option<VoxelSet<'_>>,
         mesh: &StructuredTetMesh,
         cells: &VoxelCells,
         pattern: &SparsePattern,
@@ -203,7 +204,7 @@ impl<'a> RegionImages<'a> {
     #[allow(clippy::too_many_arguments)]
     pub fn rhs_into(
         &self,
-        set: Option<&[u8]>,
+        set: Option<VoxelSet<'_>>,
         mesh: &StructuredTetMesh,
         cells: &VoxelCells,
         p: &[f64],
@@ -236,11 +237,10 @@ impl<'a> RegionImages<'a> {
         mesh: &StructuredTetMesh,
         cells: &VoxelCells,
         p: &[f64],
-        set: &mut Vec<u8>,
+        set: &mut VoxelBits,
         mut left_out_terms: Option<(&SparsePattern, &mut Vec<f64>)>,
     ) -> Result<StageVoxels> {
-        set.clear();
-        set.resize(self.shape().iter().product(), 0);
+        set.clear_to(self.shape().iter().product());
         if let Some((pattern, vals)) = left_out_terms.as_mut() {
             vals.clear();
             vals.resize(pattern.nnz(), 0.0);

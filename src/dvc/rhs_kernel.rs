@@ -24,6 +24,7 @@ use super::assemble::{CellSums, VoxelCells, ED};
 use super::cubic_sampler::{weights_lanes, PAD};
 use super::functional::DvcImages;
 use super::sparse_pattern::DOFS_PER_NODE;
+use super::voxel_set::VoxelSet;
 use crate::mesh::structured_tet_mesh::{KUHN_AXES, KUHN_SWAPPED, TET_FROM_ORDER};
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 
@@ -34,12 +35,12 @@ const W: usize = 8;
 /// double-precision ones (each lane then holds at most this many terms).
 const FLUSH_ROWS: usize = 64;
 
-/// The per-hexahedron kernel signature. The `Option<&[u8]>` is the voxel set the sums run over
-/// (non-zero voxels, `[z][y][x]` like `f`; `None`: every voxel), besides the voxels whose sampling
-/// point left `g`: the phase mask, or a stage's voxel set ([`super::assemble::stage_voxels`]).
+/// The per-hexahedron kernel signature. The `Option<VoxelSet>` is the voxel set the sums run over
+/// (indexed `[z][y][x]` like `f`; `None`: every voxel), besides the voxels whose sampling point
+/// left `g`: the phase mask, or a stage's voxel set ([`super::stage_voxels`]).
 pub type CellKernel = fn(
     &DvcImages,
-    Option<&[u8]>,
+    Option<VoxelSet<'_>>,
     &StructuredTetMesh,
     &VoxelCells,
     usize,
@@ -63,7 +64,7 @@ pub fn select() -> CellKernel {
 #[allow(clippy::too_many_arguments)]
 pub fn cell_rhs_portable(
     images: &DvcImages,
-    mask: Option<&[u8]>,
+    mask: Option<VoxelSet<'_>>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     h: usize,
@@ -78,7 +79,7 @@ pub fn cell_rhs_portable(
 #[allow(clippy::too_many_arguments)]
 fn cell_rhs_avx2(
     images: &DvcImages,
-    mask: Option<&[u8]>,
+    mask: Option<VoxelSet<'_>>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     h: usize,
@@ -90,7 +91,7 @@ fn cell_rhs_avx2(
     #[allow(clippy::too_many_arguments)]
     unsafe fn inner(
         images: &DvcImages,
-        mask: Option<&[u8]>,
+        mask: Option<VoxelSet<'_>>,
         mesh: &StructuredTetMesh,
         cells: &VoxelCells,
         h: usize,
@@ -248,7 +249,7 @@ fn lambda_affine(t: usize, xi0: [f64; 3], step: [f64; 3]) -> ([f64; 4], [[f64; 3
 #[inline(always)]
 fn cell_rhs_impl(
     images: &DvcImages,
-    mask: Option<&[u8]>,
+    mask: Option<VoxelSet<'_>>,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     h: usize,
@@ -386,9 +387,8 @@ fn cell_rhs_impl(
                         }
                     }
                     Some(m) => {
-                        let ms = &m[row..row + len];
-                        for ((((w, &x), &y), &z), &keep) in ws.iter_mut().zip(xs).zip(ys).zip(zs).zip(ms) {
-                            let o = if keep != 0 { excursion(x, y, z) } else { f32::INFINITY };
+                        for (t, (((w, &x), &y), &z)) in ws.iter_mut().zip(xs).zip(ys).zip(zs).enumerate() {
+                            let o = if m.contains(row + t) { excursion(x, y, z) } else { f32::INFINITY };
                             if o.is_finite() {
                                 outside = outside.max(o);
                             }
@@ -598,7 +598,7 @@ mod tests {
                 for h in 0..mesh.n_cells() {
                     let loc = gather(&mesh, h, &p);
                     let (mut a, mut b) = (CellSums::default(), CellSums::default());
-                    let m = images.mask.as_ref().map(|m| m.as_slice().unwrap());
+                    let m = images.mask.as_ref().map(|m| VoxelSet::Bytes(m.as_slice().unwrap()));
                     cell_rhs_reference(&images, m, &mesh, &cells, h, &loc, &mut scratch, &mut a);
                     kernel(&images, m, &mesh, &cells, h, &loc, &mut scratch, &mut b);
                     // Voxels on a face between two tetrahedra may go to either (same fields there):

@@ -22,6 +22,7 @@ use super::assemble::{
 };
 use super::functional::DvcImages;
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
+use super::voxel_set::VoxelBits;
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 
 /// How many voxels a stage's set keeps and how many voxels of the mask it leaves out.
@@ -33,25 +34,23 @@ pub struct StageVoxels {
     pub left_out: u64,
 }
 
-/// Writes the set `S` of the field `p` (five unknowns per node) into `set` (resized to the
-/// images' voxels, `[z][y][x]`; 1 in `S`, 0 elsewhere) and returns its counts.
+/// Writes the set `S` of the field `p` (five unknowns per node) into `set` (cleared to the
+/// images' voxels, `[z][y][x]`) and returns its counts.
 pub fn stage_voxels(
     images: &DvcImages,
     mesh: &StructuredTetMesh,
     cells: &VoxelCells,
     p: &[f64],
-    set: &mut Vec<u8>,
+    set: &mut VoxelBits,
 ) -> StageVoxels {
-    let shape = images.shape();
-    set.clear();
-    set.resize(shape.iter().product(), 0);
+    set.clear_to(images.shape().iter().product());
     stage_voxels_of_block(images, mesh, cells, p, 0..mesh.cells[2], set, None)
 }
 
 /// [`stage_voxels`] of the hexahedron layers `layers` (held by `images`, see [`super::block`]):
-/// writes their voxels of `S` into `set` (the whole region's, `[z][y][x]`, already sized and
-/// zeroed) and returns their counts. With `left_out_terms`, the terms `φ φᵀ` of the voxels of
-/// the mask left out are added into its values (lower triangle on its pattern), hexahedron after
+/// puts their voxels of `S` into `set` (the whole region's, `[z][y][x]`, already cleared to its
+/// size) and returns their counts. With `left_out_terms`, the terms `φ φᵀ` of the voxels of the
+/// mask left out are added into its values (lower triangle on its pattern), hexahedron after
 /// hexahedron in ascending order (so that block after block gives the whole region's sums).
 pub fn stage_voxels_of_block(
     images: &DvcImages,
@@ -59,7 +58,7 @@ pub fn stage_voxels_of_block(
     cells: &VoxelCells,
     p: &[f64],
     layer_range: std::ops::Range<usize>,
-    set: &mut [u8],
+    set: &VoxelBits,
     left_out_terms: Option<(&SparsePattern, &mut [f64])>,
 ) -> StageVoxels {
     let with_terms = left_out_terms.is_some();
@@ -71,26 +70,11 @@ pub fn stage_voxels_of_block(
     let box_start = plane * vbox.origin[2];
     let mask = phase_mask(images);
     let gmax = images.g.shape().map(|n| (n - 1) as f32);
-    // The layers of hexahedra along z own disjoint, ascending runs of z planes.
-    let mut layers: Vec<(usize, usize, &mut [u8])> = Vec::with_capacity(mesh.cells[2]);
-    let mut rest: &mut [u8] = set;
-    let mut consumed = 0;
-    for cz in layer_range {
-        let (k0, k1) = cells.of([0, 0, cz])[2];
-        if k1 <= k0 {
-            continue;
-        }
-        let skip = k0 * plane - consumed;
-        let (_, tail) = std::mem::take(&mut rest).split_at_mut(skip);
-        let (layer, tail) = tail.split_at_mut((k1 - k0) * plane);
-        rest = tail;
-        consumed = k1 * plane;
-        layers.push((cz, k0 * plane, layer));
-    }
+    let layers: Vec<usize> = layer_range.collect();
     type LayerCounts = (u64, u64, Vec<(usize, Box<HexTerms>)>);
     let counts: Vec<LayerCounts> = layers
         .into_par_iter()
-        .map(|(cz, base, layer)| {
+        .map(|cz| {
             let (mut counted, mut left_out) = (0u64, 0u64);
             let mut terms = Vec::new();
             for cy in 0..mesh.cells[1] {
@@ -99,7 +83,7 @@ pub fn stage_voxels_of_block(
                     let loc = gather(mesh, h, p);
                     let mut hex_terms: Option<Box<HexTerms>> = None;
                     for_each_voxel(mesh, cells, vbox, h, |v, ijk, t, l| {
-                        if mask.is_some_and(|m| m[v] == 0) {
+                        if mask.is_some_and(|m| !m.contains(v)) {
                             return;
                         }
                         let cs = &KUHN_TETS[t];
@@ -114,7 +98,7 @@ pub fn stage_voxels_of_block(
                             x >= 0.0 && x <= gmax[k]
                         });
                         if inside {
-                            layer[v + box_start - base] = 1;
+                            set.insert(v + box_start);
                             counted += 1;
                         } else {
                             left_out += 1;
