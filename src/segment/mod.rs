@@ -397,6 +397,7 @@ pub fn segment_cell(
         yarns: warp_models.into_iter().chain(weft_models).collect(),
         parameters: Some(parameters),
         quality: None,
+        region: None,
     };
     model.validate()?;
     let paths = quality::followed_paths(&model, &warp, &weft);

@@ -21,6 +21,7 @@ use super::quality::SegmentationQuality;
 use crate::atomic::write_bytes_atomic;
 use crate::error::{Error, Result};
 use crate::lattice::Lattice;
+use crate::volume::region_placement::RegionPlacement;
 use crate::yarns::{Polyline, YarnKind};
 
 /// Version of the JSON layout; readers reject other versions.
@@ -90,6 +91,11 @@ pub struct CellModel {
     /// written by hand or by older versions).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub quality: Option<SegmentationQuality>,
+    /// Where the model's region lies in the volume file it was read from (`cell.json`'s
+    /// `region_start_in_volume` and `volume_file`): the transport moves the model into a
+    /// registration's region by it. Absent in models written by hand or by older versions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub region: Option<RegionPlacement>,
 }
 
 /// Whether a parameter was given (an option, or its default) or estimated from the cell.
@@ -208,6 +214,16 @@ impl CellModel {
             })
             .collect();
         crate::weave::YarnSet::new(self.lattice.clone(), yarns, margin)
+    }
+
+    /// The model moved by `shift` voxels: every position (the lattice origin, each yarn's
+    /// `start`) plus `shift`; vectors (lattice vectors, periods, harmonics, directions) unchanged.
+    /// A point `p` of the model is at `p + shift` in the moved one.
+    pub fn translated(&self, shift: [f64; 3]) -> Result<CellModel> {
+        let add = |p: [f64; 3]| -> [f64; 3] { std::array::from_fn(|a| p[a] + shift[a]) };
+        let lattice = Lattice::new(self.lattice.vectors, add(self.lattice.origin))?;
+        let yarns = self.yarns.iter().map(|y| YarnModel { start: add(y.start), ..y.clone() }).collect();
+        Ok(CellModel { lattice, yarns, ..self.clone() })
     }
 
     /// One period of each yarn sampled about every voxel, as CSV polylines (`yarn_id` = model id).

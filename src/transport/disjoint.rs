@@ -245,6 +245,7 @@ mod tests {
             yarns: vec![weft, warp],
             parameters: None,
             quality: None,
+            region: None,
         };
         let weave = crate::transport::weave_of(&model).unwrap();
         let r = disjoint_profiles(&model, &weave);

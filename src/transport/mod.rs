@@ -7,6 +7,9 @@
 //! every lattice copy of a cell yarn is a yarn; the registration maps that configuration onto the
 //! real volume, `f(x) = g(x + u(x))`, so a point `x` of a yarn is at `x + u(x)` in the scan.
 //!
+//! - [`model_shift`]: the model moved from its own region into the registration's (a model
+//!   segmented on a ROI's cell, a registration of the whole scan), by the regions' starts in their
+//!   common volume file;
 //! - [`whole_yarns`]: the copies that reach the region, one physical yarn each, with stable ids;
 //! - [`centreline`]: a copy's transported centreline, sampled to [`centreline::CHORD_TOLERANCE`]
 //!   and clipped exactly at the region's faces;
@@ -22,6 +25,7 @@ pub mod disjoint;
 pub mod displacement_field;
 pub mod field_difference;
 pub mod labels;
+pub mod model_shift;
 pub mod path_difference;
 pub mod record;
 pub mod tube;
@@ -31,6 +35,7 @@ pub use centreline::{CentrelinePiece, Face, Region, YarnCopy};
 pub use disjoint::{disjoint_profiles, DisjointResult, ShrinkProfile};
 pub use displacement_field::{DisplacementField, MeshDisplacement};
 pub use labels::{label_slabs, label_volume, LabelCounts, Labels, Overlap, SLAB_PLANES};
+pub use model_shift::{model_shift, shifted_model, ModelShift, ShiftSource};
 pub use tube::{SectionScale, TubeMesh, DEFAULT_SECTION_POINTS};
 pub use whole_yarns::{whole_yarns, WholeYarn};
 
@@ -65,7 +70,8 @@ pub fn check_model_fits_region(model: &CellModel, region: &Region) -> Result<()>
     if (0..3).any(|a| o[a] < lo[a] - 1.0 || o[a] > hi[a] + 1.0) {
         return Err(Error::InvalidInput(format!(
             "the model's lattice origin {:?} lies outside the registration's region {:?} voxels: the model was \
-             segmented from another region (check the --roi of the cell and register stages)",
+             segmented from another region (the model's `region` and the registration's region.json say where \
+             each lies in its volume; `weavemap transport --model-offset` gives the shift)",
             model.lattice.origin, region.shape
         )));
     }

@@ -2,10 +2,13 @@
 //!
 //! ```text
 //! version        1
-//! inputs         cell_yarns and mesh: path, bytes, FNV-1a 64 hash (export checks them)
+//! inputs         cell_yarns, mesh and (when present) registration_region (region.json): path,
+//!                bytes, FNV-1a 64 hash (export checks them)
 //! region         shape_xyz (voxels) and the box [−0.5, n − 0.5]
 //! voxel_size_mm  [x, y, z] or null
-//! options        disjoint, section_points
+//! options        disjoint, section_points, model_offset (when given)
+//! model_shift    shift (voxels, model region → registration region), source (given,
+//!                placements, unrecorded), model_region, registration_region
 //! yarns[]        id, kind, cell_yarn, offset (lattice units), pieces, length (voxels),
 //!                volume (voxels inside the yarn), overlap (voxels shared with other yarns),
 //!                overlap_fraction, shrink (smallest section factor and where, or null)
@@ -22,6 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::atomic::write_bytes_atomic;
 use crate::error::{Error, Result};
+use crate::transport::model_shift::ModelShift;
 use crate::yarns::YarnKind;
 
 pub const RECORD_VERSION: u32 = 1;
@@ -73,6 +77,9 @@ pub fn fnv1a64(data: &[u8]) -> u64 {
 pub struct Inputs {
     pub cell_yarns: InputFile,
     pub mesh: InputFile,
+    /// The registration's `region.json`, when it has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub registration_region: Option<InputFile>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -88,6 +95,9 @@ pub struct RegionRecord {
 pub struct Options {
     pub disjoint: bool,
     pub section_points: usize,
+    /// `--model-offset`, when given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_offset: Option<[f64; 3]>,
 }
 
 /// The smallest section factor of a yarn and where (real-volume voxels).
@@ -150,6 +160,9 @@ pub struct TransportRecord {
     pub region: RegionRecord,
     pub voxel_size_mm: Option<[f64; 3]>,
     pub options: Options,
+    /// The shift that took the model into the registration's region, and from what.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_shift: Option<ModelShift>,
     pub yarns: Vec<YarnRecord>,
     pub overlaps: Vec<OverlapRecord>,
     pub labels: LabelRecord,

@@ -7,6 +7,7 @@
 
 pub mod io;
 pub mod otsu;
+pub mod region_placement;
 
 use std::fmt;
 use std::ops::Range;

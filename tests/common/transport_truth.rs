@@ -39,6 +39,7 @@ pub fn cell_model_of(truth: &Truth) -> CellModel {
         yarns,
         parameters: None,
         quality: None,
+        region: None,
     }
 }
 

@@ -10,6 +10,8 @@
 //! - `cell_normal_a1.png`, `cell_normal_a2.png`, `cell_normal_a3.png`: the cell's middle slices
 //!   normal to each cell axis; `periodicity.png`: region and map through the region's centre;
 //! - `cell.json`: the lattice, the cell grid, the cells used and the map from cell grid to voxels;
+//!   where the region starts in the volume (`region_start_in_volume`) and that volume's canonical
+//!   path (`volume_file`);
 //! - with `--labels CELL_LABELS`: `ideal_labels.tif`, that cell volume propagated like f (nearest
 //!   neighbour, same voxel type).
 
@@ -166,6 +168,8 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
 
+    let volume_file = std::fs::canonicalize(&args.volume)
+        .with_context(|| format!("cannot resolve the path of {}", args.volume.display()))?;
     let ncc = weavemap::cell::normalised_correlation(&res.ideal, &region.data);
     let scored: Vec<f64> = res.periodicity.scored().map(|w| w.correlation).collect();
     let (pmin, pmed, pmax) = summary(&scored);
@@ -183,6 +187,9 @@ pub fn run(args: Args) -> Result<()> {
         // Where the region starts in the input volume (the --roi's first voxel): a registration on
         // the whole volume places the cell by it.
         "region_start_in_volume": args.input.roi.as_ref().map_or([0; 3], Roi::start),
+        // The volume file that start is counted in (canonical), carried into the yarn model: the
+        // transport relates the model's region to a registration's by it.
+        "volume_file": volume_file,
         "ideal_vs_region_ncc": ncc,
         "periodicity": { "stride": res.periodicity.stride, "windows_scored": scored.len(),
                          "min": pmin, "median": pmed, "max": pmax },

@@ -5,7 +5,7 @@
 //! ```text
 //! DIR/synth/, lattice/, cell/, segment/  the reference side, exactly as `weavemap run` makes it
 //!                                        (not with --run RUNDIR: RUNDIR's cell and segment are used)
-//! DIR/region.tif                         with --roi: the ROI of VOLUME, the registered real volume
+//! DIR/region.tif                         with --roi: the ROI of VOLUME, read by the cell and the registrations
 //! DIR/convergence/h<size>/register/      weavemap register IDEAL REAL --element-size <size> ...
 //! DIR/convergence/h<size>/transport/     weavemap transport CELL_YARNS .../register
 //! DIR/convergence/convergence.csv, convergence.json, convergence.png, convergence_residual.png
@@ -362,17 +362,23 @@ pub fn run(args: Args) -> Result<()> {
                 [vec![s(&volume), "--out".into(), s(&lattice_dir)], roi.clone()].concat(),
                 &args.lattice_args,
             )?;
-            let cell_args: cell::Args = stage_args(
-                "cell",
-                [vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)], roi.clone()]
-                    .concat(),
-                &args.cell_args,
-            )?;
+            // With a ROI the cell and the registrations read the ROI of the real volume written as
+            // DIR/region.tif, as `weavemap run` does: the model and the displacements are then in the
+            // same region of the same file.
+            let region_tif = out.join("region.tif");
+            let cell_fixed = match args.roi.is_some() {
+                true => vec![s(&region_tif), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)],
+                false => {
+                    [vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)], roi.clone()]
+                        .concat()
+                }
+            };
+            let cell_args: cell::Args = stage_args("cell", cell_fixed, &args.cell_args)?;
             let segment_args: segment::Args =
                 stage_args("segment", vec![s(&cell_dir), "--out".into(), s(&segment_dir)], &args.segment_args)?;
             stages = Some((synth_args, lattice_args, cell_args, segment_args));
             // With a ROI the registration gets the ROI of the real volume, as `weavemap run` does.
-            let real = if args.roi.is_some() { out.join("region.tif") } else { volume };
+            let real = if args.roi.is_some() { region_tif } else { volume };
             Reference { ideal: cell_dir.join("ideal.tif"), cell_yarns: segment_dir.join("cell_yarns.json"), real }
         }
     };
@@ -413,19 +419,19 @@ pub fn run(args: Args) -> Result<()> {
         let lattice_json = out.join("lattice").join("lattice.json");
         eprintln!("[reference] lattice → {}", out.join("lattice").display());
         let volume = lattice_args.volume.clone();
+        let region_input = lattice_args.input.clone();
         lattice::run(lattice_args)?;
-        if !args.cell_args.split_whitespace().any(|a| a.starts_with("--average")) {
-            cell_args.average = default_average(&cell_args, &lattice_json)?;
-        }
-        eprintln!("[reference] cell → {} (averaged over {} cells)", cell_args.out.display(), cell_args.average);
-        let region_input = cell_args.input.clone();
-        cell::run(cell_args)?;
         if args.roi.is_some() {
             let region = region_input.read(&volume)?;
             let region = weavemap::volume::Volume { meta: region.meta().clone(), data: region.into_f32().data };
             weavemap::volume::io::write_volume(&reference.real, &region)
                 .with_context(|| format!("cannot write {}", reference.real.display()))?;
         }
+        if !args.cell_args.split_whitespace().any(|a| a.starts_with("--average")) {
+            cell_args.average = default_average(&cell_args, &lattice_json)?;
+        }
+        eprintln!("[reference] cell → {} (averaged over {} cells)", cell_args.out.display(), cell_args.average);
+        cell::run(cell_args)?;
         eprintln!("[reference] segment → {}", segment_args.out.display());
         segment::run(segment_args)?;
     }

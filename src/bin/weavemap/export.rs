@@ -61,10 +61,20 @@ pub fn run(args: Args) -> Result<()> {
     let units = Units::parse(&args.units, record.voxel_size_mm)?;
     record.inputs.cell_yarns.check(&record_path)?;
     record.inputs.mesh.check(&record_path)?;
+    if let Some(region) = &record.inputs.registration_region {
+        region.check(&record_path)?;
+    }
     let profiles = (!record.shrink.is_empty())
         .then(|| record.shrink.iter().map(|v| ShrinkProfile { values: v.clone() }).collect());
     let registration = record.inputs.mesh.path.parent().map(PathBuf::from).unwrap_or_default();
-    let (geo, _) = geometry(&record.inputs.cell_yarns.path, &registration, profiles)?;
+    let (geo, _) = geometry(&record.inputs.cell_yarns.path, &registration, profiles, record.options.model_offset)?;
+    if record.model_shift.as_ref().is_some_and(|s| s.shift != geo.shift.shift) {
+        bail!(
+            "{}: the model moves by {:?} voxels now, not by the recorded shift; run `weavemap transport` again",
+            record_path.display(),
+            geo.shift.shift
+        );
+    }
     if geo.yarns.len() != record.yarns.len()
         || geo
             .yarns

@@ -3,7 +3,9 @@
 //!
 //! Quiet by default: nothing on standard output, a progress bar on a terminal's standard error
 //! (stage, iteration, residual), warnings only; `-v` logs each stage. Everything is written inside
-//! `DIR`: the outputs of [`weavemap::dvc::outputs`] and `register.log`, the record of the run
+//! `DIR`: the outputs of [`weavemap::dvc::outputs`], `region.json` (where the registered region
+//! lies in the real volume's file: its canonical path and the `--roi`'s first voxel, 0 without
+//! `--roi`; [`weavemap::volume::region_placement`]) and `register.log`, the record of the run
 //! (inputs, mesh, options, each stage's iterations and residuals, times, how it ended). On
 //! divergence the outputs hold the best field reached and the command fails with the reason.
 
@@ -30,6 +32,7 @@ use weavemap::dvc::{
 };
 use weavemap::mesh::StructuredTetMesh;
 use weavemap::volume::io::{probe, read_volume, ReadOptions};
+use weavemap::volume::region_placement::{RegionPlacement, REGISTRATION_PLACEMENT_FILE};
 use weavemap::volume::Roi;
 
 use crate::input::VolumeArgs;
@@ -285,7 +288,14 @@ fn register_and_write(
     })?;
     pb.finish_and_clear();
     let t_reg = t0.elapsed().as_secs_f64();
-    let written = write_outputs_region(&args.out, images, &reg, meta)?;
+    let mut written = write_outputs_region(&args.out, images, &reg, meta)?;
+    // Where the registered region lies in the file read: the transport relates a model's region
+    // to this one by it.
+    let start = args.input.roi.as_ref().map_or([0; 3], Roi::start);
+    let placement = RegionPlacement::of_file(&args.real, start)?;
+    let placement_path = args.out.join(REGISTRATION_PLACEMENT_FILE);
+    placement.write_json(&placement_path)?;
+    written.push(placement_path);
     let log_path = args.out.join("register.log");
     let text = run_log(args, f_shape, g_shape, translation, &mesh_line, levels, &reg, t_reg, &written);
     write_atomic(&log_path, |w| w.write_all(text.as_bytes()).map_err(|e| weavemap::error::Error::io(&log_path, e)))?;
@@ -404,6 +414,8 @@ fn run_log(
     let _ = writeln!(t, "weavemap {} register", env!("CARGO_PKG_VERSION"));
     let _ = writeln!(t, "reference: {} ({f_shape:?} voxels, x, y, z)", args.reference.display());
     let _ = writeln!(t, "real: {} ({g_shape:?} voxels)", args.real.display());
+    let start = args.input.roi.as_ref().map_or([0; 3], Roi::start);
+    let _ = writeln!(t, "region: from voxel {start:?} of the real volume (region.json)");
     if let Some(m) = &args.mask {
         let _ = writeln!(t, "mask: {}", m.display());
     }

@@ -4,15 +4,16 @@
 //! ```text
 //! DIR/synth/     (only without VOLUME) the embedded default: a synthetic woven volume + truth
 //! DIR/lattice/   weavemap lattice VOLUME --out DIR/lattice
-//! DIR/cell/      weavemap cell VOLUME --lattice DIR/lattice/lattice.json --out DIR/cell
 //! DIR/region.tif (with --roi, or a volume read with [input] options) the region of VOLUME
-//! DIR/register/  weavemap register DIR/cell/ideal.tif VOLUME --out DIR/register --phase-mask dark
+//! DIR/cell/      weavemap cell REGION --lattice DIR/lattice/lattice.json --out DIR/cell
+//! DIR/register/  weavemap register DIR/cell/ideal.tif REGION --out DIR/register --phase-mask dark
 //! DIR/segment/   weavemap segment DIR/cell --out DIR/segment
 //! DIR/transport/ weavemap transport DIR/segment/cell_yarns.json DIR/register --out DIR/transport
 //! DIR/export/    weavemap export DIR/transport --out DIR/export
 //! ```
 //!
-//! and then `DIR/overview_normal_y.png`, `DIR/overview_normal_x.png` (the registration at a
+//! (REGION: DIR/region.tif when it is written, else VOLUME: the cell and the registration read the
+//! same file, so the model and the displacement are in the same coordinates) and then `DIR/overview_normal_y.png`, `DIR/overview_normal_x.png` (the registration at a
 //! glance), `DIR/open_in_paraview.py`, `DIR/report.html` (every figure and number, in a browser),
 //! `DIR/summary.json` (per stage: reused or ran, time, peak
 //! memory and every option in force; the lattice, the yarns, the residual) and, on the embedded
@@ -376,21 +377,28 @@ pub fn run(args: Args) -> Result<()> {
     let lattice_fixed = [vec![s(&volume), "--out".into(), s(&lattice_dir)], volume_words.clone()].concat();
     let lattice_parsed: Parsed<lattice::Args> =
         parse_stage(Stage::Lattice, &lattice_fixed, &stage_words(Stage::Lattice, &args.lattice_args))?;
-    let cell_fixed =
-        [vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)], volume_words.clone()]
-            .concat();
+    // With a ROI (or a volume that needs read options) the region of the real volume is written
+    // once as DIR/region.tif, and the cell and the registration both read it: the cell's region
+    // and the registered one are then the same region of the same file (both start at voxel 0 of
+    // region.tif), so the transport needs no shift between the model and the displacement.
+    let region_tif = out.join("region.tif");
+    let read_as = &lattice_parsed.args.input;
+    let read_as_roi = read_as.roi.clone();
+    let region_input = read_as.clone();
+    let needs_region = read_as.roi.is_some() || read_as.raw_shape.is_some() || read_as.raw_dtype.is_some();
+    let registered_real = if needs_region { region_tif.clone() } else { volume.clone() };
+    let cell_fixed = match needs_region {
+        true => vec![s(&region_tif), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)],
+        false => {
+            [vec![s(&volume), "--lattice".into(), s(&lattice_json), "--out".into(), s(&cell_dir)], volume_words.clone()]
+                .concat()
+        }
+    };
     let mut cell_words = stage_words(Stage::Cell, &args.cell_args);
     let cell_check: Parsed<cell::Args> = parse_stage(Stage::Cell, &cell_fixed, &cell_words)?;
     let average_given = cell_words.iter().any(|w| w.starts_with("--average"));
     // The averaged cell's yarns are uniform: the sums keep the matrix phase of the reference
-    // (see `weavemap register --phase-mask`), unless the options say otherwise. With a ROI (or a
-    // volume that needs read options) the ideal volume covers the region only: the registration
-    // gets the region of the real volume, written once as DIR/region.tif.
-    let region_tif = out.join("region.tif");
-    let read_as = &lattice_parsed.args.input;
-    let read_as_roi = read_as.roi.clone();
-    let needs_region = read_as.roi.is_some() || read_as.raw_shape.is_some() || read_as.raw_dtype.is_some();
-    let registered_real = if needs_region { region_tif.clone() } else { volume.clone() };
+    // (see `weavemap register --phase-mask`), unless the options say otherwise.
     let mut register_fixed =
         vec![s(&cell_dir.join("ideal.tif")), s(&registered_real), "--out".into(), s(&register_dir)];
     if let (Some(size), false) = (read_as.voxel_size, needs_region) {
@@ -422,16 +430,15 @@ pub fn run(args: Args) -> Result<()> {
         p.stage(Stage::Synth, parsed, StageFiles::folder(&synth_dir), synth::run)?;
     }
     p.stage(Stage::Lattice, lattice_parsed, StageFiles::folder(&lattice_dir), lattice::run)?;
+    if needs_region {
+        write_region(&region_input, &volume, &region_tif, &volume_words)?;
+    }
     if !average_given {
         let n = default_average(&cell_check.args, &lattice_json)?;
         cell_words.push(format!("--average={n}"));
     }
     let cell_parsed: Parsed<cell::Args> = parse_stage(Stage::Cell, &cell_fixed, &cell_words)?;
-    let region_input = cell_parsed.args.input.clone();
     p.stage(Stage::Cell, cell_parsed, StageFiles::folder(&cell_dir), cell::run)?;
-    if registered_real == region_tif {
-        write_region(&region_input, &volume, &region_tif, &volume_words)?;
-    }
     let registered = p.stage(Stage::Register, register_parsed, StageFiles::folder(&register_dir), register::run)?;
     let conv = convergence(&register_dir);
     if let Some(c) = &conv {

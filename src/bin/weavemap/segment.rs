@@ -1,7 +1,8 @@
 //! `weavemap segment CELL_DIR --out DIR`: the warp and weft yarns of the unit cell.
 //!
 //! Reads `CELL_DIR/cell.tif` and `CELL_DIR/cell.json` (written by `weavemap cell`) and writes into DIR:
-//! - `cell_yarns.json`: the yarn model (docs/yarn_model.md), in the region's voxel coordinates;
+//! - `cell_yarns.json`: the yarn model (docs/yarn_model.md), in the region's voxel coordinates,
+//!   with where that region lies in its volume file (`region`, from `cell.json`);
 //! - `cell_yarns.csv`: one period of each cell yarn, `yarn_id,kind,x,y,z`, region coordinates;
 //! - `warp_paths.png`, `weft_paths.png`: each yarn developed along its direction (grey levels
 //!   through the fitted path, fitted path red, tracked points blue; the family searched second on the cell with the first one erased);
@@ -28,6 +29,7 @@ use weavemap::segment::yarn_model::YarnSource;
 use weavemap::segment::yarn_model::{FamilyParameters, ParameterSource};
 use weavemap::segment::{figures, figures_3d, heatmap_figure, segment_cell, FamilyOptions, SegmentOptions};
 use weavemap::volume::io::{read_volume, ReadOptions};
+use weavemap::volume::region_placement::RegionPlacement;
 
 use crate::input::parse_floats;
 use weavemap::yarns::YarnKind;
@@ -122,6 +124,20 @@ fn check_given_directions(
     Ok(())
 }
 
+/// Where the cell's region lies in its volume file, from `cell.json`: `region_start_in_volume`
+/// (0 when absent) and `volume_file` (unknown when absent: files of older versions).
+fn region_placement(cell_json: &serde_json::Value) -> Result<RegionPlacement> {
+    let start = match cell_json.get("region_start_in_volume") {
+        Some(v) => serde_json::from_value(v.clone()).context("`region_start_in_volume` must be [x, y, z] voxels")?,
+        None => [0; 3],
+    };
+    let volume = match cell_json.get("volume_file") {
+        Some(v) => Some(serde_json::from_value(v.clone()).context("`volume_file` must be a path")?),
+        None => None,
+    };
+    Ok(RegionPlacement { volume, start })
+}
+
 fn parse_kind(s: &str) -> std::result::Result<weavemap::yarns::YarnKind, String> {
     match s {
         "warp" => Ok(weavemap::yarns::YarnKind::Warp),
@@ -146,6 +162,7 @@ pub fn run(args: Args) -> Result<()> {
     let anchor: CellIndex = serde_json::from_value(v["anchor"].clone())
         .with_context(|| format!("{}: no valid `anchor` [n1, n2, n3]", json_path.display()))?;
     let grid = CellGrid::with_shape(&lattice, shape).with_context(|| format!("{}", json_path.display()))?;
+    let region = region_placement(&v).with_context(|| format!("{}", json_path.display()))?;
     let cell = read_volume(&tif_path, &ReadOptions::default())
         .with_context(|| format!("cannot read the cell {}", tif_path.display()))?
         .into_f32();
@@ -177,8 +194,9 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("the directions given for the cell in {}", args.cell_dir.display()))?;
     }
     let t0 = std::time::Instant::now();
-    let seg = segment_cell(&grid, anchor, cell.data.view(), &options)
+    let mut seg = segment_cell(&grid, anchor, cell.data.view(), &options)
         .with_context(|| format!("cannot segment the cell in {}", args.cell_dir.display()))?;
+    seg.model.region = Some(region);
     let elapsed = t0.elapsed().as_secs_f64();
 
     create_dir(&args.out)?;

@@ -2,7 +2,12 @@
 //! real volume by the registered displacement.
 //!
 //! Reads `cell_yarns.json` (the segmentation's model) and `REGISTRATION_DIR/mesh.vtu` (the mesh
-//! with `u`); writes into DIR `transport.json` (the yarn table, overlaps, shrink, warnings; see
+//! with `u`). The model is in the voxel coordinates of its cell's region, the displacement in
+//! those of the registered region: when both record where they lie in their volume file (the
+//! model's `region`, `REGISTRATION_DIR/region.json`) and it is the same file, the model is moved
+//! by the difference of the starts (a ROI's cell onto a registration of the whole scan); of
+//! different files, with a start that is not 0, it is an error unless `--model-offset` gives the
+//! shift. Writes into DIR `transport.json` (the yarn table, overlaps, shrink, warnings; see
 //! `weavemap::transport::record`), `yarns.csv` (the transported centrelines, voxels) and
 //! `labels.tif` (the yarn id of every voxel of the real volume, u16). `weavemap export DIR` turns
 //! the result into files for FE preprocessors and viewers.
@@ -19,11 +24,15 @@ use weavemap::transport::record::{
     TransportRecord, YarnRecord, RECORD_VERSION,
 };
 use weavemap::transport::{
-    self, check_model_fits_region, disjoint_profiles, label_slabs, whole_yarns, MeshDisplacement, Region, SectionScale,
-    ShrinkProfile, WholeYarn, DEFAULT_SECTION_POINTS, SLAB_PLANES,
+    self, check_model_fits_region, disjoint_profiles, label_slabs, model_shift, shifted_model, whole_yarns,
+    MeshDisplacement, ModelShift, Region, SectionScale, ShiftSource, ShrinkProfile, WholeYarn, DEFAULT_SECTION_POINTS,
+    SLAB_PLANES,
 };
 use weavemap::volume::io::{probe, ReadOptions, SlabWriteOptions, SlabWriter};
+use weavemap::volume::region_placement::{RegionPlacement, REGISTRATION_PLACEMENT_FILE};
 use weavemap::volume::VolumeMeta;
+
+use crate::input::parse_floats;
 use weavemap::weave::YarnSet;
 
 #[derive(Debug, ClapArgs)]
@@ -46,6 +55,11 @@ pub struct Args {
     /// default the registration's volumes' own.
     #[arg(long, value_name = "MM", value_parser = crate::input::parse_voxel_size)]
     pub voxel_size: Option<[f64; 3]>,
+    /// The shift from the model's region coordinates to the registration's, voxels, instead of
+    /// the one the two regions' starts give (the model's `region`, the registration's
+    /// `region.json`): for a model and a registration of different files.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_floats::<3>, allow_hyphen_values = true)]
+    pub model_offset: Option<[f64; 3]>,
 }
 
 /// The voxel size in mm of `meta`, when it has one in a known unit.
@@ -90,7 +104,9 @@ pub fn registration_region(dir: &Path, field: &MeshDisplacement) -> Result<(Regi
 
 /// The yarns of a finished transport, recomputed from its inputs (for `export`).
 pub struct Geometry {
+    /// The model in the registration's region (moved by `shift`).
     pub model: CellModel,
+    pub shift: ModelShift,
     /// The model's yarns as the periodic weave, for point queries.
     pub weave: YarnSet,
     pub field: MeshDisplacement,
@@ -99,17 +115,57 @@ pub struct Geometry {
     pub profiles: Vec<ShrinkProfile>,
 }
 
-/// Reads the inputs and carries the yarns.
+/// The registration's `region.json` (where its region lies in the real volume's file), when it
+/// has one (registrations of older versions do not).
+pub fn registration_placement(registration: &Path) -> Result<Option<RegionPlacement>> {
+    let path = registration.join(REGISTRATION_PLACEMENT_FILE);
+    if !path.exists() {
+        return Ok(None);
+    }
+    Ok(Some(RegionPlacement::read_json(&path).context("cannot read the registration's region")?))
+}
+
+/// The model moved into the registration's region: by `model_offset` when given, else by the
+/// regions' starts in their common file (an error naming both files when they differ).
+fn model_in_registration(
+    model: CellModel,
+    cell_yarns: &Path,
+    registration: &Path,
+    model_offset: Option<[f64; 3]>,
+) -> Result<(CellModel, ModelShift)> {
+    let placement = registration_placement(registration)?;
+    let shift = model_shift(&model, placement.as_ref(), model_offset).with_context(|| {
+        format!(
+            "cannot place the model {} in the registration {}",
+            cell_yarns.display(),
+            registration.join(REGISTRATION_PLACEMENT_FILE).display()
+        )
+    })?;
+    log::info!(
+        "model moved by ({}, {}, {}) voxels into the registration's region ({:?})",
+        shift.shift[0],
+        shift.shift[1],
+        shift.shift[2],
+        shift.source
+    );
+    let model =
+        shifted_model(model, &shift).with_context(|| format!("{}: cannot move the model", cell_yarns.display()))?;
+    Ok((model, shift))
+}
+
+/// Reads the inputs, moves the model into the registration's region and carries the yarns.
 pub fn geometry(
     cell_yarns: &Path,
     registration: &Path,
     profiles: Option<Vec<ShrinkProfile>>,
+    model_offset: Option<[f64; 3]>,
 ) -> Result<(Geometry, Option<[f64; 3]>)> {
     let model = CellModel::read_json(cell_yarns).context("cannot read the cell yarn model")?;
     let mesh_path = registration.join("mesh.vtu");
     if !mesh_path.exists() {
         bail!("{}: no mesh.vtu in the registration folder", registration.display());
     }
+    let (model, shift) = model_in_registration(model, cell_yarns, registration, model_offset)?;
     let field = MeshDisplacement::read(&mesh_path).context("cannot read the registration's displacement")?;
     let (region, voxel_size) = registration_region(registration, &field)?;
     check_model_fits_region(&model, &region)
@@ -119,12 +175,24 @@ pub fn geometry(
     let profiles = profiles.unwrap_or_else(|| vec![ShrinkProfile::none(); model.yarns.len()]);
     let reach = field.max_norm();
     let yarns = whole_yarns(&model, &weave, &field, &region, reach);
-    Ok((Geometry { model, weave, field, region, yarns, profiles }, voxel_size))
+    Ok((Geometry { model, shift, weave, field, region, yarns, profiles }, voxel_size))
 }
 
 pub fn run(args: Args) -> Result<()> {
     let t0 = Instant::now();
-    let (mut geo, vs_file) = geometry(&args.cell_yarns, &args.registration, None)?;
+    let (mut geo, vs_file) = geometry(&args.cell_yarns, &args.registration, None, args.model_offset)?;
+    if !geo.shift.is_zero() {
+        let d = geo.shift.shift;
+        let from = match geo.shift.source {
+            ShiftSource::Given => "given by --model-offset".to_string(),
+            _ => format!(
+                "its region starts at {:?}, the registration's at {:?}",
+                geo.shift.model_region.as_ref().map_or([0; 3], |r| r.start),
+                geo.shift.registration_region.as_ref().map_or([0; 3], |r| r.start)
+            ),
+        };
+        eprintln!("model       moved by ({}, {}, {}) voxels into the registration's region ({from})", d[0], d[1], d[2]);
+    }
     create_dir(&args.out)?;
     let voxel_size = args.voxel_size.or(vs_file);
     let mut disjoint = None;
@@ -233,6 +301,10 @@ pub fn run(args: Args) -> Result<()> {
         inputs: Inputs {
             cell_yarns: InputFile::of(&args.cell_yarns)?,
             mesh: InputFile::of(&args.registration.join("mesh.vtu"))?,
+            registration_region: {
+                let path = args.registration.join(REGISTRATION_PLACEMENT_FILE);
+                path.exists().then(|| InputFile::of(&path)).transpose()?
+            },
         },
         region: RegionRecord {
             shape_xyz: geo.region.shape,
@@ -240,7 +312,12 @@ pub fn run(args: Args) -> Result<()> {
             box_hi: geo.region.hi().into(),
         },
         voxel_size_mm: voxel_size,
-        options: Options { disjoint: args.disjoint, section_points: args.section_points as usize },
+        options: Options {
+            disjoint: args.disjoint,
+            section_points: args.section_points as usize,
+            model_offset: args.model_offset,
+        },
+        model_shift: Some(geo.shift.clone()),
         yarns: yarn_records,
         overlaps,
         labels: LabelRecord {
