@@ -135,4 +135,16 @@ fn run_on_a_roi_labels_the_roi() {
     let dice = weavemap::synth::score::label_dice(&truth, &ours);
     eprintln!("ROI label Dice {dice:.3}");
     assert!(dice > 0.85, "Dice {dice}");
+    // The cell and the registration read the same file, region.tif, from its first voxel: the
+    // model needs no shift.
+    let json = |p: &Path| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
+    let region = std::fs::canonicalize(run.join("region.tif")).unwrap();
+    let model = json(&run.join("segment/cell_yarns.json"));
+    assert_eq!(model["region"]["start"], serde_json::json!([0, 0, 0]));
+    assert_eq!(model["region"]["volume"].as_str().map(std::path::PathBuf::from), Some(region.clone()));
+    let placement = json(&run.join("register/region.json"));
+    assert_eq!(placement["volume"].as_str().map(std::path::PathBuf::from), Some(region));
+    let record = json(&run.join("transport/transport.json"));
+    assert_eq!(record["model_shift"]["shift"], serde_json::json!([0.0, 0.0, 0.0]));
+    assert_eq!(record["model_shift"]["source"], "placements");
 }

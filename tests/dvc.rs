@@ -181,10 +181,15 @@ fn register_command_writes_every_output_inside_its_folder() {
             "corrected.tif",
             "initial_difference.tif",
             "mesh.vtu",
+            "region.json",
             "register.log",
             "residual.tif"
         ]
     );
+    // Where the registered region lies in the real file: all of it.
+    let placement = weavemap::volume::region_placement::RegionPlacement::read_json(&out.join("region.json")).unwrap();
+    assert_eq!(placement.volume, Some(std::fs::canonicalize(&gp).unwrap()));
+    assert_eq!(placement.start, [0, 0, 0]);
     let mut top: Vec<String> =
         std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     top.sort();
