@@ -6,7 +6,8 @@
 #
 # synth --fast writes the u8 scan slab by slab; lattice runs on it whole (--downsample auto); cell
 # on a central ROI; register on the cell folder (f from the cell, the scan read by plane ranges);
-# segment on the cell (transport: see the end). Needs GNU time (/usr/bin/time).
+# segment on the cell; transport of the cell's model (in the ROI's coordinates, moved by the ROI's
+# start) into the whole scan's registration; export with EXPORT=1. Needs GNU time (/usr/bin/time).
 set -euo pipefail
 shape=${1:?shape NX,NY,NZ}
 work=${2:?work folder}
@@ -54,8 +55,8 @@ stage cell "$bin" -q cell "$work/synth/real.tif" --roi "$x0:$((x0 + rx)),$y0:$((
 stage register "$bin" -v register "$work/cell" "$work/synth/real.tif" --element-size "$element" --out "$work/register"
 grep -E "Gauss-Newton iterations|solver:" "$work/register.err" | sed 's/^/    /' || true
 stage segment "$bin" -q segment "$work/cell" --out "$work/segment"
-# transport refuses a model segmented on a ROI's cell against a registration of the whole scan (the
-# model is in the ROI's coordinates); with TRANSPORT=1 it is tried anyway.
-if [ "${TRANSPORT:-0}" = 1 ]; then
-  stage transport "$bin" -q transport "$work/segment/cell_yarns.json" "$work/register" --out "$work/transport"
+stage transport "$bin" transport "$work/segment/cell_yarns.json" "$work/register" --out "$work/transport"
+grep -E "^model " "$work/transport.err" | sed 's/^/    /' || true
+if [ "${EXPORT:-0}" = 1 ]; then
+  stage export "$bin" -q export "$work/transport" --out "$work/export"
 fi
