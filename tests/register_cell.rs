@@ -81,4 +81,18 @@ fn a_cell_folder_reference_refuses_what_it_cannot_do_and_names_a_bad_folder() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("cell.json"), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(!d.join("r").join("mesh.vtu").exists());
+    // Another file than the cell's volume: registered, with a warning naming both.
+    std::fs::copy(d.join("s/real.tif"), d.join("other.tif")).unwrap();
+    let quick = ["--lengths", "50", "--max-iterations", "2", "--translation", "0,0,0"];
+    for (real, warned) in [("other.tif", true), ("s/real.tif", false)] {
+        let args = [&["-q", "register", "c", real, "--out", "r2"][..], &quick[..]].concat();
+        let out = weavemap(&args, d);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{err}");
+        assert_eq!(
+            err.contains("was cut from") && err.contains("real.tif") && err.contains("other.tif"),
+            warned,
+            "{err}"
+        );
+    }
 }

@@ -29,6 +29,8 @@ pub struct CellFolder {
     pub cell: Array3<f32>,
     /// Where the cell's region starts in the input volume (0 when `cell.json` does not say).
     pub region_start_in_volume: [usize; 3],
+    /// The input volume's canonical path (`volume_file` of `cell.json`; `None` when it does not say).
+    pub volume_file: Option<PathBuf>,
 }
 
 /// Reads `dir/cell.json` and `dir/cell.tif`; an error names the file and what is wrong.
@@ -58,6 +60,12 @@ pub fn read_cell_folder(dir: &Path) -> Result<CellFolder> {
             .map_err(|e| Error::format(&json_path, format!("`region_start_in_volume`: {e}")))?,
         None => [0; 3],
     };
+    let volume_file: Option<PathBuf> = match v.get("volume_file") {
+        Some(x) => Some(
+            serde_json::from_value(x.clone()).map_err(|e| Error::format(&json_path, format!("`volume_file`: {e}")))?,
+        ),
+        None => None,
+    };
     let grid = CellGrid::with_shape(&lattice, shape).map_err(|e| Error::format(&json_path, e.to_string()))?;
     let cell = read_volume(&tif_path, &ReadOptions::default())?.into_f32().data;
     if cell.dim() != grid.dim() {
@@ -73,7 +81,7 @@ pub fn read_cell_folder(dir: &Path) -> Result<CellFolder> {
     if !cell.iter().all(|x| x.is_finite()) {
         return Err(Error::format(&tif_path, "the cell holds NaN or infinite samples"));
     }
-    Ok(CellFolder { dir: dir.to_path_buf(), grid, anchor, cell, region_start_in_volume })
+    Ok(CellFolder { dir: dir.to_path_buf(), grid, anchor, cell, region_start_in_volume, volume_file })
 }
 
 impl CellFolder {

@@ -346,6 +346,20 @@ fn run_on_cell(args: Args, t0: Instant) -> Result<()> {
         }
     }
     let cell = weavemap::cell::cell_folder::read_cell_folder(dir)?;
+    // The cell is placed by where its region starts in its own volume: a warning when REAL is
+    // another file (a copy or a conversion is fine; another scan is not).
+    if let (Some(cell_volume), Ok(real)) = (&cell.volume_file, std::fs::canonicalize(&args.real)) {
+        if *cell_volume != real {
+            log::warn!(
+                "the cell in {} was cut from {}, not from {}: it is placed as if that volume's voxels were these \
+                 (region start {:?})",
+                dir.display(),
+                cell_volume.display(),
+                real.display(),
+                cell.region_start_in_volume
+            );
+        }
+    }
     let read = args.input.options()?;
     let real = RealFile::open(&args.real, &read).with_context(|| format!("cannot open {}", args.real.display()))?;
     let shape = real.shape();
