@@ -341,8 +341,9 @@ pub struct StageOptions {
 
 /// Largest bound `κ ≤ ρ_max / ρ_min` ([`super::earlier_stage_factor::condition_bound`]) at which a
 /// stage is solved with an earlier stage's factor: 8, about `√κ/2 · ln(2/tol) ≈ 14` conjugate
-/// gradient iterations at a tolerance of `10⁻⁴`; the default lengths 1600 → 800 (κ 16) and
-/// 400 → 200 refactorise, 800 → 600 (3.2) and 600 → 400 (5.1) reuse.
+/// gradient iterations at a tolerance of `10⁻⁴`. The bound is taken against the kept factor's
+/// stage: of the default lengths on one level, 800 (κ 16 against 1600) factorises, 600 (3.2
+/// against 800) reuses, 400 (16 against 800) and 200 (16 against 400) factorise.
 pub const REUSE_CONDITION_BOUND: f64 = 8.0;
 
 /// How a stage solves its Gauss–Newton steps.
