@@ -51,6 +51,7 @@ pub mod figures_3d;
 pub mod fourier_fit;
 pub mod heatmap_figure;
 pub mod in_plane_directions;
+pub mod orientation_families;
 pub mod periodic_dijkstra;
 pub mod quality;
 pub mod section_fit;
@@ -139,6 +140,15 @@ pub struct SegmentOptions {
     /// period vectors), the given ones only naming them (default); `false`: track along the
     /// given directions.
     pub auto_directions: bool,
+    /// Track each family on the cell with the other families' samples, classified by their
+    /// fibre direction ([`orientation_families`]), set to the background level.
+    pub family_masks: bool,
+    /// Window half-width of the family classification's structure tensor, cell samples.
+    pub family_window: usize,
+    /// Least contrast for a sample to be classified ([`orientation_families::MIN_CONTRAST`]).
+    pub family_contrast: f64,
+    /// Measure the sections on the family's cell (true) or on the cell as it is.
+    pub family_sections: bool,
 }
 
 impl Default for SegmentOptions {
@@ -158,6 +168,10 @@ impl Default for SegmentOptions {
             section_exclusion: 1.0,
             annotations: Vec::new(),
             auto_directions: true,
+            family_masks: false,
+            family_window: orientation_families::WINDOW,
+            family_contrast: orientation_families::MIN_CONTRAST,
+            family_sections: false,
         }
     }
 }
@@ -203,6 +217,8 @@ pub struct Segmentation {
     pub directions: Option<in_plane_directions::InPlaneDirections>,
     /// The annotated yarns as joined, warps then wefts, in the order of their models.
     pub annotated: Vec<JoinedYarn>,
+    /// With [`SegmentOptions::family_masks`]: the samples per family.
+    pub families: Option<orientation_families::FamilyCounts>,
 }
 
 /// Segments the unit cell `cell` (`[c₃][c₂][c₁]` on `grid`, counted from cell `anchor`).
@@ -215,7 +231,44 @@ pub fn segment_cell(
     if options.auto_directions {
         return direction_estimate::segment_with_estimated_directions(grid, anchor, cell, options);
     }
+    // Each family's cell: the other families' samples, by their fibre direction, erased.
+    let families = if options.family_masks {
+        let finite: Vec<f32> = cell.iter().copied().filter(|x| x.is_finite()).collect();
+        let (_, _, threshold) = class_levels(&finite);
+        Some(orientation_families::classify(
+            grid,
+            &cell.to_owned(),
+            unit(options.warp.direction)?,
+            unit(options.weft.direction)?,
+            threshold,
+            options.family_window,
+            options.family_contrast,
+        )?)
+    } else {
+        None
+    };
+    segment_cell_with_families(grid, anchor, cell, options, families)
+}
+
+/// [`segment_cell`] along the given directions with the family of every sample given
+/// (`families`, e.g. from labelled data; `None`: every family tracked on the cell as it is).
+pub fn segment_cell_with_families(
+    grid: &CellGrid,
+    anchor: CellIndex,
+    cell: ArrayView3<f32>,
+    options: &SegmentOptions,
+    families: Option<orientation_families::OrientationFamilies>,
+) -> Result<Segmentation> {
     let data = cell.to_owned();
+    if let Some(f) = &families {
+        if f.labels.dim() != data.dim() {
+            return Err(Error::InvalidInput(format!(
+                "family labels of {:?} samples for a cell of {:?}",
+                f.labels.dim(),
+                data.dim()
+            )));
+        }
+    }
     let joined = annotations::join_all(
         &grid.lattice,
         &options.annotations,
@@ -230,12 +283,21 @@ pub fn segment_cell(
 
     let first = options.first;
     let second = if first == YarnKind::Warp { YarnKind::Weft } else { YarnKind::Warp };
+    let family_data = |k: YarnKind| match &families {
+        Some(f) => f.family_cell(&data, k, background as f32),
+        None => data.clone(),
+    };
+    let (first_data, second_data) = (family_data(first), family_data(second));
+    let first_cell = PeriodicCell::new(grid, anchor, first_data.view())?;
+    let second_cell = PeriodicCell::new(grid, anchor, second_data.view())?;
+    let (first_sections, second_sections) =
+        if options.family_sections { (&first_cell, &second_cell) } else { (&periodic, &periodic) };
     let fam_of = |k: YarnKind| if k == YarnKind::Warp { &options.warp } else { &options.weft };
     let given_of = |k: YarnKind| if k == YarnKind::Warp { &warp_given } else { &weft_given };
     let mut first_rejected = Vec::new();
     let (first_models, first_result) = segment_family(
-        &periodic,
-        SectionField { cell: &periodic, erased: None },
+        &first_cell,
+        SectionField { cell: first_sections, erased: None },
         grid,
         anchor,
         first,
@@ -248,13 +310,13 @@ pub fn segment_cell(
         &mut first_rejected,
     )?;
     let (masked, erased) =
-        weft_heatmap::mask_yarns(grid, anchor, &data, &first_models, options.mask_margin, background as f32);
+        weft_heatmap::mask_yarns(grid, anchor, &second_data, &first_models, options.mask_margin, background as f32);
     log::info!("{first} mask: {erased} of {} cell samples erased", data.len());
     let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
     let erased_first = exclusion(grid, anchor, &data, &first_models, options.mask_margin + options.section_exclusion)?;
     let (mut second_models, mut second_result) = segment_family(
         &masked_cell,
-        SectionField { cell: &periodic, erased: Some(&erased_first) },
+        SectionField { cell: second_sections, erased: Some(&erased_first) },
         grid,
         anchor,
         second,
@@ -272,7 +334,7 @@ pub fn segment_cell(
         let (masked2, erased) = weft_heatmap::mask_yarns(
             grid,
             anchor,
-            &data,
+            &first_data,
             &second_models,
             options.retrack_mask_margin,
             background as f32,
@@ -294,7 +356,7 @@ pub fn segment_cell(
             let mut again_rejected = Vec::new();
             match segment_family(
                 cell2,
-                SectionField { cell: &periodic, erased: Some(erased_second) },
+                SectionField { cell: first_sections, erased: Some(erased_second) },
                 grid,
                 anchor,
                 first,
@@ -331,7 +393,7 @@ pub fn segment_cell(
                 log::warn!("{first} yarns: keeping the first tracking, measured on the cell with the {second}s erased");
                 let mut models = first_models;
                 let mut result = first_result;
-                let sections = SectionField { cell: &periodic, erased: Some(erased_second) };
+                let sections = SectionField { cell: first_sections, erased: Some(erased_second) };
                 remeasure_sections(cell2, sections, &mut models, &mut result.section_blur, plateau, background);
                 (models, result)
             }
@@ -346,7 +408,7 @@ pub fn segment_cell(
         // beside the second family, can be far off.
         let margin = options.retrack_mask_margin + options.section_exclusion;
         let erased = exclusion(grid, anchor, &data, &first_models, margin)?;
-        let sections = SectionField { cell: &periodic, erased: Some(&erased) };
+        let sections = SectionField { cell: second_sections, erased: Some(&erased) };
         remeasure_sections(
             &masked_cell,
             sections,
@@ -356,7 +418,7 @@ pub fn segment_cell(
             background,
         );
         let erased = exclusion(grid, anchor, &data, &second_models, margin)?;
-        let sections = SectionField { cell: &periodic, erased: Some(&erased) };
+        let sections = SectionField { cell: first_sections, erased: Some(&erased) };
         remeasure_sections(cell2, sections, &mut first_models, &mut first_result.section_blur, plateau, background);
     }
     let (mut warp_models, mut weft_models, warp, weft) = if first == YarnKind::Warp {
@@ -413,6 +475,7 @@ pub fn segment_cell(
         rejected,
         directions: None,
         annotated,
+        families: families.map(|f| f.counts),
     })
 }
 

@@ -55,10 +55,10 @@ fn box_periodic(a: &mut Array3<f64>, axis: usize, r: usize) {
     }
 }
 
-/// The local fibre orientations `(v, w)` of `cell` (`[c₃][c₂][c₁]` on `grid`, window half-width
-/// `r` samples): `v = e₃` of the windowed structure tensor, `w = λ₂ − λ₃` (module documentation).
-/// An error when the cell has fewer than 3 samples along an axis.
-pub fn local_orientations(grid: &CellGrid, cell: ArrayView3<f32>, r: usize) -> Result<Vec<(Vector3<f64>, f64)>> {
+/// The windowed structure tensor `J = W * (g gᵀ)` of `cell` (`[c₃][c₂][c₁]` on `grid`, window
+/// half-width `r` samples) at every sample, as its six components `[Jxx, Jyy, Jzz, Jxy, Jxz, Jyz]`
+/// (module documentation). An error when the cell has fewer than 3 samples along an axis.
+pub fn windowed_tensor(grid: &CellGrid, cell: ArrayView3<f32>, r: usize) -> Result<[Array3<f64>; 6]> {
     let (n3, n2, n1) = cell.dim();
     if n1 < 3 || n2 < 3 || n3 < 3 || cell.dim() != grid.dim() {
         return Err(Error::InvalidInput(format!(
@@ -68,7 +68,7 @@ pub fn local_orientations(grid: &CellGrid, cell: ArrayView3<f32>, r: usize) -> R
     }
     let mt = grid.grid_from_voxel().transpose();
     let f = |k: usize, j: usize, i: usize| cell[[k % n3, j % n2, i % n1]] as f64;
-    let mut comps: Vec<Array3<f64>> = (0..6).map(|_| Array3::zeros((n3, n2, n1))).collect();
+    let mut comps: [Array3<f64>; 6] = std::array::from_fn(|_| Array3::zeros((n3, n2, n1)));
     for k in 0..n3 {
         for j in 0..n2 {
             for i in 0..n1 {
@@ -92,8 +92,16 @@ pub fn local_orientations(grid: &CellGrid, cell: ArrayView3<f32>, r: usize) -> R
             }
         }
     }
+    Ok(comps)
+}
+
+/// The local fibre orientations `(v, w)` of `cell` (`[c₃][c₂][c₁]` on `grid`, window half-width
+/// `r` samples): `v = e₃` of the windowed structure tensor, `w = λ₂ − λ₃` (module documentation).
+/// An error when the cell has fewer than 3 samples along an axis.
+pub fn local_orientations(grid: &CellGrid, cell: ArrayView3<f32>, r: usize) -> Result<Vec<(Vector3<f64>, f64)>> {
+    let comps = windowed_tensor(grid, cell, r)?;
     // Local orientations and weights.
-    let mut local: Vec<(Vector3<f64>, f64)> = Vec::with_capacity(n1 * n2 * n3);
+    let mut local: Vec<(Vector3<f64>, f64)> = Vec::with_capacity(cell.len());
     for (&xx, ((&yy, &zz), ((&xy, &xz), &yz))) in comps[0]
         .iter()
         .zip(comps[1].iter().zip(comps[2].iter()).zip(comps[3].iter().zip(comps[4].iter()).zip(comps[5].iter())))

@@ -84,6 +84,13 @@ pub struct Args {
     /// (the region's voxel coordinates).
     #[arg(long, default_value = "cell")]
     pub annotations_frame: AnnotationFrame,
+    /// `on`: track each family on the cell with the other families' yarn samples set to the
+    /// matrix level, the samples classified by their local fibre direction (the structure
+    /// tensor: warp, weft, and through-thickness binders when the orientations show them), so
+    /// that touching yarns of another family do not pull the template or the heatmap; `off`:
+    /// track on the cell as it is.
+    #[arg(long, default_value = "off", value_parser = ["on", "off"])]
+    pub family_masks: String,
 }
 
 /// Checks given directions against the estimated ones ([`DIRECTION_TOLERANCE_DEG`]): a warning
@@ -170,8 +177,19 @@ pub fn run(args: Args) -> Result<()> {
         first: args.first,
         annotations,
         auto_directions: args.directions == "auto",
+        family_masks: args.family_masks == "on",
         ..SegmentOptions::default()
     };
+    let mut options = options;
+    if let Ok(v) = std::env::var("WEAVEMAP_FAM_WINDOW") {
+        options.family_window = v.parse()?;
+    }
+    if let Ok(v) = std::env::var("WEAVEMAP_FAM_CONTRAST") {
+        options.family_contrast = v.parse()?;
+    }
+    if std::env::var_os("WEAVEMAP_FAM_SECTIONS").is_some() {
+        options.family_sections = true;
+    }
     if args.directions == "given" {
         check_given_directions(&grid, cell.data.view(), &options, args.strict)
             .with_context(|| format!("the directions given for the cell in {}", args.cell_dir.display()))?;
@@ -255,6 +273,12 @@ pub fn run(args: Args) -> Result<()> {
             on(d.weft_lattice_vector),
             d.separation_deg,
             100.0 * d.peak_ratio
+        );
+    }
+    if let Some(c) = &seg.families {
+        let [w, t, b, a] = c.yarn_shares().map(|v| 100.0 * v);
+        println!(
+            "families    yarn samples by fibre direction: warp {w:.0} %, weft {t:.0} %, binder {b:.0} %, ambiguous {a:.0} %"
         );
     }
     let annotated_models = seg.model.yarns.iter().filter(|y| y.source == YarnSource::Annotated);
