@@ -12,8 +12,8 @@
 //! the layer plane by more than 30° as binders), against the family it is classified into along
 //! TexGen's directions (the confusion matrix, in % of the true family's samples); then the
 //! segmentation along TexGen's directions on the masks from TexGen's labels, scored as
-//! `texgen_weaves` scores. `WEAVEMAP_FAM_WINDOW` and `WEAVEMAP_FAM_CONTRAST` set the window
-//! half-width and the least contrast.
+//! `texgen_weaves` scores. `WEAVEMAP_FAM_DERIV`, `WEAVEMAP_FAM_WINDOW` and `WEAVEMAP_FAM_CONTRAST` set
+//! the smoothing passes, the window half-width and the least contrast.
 
 #[path = "../tests/common/texgen_case.rs"]
 mod texgen_case;
@@ -31,7 +31,8 @@ fn main() {
     let names = if args.is_empty() { texgen_case::case_names() } else { args };
     let window: usize = std::env::var("WEAVEMAP_FAM_WINDOW").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
     let contrast: f64 = std::env::var("WEAVEMAP_FAM_CONTRAST").ok().and_then(|v| v.parse().ok()).unwrap_or(0.2);
-    println!("window {window}, least contrast {contrast}");
+    let derivative: usize = std::env::var("WEAVEMAP_FAM_DERIV").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    println!("derivative passes {derivative}, window {window}, least contrast {contrast}");
     println!(
         "| case | true family (samples) | → warp | → weft | → binder | → ambiguous | right kind among classified |"
     );
@@ -58,7 +59,7 @@ fn main() {
         let v_from_g = grid.voxel_from_grid();
         let finite: Vec<f32> = folder.cell.iter().copied().filter(|x| x.is_finite()).collect();
         let (_, _, threshold) = class_levels(&finite);
-        let found = classify(grid, &folder.cell, warp, weft, threshold, window, contrast).expect("classification");
+        let found = classify(grid, &folder.cell, warp, weft, threshold, derivative, window, contrast).expect("classification");
         // The true family of every cell sample.
         let shape = truth.shape;
         let mut true_labels = Array3::<u8>::zeros(folder.cell.dim());
@@ -120,7 +121,7 @@ fn main() {
             binders: count(Family::Binder) > 0,
             labels: true_labels,
         };
-        let mut options = SegmentOptions { auto_directions: false, family_masks: true, ..SegmentOptions::default() };
+        let mut options = SegmentOptions { auto_directions: false, family_masks: weavemap::segment::orientation_families::FamilyMasks::On, ..SegmentOptions::default() };
         options.warp.direction = warp.into();
         options.weft.direction = weft.into();
         let row = match segment_cell_with_families(grid, folder.anchor, folder.cell.view(), &options, Some(oracle)) {

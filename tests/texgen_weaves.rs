@@ -4,7 +4,8 @@
 //! What holds today (the whole table, every case, is in BENCHMARKS.md, "Weaves made by TexGen",
 //! from `cargo run --release --example texgen_weaves`): `weavemap lattice` finds TexGen's lattice
 //! on the angle interlock (not yet on the others); on TexGen's lattice the default segmentation finds every yarn of the 5-harness
-//! satin with its period, and every warp of the nested 2/2 twill. The accuracy (0.5 voxel,
+//! satin with its period, and every warp of the nested 2/2 twill; with `segment --family-masks on`
+//! every yarn of the twill too. The accuracy (0.5 voxel,
 //! 15 %) is not reached on any of them yet; the bounds below are the measured state, so that it
 //! cannot get worse unnoticed.
 
@@ -15,8 +16,12 @@ use texgen_case::{run_cell_stages, score, LatticeSource};
 use weavemap::yarns::YarnKind;
 
 fn scored(name: &str, lattice: LatticeSource) -> texgen_case::CaseScore {
+    scored_with(name, lattice, &[])
+}
+
+fn scored_with(name: &str, lattice: LatticeSource, segment_args: &[&str]) -> texgen_case::CaseScore {
     let dir = tempfile::tempdir().unwrap();
-    let found = run_cell_stages(name, dir.path(), lattice, &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let found = run_cell_stages(name, dir.path(), lattice, segment_args).unwrap_or_else(|e| panic!("{name}: {e}"));
     let s = score(name, &found);
     eprintln!("{}", s.row());
     for y in &s.yarns {
@@ -79,4 +84,28 @@ fn twill_warps_found_with_their_periods() {
         // Measured 0.93–1.09 voxel.
         assert!(y.rms < 1.3, "warp {}: centreline RMS {:.2}", y.truth, y.rms);
     }
+}
+
+/// With the family masks (`segment --family-masks on`) every yarn of the nested twill is found
+/// with its period (without them one weft is missed) and the satin's centrelines come closer.
+#[test]
+fn family_masks_find_every_twill_yarn() {
+    let s = scored_with("twill_nested", LatticeSource::Truth, &["--family-masks", "on"]);
+    assert_eq!(s.warps, (4, 4), "warps found/true");
+    assert_eq!(s.wefts, (4, 4), "wefts found/true");
+    for y in &s.yarns {
+        assert!(y.found.is_some() && y.period_ok, "truth {} {}: {:?}", y.truth, y.kind, y);
+        // Measured 0.54–1.23 voxel.
+        assert!(y.rms < 1.4, "truth {} {}: centreline RMS {:.2}", y.truth, y.kind, y.rms);
+    }
+}
+
+#[test]
+fn family_masks_bring_the_satin_centrelines_closer() {
+    let s = scored_with("satin_5", LatticeSource::Truth, &["--family-masks", "on"]);
+    assert_eq!((s.warps, s.wefts), ((5, 5), (5, 5)), "warps, wefts found/true");
+    let mean = s.yarns.iter().map(|y| y.rms).sum::<f64>() / s.yarns.len() as f64;
+    // Measured 0.82 mean, 1.19 worst (0.93 and 1.39 without the masks).
+    assert!(mean < 0.88, "mean centreline RMS {mean:.2}");
+    assert!(s.worst_rms() < 1.3, "worst centreline RMS {:.2}", s.worst_rms());
 }

@@ -39,7 +39,7 @@ fn angle(a: &Vector3<f64>, b: [f64; 3]) -> f64 {
 /// How good a segmentation is, compared lexicographically: the yarns at or above the confidence
 /// level ([`super::yarn_confidence`]), the yarns found, the sum of the confidences (in
 /// thousandths).
-fn merit(seg: &Segmentation) -> (usize, usize, i64) {
+pub(crate) fn merit(seg: &Segmentation) -> (usize, usize, i64) {
     match &seg.model.quality {
         Some(q) => (
             q.yarns.iter().filter(|y| y.confidence >= q.confidence_level).count(),

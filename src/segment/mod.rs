@@ -34,6 +34,13 @@
 //! directions are first estimated by the structure tensor ([`structure_tensor`]) and refined by
 //! the period vectors of the yarns found ([`direction_estimate`]).
 //!
+//! With [`SegmentOptions::family_masks`] on, each family is tracked on the cell with the other
+//! families' yarn samples set to the background level, the samples classified by their local
+//! fibre direction ([`orientation_families`]; through-thickness binders, when the orientations
+//! show them, kept with the warps): steps 1–3 then run on those cells, the sections are measured
+//! on the cell as it is; with `Auto` the cell is segmented both ways and the segmentation the
+//! confidence rates better kept.
+//!
 //! With [`SegmentOptions::first`] set to the wefts, the order of 1 and 2 is swapped: the wefts
 //! are followed on the cell as it is, erased, and the warps searched on the masked cell.
 //!
@@ -142,13 +149,13 @@ pub struct SegmentOptions {
     pub auto_directions: bool,
     /// Track each family on the cell with the other families' samples, classified by their
     /// fibre direction ([`orientation_families`]), set to the background level.
-    pub family_masks: bool,
+    pub family_masks: orientation_families::FamilyMasks,
+    /// Smoothing passes before the gradients of the family classification.
+    pub family_derivative: usize,
     /// Window half-width of the family classification's structure tensor, cell samples.
     pub family_window: usize,
     /// Least contrast for a sample to be classified ([`orientation_families::MIN_CONTRAST`]).
     pub family_contrast: f64,
-    /// Measure the sections on the family's cell (true) or on the cell as it is.
-    pub family_sections: bool,
 }
 
 impl Default for SegmentOptions {
@@ -168,10 +175,10 @@ impl Default for SegmentOptions {
             section_exclusion: 1.0,
             annotations: Vec::new(),
             auto_directions: true,
-            family_masks: false,
+            family_masks: orientation_families::FamilyMasks::Off,
+            family_derivative: orientation_families::DERIVATIVE,
             family_window: orientation_families::WINDOW,
             family_contrast: orientation_families::MIN_CONTRAST,
-            family_sections: false,
         }
     }
 }
@@ -231,8 +238,25 @@ pub fn segment_cell(
     if options.auto_directions {
         return direction_estimate::segment_with_estimated_directions(grid, anchor, cell, options);
     }
+    use orientation_families::FamilyMasks;
+    if options.family_masks == FamilyMasks::Auto {
+        let off = segment_cell(grid, anchor, cell, &SegmentOptions { family_masks: FamilyMasks::Off, ..options.clone() });
+        let on = segment_cell(grid, anchor, cell, &SegmentOptions { family_masks: FamilyMasks::On, ..options.clone() });
+        return match (off, on) {
+            (Ok(off), Ok(on)) => {
+                let (a, b) = (direction_estimate::merit(&off), direction_estimate::merit(&on));
+                log::info!("family masks off: {a:?}, on: {b:?}");
+                Ok(if b > a { on } else { off })
+            }
+            (Ok(s), Err(e)) | (Err(e), Ok(s)) => {
+                log::info!("family masks: one of the two segmentations failed: {e}");
+                Ok(s)
+            }
+            (Err(e), Err(_)) => Err(e),
+        };
+    }
     // Each family's cell: the other families' samples, by their fibre direction, erased.
-    let families = if options.family_masks {
+    let families = if options.family_masks == FamilyMasks::On {
         let finite: Vec<f32> = cell.iter().copied().filter(|x| x.is_finite()).collect();
         let (_, _, threshold) = class_levels(&finite);
         Some(orientation_families::classify(
@@ -241,6 +265,7 @@ pub fn segment_cell(
             unit(options.warp.direction)?,
             unit(options.weft.direction)?,
             threshold,
+            options.family_derivative,
             options.family_window,
             options.family_contrast,
         )?)
@@ -289,15 +314,14 @@ pub fn segment_cell_with_families(
     };
     let (first_data, second_data) = (family_data(first), family_data(second));
     let first_cell = PeriodicCell::new(grid, anchor, first_data.view())?;
-    let second_cell = PeriodicCell::new(grid, anchor, second_data.view())?;
-    let (first_sections, second_sections) =
-        if options.family_sections { (&first_cell, &second_cell) } else { (&periodic, &periodic) };
+    // The sections are measured on the cell as it is: the family cells' holes, where the
+    // classification is wrong, bias the mean section (measured worse on the TexGen weaves).
     let fam_of = |k: YarnKind| if k == YarnKind::Warp { &options.warp } else { &options.weft };
     let given_of = |k: YarnKind| if k == YarnKind::Warp { &warp_given } else { &weft_given };
     let mut first_rejected = Vec::new();
     let (first_models, first_result) = segment_family(
         &first_cell,
-        SectionField { cell: first_sections, erased: None },
+        SectionField { cell: &periodic, erased: None },
         grid,
         anchor,
         first,
@@ -316,7 +340,7 @@ pub fn segment_cell_with_families(
     let erased_first = exclusion(grid, anchor, &data, &first_models, options.mask_margin + options.section_exclusion)?;
     let (mut second_models, mut second_result) = segment_family(
         &masked_cell,
-        SectionField { cell: second_sections, erased: Some(&erased_first) },
+        SectionField { cell: &periodic, erased: Some(&erased_first) },
         grid,
         anchor,
         second,
@@ -356,7 +380,7 @@ pub fn segment_cell_with_families(
             let mut again_rejected = Vec::new();
             match segment_family(
                 cell2,
-                SectionField { cell: first_sections, erased: Some(erased_second) },
+                SectionField { cell: &periodic, erased: Some(erased_second) },
                 grid,
                 anchor,
                 first,
@@ -393,7 +417,7 @@ pub fn segment_cell_with_families(
                 log::warn!("{first} yarns: keeping the first tracking, measured on the cell with the {second}s erased");
                 let mut models = first_models;
                 let mut result = first_result;
-                let sections = SectionField { cell: first_sections, erased: Some(erased_second) };
+                let sections = SectionField { cell: &periodic, erased: Some(erased_second) };
                 remeasure_sections(cell2, sections, &mut models, &mut result.section_blur, plateau, background);
                 (models, result)
             }
@@ -408,7 +432,7 @@ pub fn segment_cell_with_families(
         // beside the second family, can be far off.
         let margin = options.retrack_mask_margin + options.section_exclusion;
         let erased = exclusion(grid, anchor, &data, &first_models, margin)?;
-        let sections = SectionField { cell: second_sections, erased: Some(&erased) };
+        let sections = SectionField { cell: &periodic, erased: Some(&erased) };
         remeasure_sections(
             &masked_cell,
             sections,
@@ -418,7 +442,7 @@ pub fn segment_cell_with_families(
             background,
         );
         let erased = exclusion(grid, anchor, &data, &second_models, margin)?;
-        let sections = SectionField { cell: first_sections, erased: Some(&erased) };
+        let sections = SectionField { cell: &periodic, erased: Some(&erased) };
         remeasure_sections(cell2, sections, &mut first_models, &mut first_result.section_blur, plateau, background);
     }
     let (mut warp_models, mut weft_models, warp, weft) = if first == YarnKind::Warp {

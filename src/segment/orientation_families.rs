@@ -12,20 +12,32 @@
 //! ```
 //!
 //! Inside a yarn the fibre texture varies across the fibres and hardly along them, so `q` is least
-//! along the local fibre direction. For the family directions `d_warp`, `d_weft` (already
-//! estimated, [`super::in_plane_directions`]) and the normal of the layers they span,
-//! `n = d_warp × d_weft / |d_warp × d_weft|` (the direction of a through-thickness binder's climb),
-//! a yarn sample (grey level at or above the cell's yarn/matrix threshold) belongs to the family
-//! `X` of least `q_X` when that is clear:
+//! along the local fibre direction. A yarn's fibres leave its family direction only within the
+//! family's crimp plane, spanned by the family direction and the normal of the layers,
+//! `n = d_warp × d_weft / |d_warp × d_weft|` (a warp crimps over the wefts, a binder climbs
+//! through the thickness; both along `n`). For a family `K` with `d_K` and `n_K` the unit normal
+//! made orthogonal to it, the least share over the directions of that plane and its minimiser's
+//! angle `α_K` from `d_K` are those of the 2 × 2 tensor
 //!
 //! ```text
-//! contrast = (q_next − q_X) / (q_next + q_X) ≥ c_min,       q_next the second least of the q's,
+//! A = d_Kᵀ J d_K,  B = n_Kᵀ J n_K,  C = d_Kᵀ J n_K:
+//! q_K = [ (A + B)/2 − √((A − B)²/4 + C²) ] / tr J,      tan 2α_K = 2C / (A − B)  (the least axis).
 //! ```
 //!
-//! and is ambiguous otherwise (noise, whose gradients are isotropic, or the flat faces of a
-//! ply, which vary along `n` only). The binder family is kept only when the orientations show
-//! one: when at least [`MIN_BINDER_SHARE`] of the classified yarn samples fall in it; otherwise
-//! those samples are classified again between warp and weft alone.
+//! A yarn sample (grey level at or above the cell's yarn/matrix threshold) belongs to the family
+//! of lesser `q` when that is clear,
+//!
+//! ```text
+//! contrast = (q_other − q_K) / (q_other + q_K) ≥ c_min,
+//! ```
+//!
+//! a warp's sample steeper than [`BINDER_ANGLE_DEG`] (`α_warp`) being a binder's; it is ambiguous
+//! otherwise (noise, whose gradients are isotropic; the flat faces of a ply, which vary along `n`
+//! only), or through the thickness when both minimisers are steeper than [`BINDER_ANGLE_DEG`] (a
+//! fibre along `n` lies in both planes). The binder family is one only when the orientations
+//! show it: when at least [`MIN_BINDER_SHARE`] of the yarn samples are binders' or through the
+//! thickness; the through-thickness samples are binders' then, and ambiguous otherwise (and the
+//! steep warp samples warps').
 //!
 //! The binders are warps of the model (their period vector runs along the warps), so the warp
 //! family's cell keeps the warp, binder and ambiguous samples and sets the weft samples to the
@@ -35,7 +47,7 @@
 use nalgebra::Vector3;
 use ndarray::Array3;
 
-use super::structure_tensor::windowed_tensor;
+use super::structure_tensor::{box_periodic, windowed_tensor};
 use crate::cell::CellGrid;
 use crate::error::{Error, Result};
 use crate::yarns::YarnKind;
@@ -43,11 +55,27 @@ use crate::yarns::YarnKind;
 /// Window half-width of the structure tensor, cell samples (two passes of a 3-sample box, about
 /// 2 voxels: the thinnest yarns met are 2–4 voxels thick).
 pub const WINDOW: usize = 1;
+/// Passes of a periodic 3-sample box along each axis smoothing the cell before its gradients.
+pub const DERIVATIVE: usize = 1;
 /// Least contrast of the family's `q` against the next family's for a sample to be classified.
 pub const MIN_CONTRAST: f64 = 0.2;
-/// Least share of the classified yarn samples in the through-thickness family for it to be a
-/// family (the binders of the 3D weaves).
-pub const MIN_BINDER_SHARE: f64 = 0.05;
+/// Least share of the yarn samples through the thickness (steeper than [`BINDER_ANGLE_DEG`])
+/// for the binder family to be one (the binders of the 3D weaves).
+pub const MIN_BINDER_SHARE: f64 = 0.03;
+/// Least angle from the layers of a warp sample's fibre for it to be a binder's, degrees.
+pub const BINDER_ANGLE_DEG: f64 = 45.0;
+
+/// Whether the families are tracked on their family cells.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FamilyMasks {
+    /// On the cell as it is.
+    Off,
+    /// On the family cells.
+    On,
+    /// Both; the segmentation the confidence rates better is kept (the yarns at or above the
+    /// confidence level, then the yarns found, then the summed confidence).
+    Auto,
+}
 
 /// What a cell sample is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -91,45 +119,44 @@ pub struct OrientationFamilies {
     pub binders: bool,
 }
 
-/// The `q` of the directions `d` for the tensor components `j = [Jxx, Jyy, Jzz, Jxy, Jxz, Jyz]`.
-fn shares(j: [f64; 6], d: &[Vector3<f64>]) -> Vec<f64> {
-    let trace = j[0] + j[1] + j[2];
-    d.iter()
-        .map(|d| {
-            let e = d.x * d.x * j[0]
-                + d.y * d.y * j[1]
-                + d.z * d.z * j[2]
-                + 2.0 * (d.x * d.y * j[3] + d.x * d.z * j[4] + d.y * d.z * j[5]);
-            if trace > 0.0 {
-                e / trace
-            } else {
-                f64::NAN
-            }
-        })
-        .collect()
+/// `dᵀ J d` for the tensor components `j = [Jxx, Jyy, Jzz, Jxy, Jxz, Jyz]`.
+fn quadratic(j: &[f64; 6], a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.x * b.x * j[0]
+        + a.y * b.y * j[1]
+        + a.z * b.z * j[2]
+        + (a.x * b.y + a.y * b.x) * j[3]
+        + (a.x * b.z + a.z * b.x) * j[4]
+        + (a.y * b.z + a.z * b.y) * j[5]
 }
 
-/// The index of the least of `q` when its contrast against the next is at least `min_contrast`.
-fn least(q: &[f64], min_contrast: f64) -> Option<usize> {
-    if q.iter().any(|v| !v.is_finite()) {
-        return None;
+/// The least share `q_K` of `j` over the directions of the plane spanned by the orthonormal
+/// `d` and `n`, and the angle of its minimiser from `d`, radians in `[0, π/2]`.
+fn least_in_plane(j: &[f64; 6], d: &Vector3<f64>, n: &Vector3<f64>) -> (f64, f64) {
+    let trace = j[0] + j[1] + j[2];
+    let (a, b, c) = (quadratic(j, d, d), quadratic(j, n, n), quadratic(j, d, n));
+    let lambda = 0.5 * (a + b) - (0.25 * (a - b) * (a - b) + c * c).sqrt();
+    // The largest eigenvector is at ½ atan2(2c, a − b) from d; the least is normal to it.
+    let theta = 0.5 * (2.0 * c).atan2(a - b) + std::f64::consts::FRAC_PI_2;
+    let alpha = theta.rem_euclid(std::f64::consts::PI);
+    let alpha = alpha.min(std::f64::consts::PI - alpha);
+    if trace > 0.0 && lambda.is_finite() {
+        (lambda.max(0.0) / trace, alpha)
+    } else {
+        (f64::NAN, alpha)
     }
-    let mut order: Vec<usize> = (0..q.len()).collect();
-    order.sort_by(|&a, &b| q[a].total_cmp(&q[b]));
-    let (lo, next) = (q[order[0]], q[order[1]]);
-    let contrast = if next + lo > 0.0 { (next - lo) / (next + lo) } else { 0.0 };
-    (contrast >= min_contrast).then_some(order[0])
 }
 
 /// Classifies the samples of `cell` (`[c₃][c₂][c₁]` on `grid`) into families (module
 /// documentation): `warp`, `weft` the families' directions, `threshold` the yarn/matrix grey
-/// level, `r` the window half-width, `min_contrast` the least contrast.
+/// level, `derivative` the passes of the smoothing before the gradients, `r` the window
+/// half-width, `min_contrast` the least contrast.
 pub fn classify(
     grid: &CellGrid,
     cell: &Array3<f32>,
     warp: Vector3<f64>,
     weft: Vector3<f64>,
     threshold: f32,
+    derivative: usize,
     r: usize,
     min_contrast: f64,
 ) -> Result<OrientationFamilies> {
@@ -141,48 +168,77 @@ pub fn classify(
         )));
     }
     let n = n.normalize();
-    let j = windowed_tensor(grid, cell.view(), r)?;
-    let three = [dw, dt, n];
-    let tensor = |idx: (usize, usize, usize)| -> [f64; 6] { std::array::from_fn(|c| j[c][idx]) };
-    let mut labels = Array3::<u8>::zeros(cell.dim());
-    for (idx, label) in labels.indexed_iter_mut() {
-        let f = cell[idx];
-        *label = if !(f >= threshold) {
-            Family::Matrix
-        } else {
-            match least(&shares(tensor(idx), &three), min_contrast) {
-                Some(0) => Family::Warp,
-                Some(1) => Family::Weft,
-                Some(_) => Family::Binder,
-                None => Family::Ambiguous,
-            }
-        } as u8;
-    }
-    let count = |labels: &Array3<u8>, f: Family| labels.iter().filter(|&&l| l == f as u8).count();
-    let classified = count(&labels, Family::Warp) + count(&labels, Family::Weft) + count(&labels, Family::Binder);
-    let binder_share = count(&labels, Family::Binder) as f64 / classified.max(1) as f64;
-    let binders = binder_share >= MIN_BINDER_SHARE;
-    if !binders {
-        for (idx, label) in labels.indexed_iter_mut() {
-            if *label == Family::Binder as u8 {
-                *label = match least(&shares(tensor(idx), &three[..2]), min_contrast) {
-                    Some(0) => Family::Warp,
-                    Some(_) => Family::Weft,
-                    None => Family::Ambiguous,
-                } as u8;
-            }
+    // Each family's crimp plane: its direction and the layer normal, made orthonormal.
+    let nw = (n - dw * n.dot(&dw)).normalize();
+    let nt = (n - dt * n.dot(&dt)).normalize();
+    // The gradients at the derivative scale: the cell smoothed by `derivative` periodic passes
+    // of a 3-sample box along each axis (white noise varies at the sample scale, the fibre
+    // texture over a few voxels).
+    let mut smooth = cell.mapv(|v| if v.is_finite() { v as f64 } else { threshold as f64 });
+    for _ in 0..derivative {
+        for axis in 0..3 {
+            box_periodic(&mut smooth, axis, 1);
         }
     }
+    let j = windowed_tensor(grid, smooth.mapv(|v| v as f32).view(), r)?;
+    let steep = BINDER_ANGLE_DEG.to_radians();
+    let mut labels = Array3::<u8>::zeros(cell.dim());
+    let mut through = 0usize;
+    for (idx, label) in labels.indexed_iter_mut() {
+        if !(cell[idx] >= threshold) {
+            *label = Family::Matrix as u8;
+            continue;
+        }
+        let t: [f64; 6] = std::array::from_fn(|c| j[c][idx]);
+        let (q_warp, alpha_warp) = least_in_plane(&t, &dw, &nw);
+        let (q_weft, alpha_weft) = least_in_plane(&t, &dt, &nt);
+        let (lo, hi) = (q_warp.min(q_weft), q_warp.max(q_weft));
+        let contrast = if hi + lo > 0.0 { (hi - lo) / (hi + lo) } else { 0.0 };
+        *label = if !(contrast >= min_contrast) {
+            if alpha_warp > steep && alpha_weft > steep {
+                through += 1;
+                Family::Binder as u8 + THROUGH
+            } else {
+                Family::Ambiguous as u8
+            }
+        } else if q_warp < q_weft {
+            if alpha_warp > steep {
+                Family::Binder as u8
+            } else {
+                Family::Warp as u8
+            }
+        } else {
+            Family::Weft as u8
+        };
+    }
+    let count = |labels: &Array3<u8>, f: u8| labels.iter().filter(|&&l| l == f).count();
+    let yarn = labels.len() - count(&labels, Family::Matrix as u8);
+    let steep_warps = count(&labels, Family::Binder as u8);
+    let binder_share = (steep_warps + through) as f64 / yarn.max(1) as f64;
+    let binders = binder_share >= MIN_BINDER_SHARE;
+    // Without a binder family the through-thickness samples are no family's, the steep warp
+    // samples warps.
+    labels.mapv_inplace(|l| match l {
+        l if l == Family::Binder as u8 + THROUGH => {
+            if binders {
+                Family::Binder as u8
+            } else {
+                Family::Ambiguous as u8
+            }
+        }
+        l if l == Family::Binder as u8 && !binders => Family::Warp as u8,
+        l => l,
+    });
     let counts = FamilyCounts {
-        matrix: count(&labels, Family::Matrix),
-        warp: count(&labels, Family::Warp),
-        weft: count(&labels, Family::Weft),
-        binder: count(&labels, Family::Binder),
-        ambiguous: count(&labels, Family::Ambiguous),
+        matrix: count(&labels, Family::Matrix as u8),
+        warp: count(&labels, Family::Warp as u8),
+        weft: count(&labels, Family::Weft as u8),
+        binder: count(&labels, Family::Binder as u8),
+        ambiguous: count(&labels, Family::Ambiguous as u8),
     };
     log::info!(
-        "orientation families: of {} yarn samples {} warp, {} weft, {} binder{}, {} ambiguous (binder share {:.3})",
-        counts.warp + counts.weft + counts.binder + counts.ambiguous,
+        "orientation families: of {} yarn samples {} warp, {} weft, {} binder{}, {} ambiguous (through the thickness {:.3})",
+        yarn,
         counts.warp,
         counts.weft,
         counts.binder,
@@ -192,6 +248,9 @@ pub fn classify(
     );
     Ok(OrientationFamilies { labels, counts, binders })
 }
+
+/// Offset of the provisional label of a through-thickness sample of no clear family.
+const THROUGH: u8 = 16;
 
 impl OrientationFamilies {
     /// True when a sample of family `label` is another family's for the tracking of `kind`.
@@ -242,7 +301,7 @@ mod tests {
             v as f32
         });
         let (warp, weft) = (lattice.a(2).normalize(), lattice.a(0).normalize());
-        let fam = classify(&grid, &cell, warp, weft, 0.5, WINDOW, MIN_CONTRAST).unwrap();
+        let fam = classify(&grid, &cell, warp, weft, 0.5, DERIVATIVE, WINDOW, MIN_CONTRAST).unwrap();
         let mut right = [0usize; 2];
         let mut inner = [0usize; 2];
         for ((_, j, _), &l) in fam.labels.indexed_iter() {
@@ -297,7 +356,7 @@ mod tests {
             }
         })
         .mapv(|v| v as f32);
-        let fam = classify(&grid, &cell, Vector3::z(), Vector3::x(), 0.5, WINDOW, MIN_CONTRAST).unwrap();
+        let fam = classify(&grid, &cell, Vector3::z(), Vector3::x(), 0.5, DERIVATIVE, WINDOW, MIN_CONTRAST).unwrap();
         assert!(fam.binders, "{:?}", fam.counts);
         assert_eq!(fam.labels[[6, 8, 6]], Family::Binder as u8, "{:?}", fam.counts);
         // The binder is erased for the wefts, kept for the warps.

@@ -42,7 +42,7 @@ pub struct DominantDirections {
 }
 
 /// Periodic box filter of half-width `r` along `axis`, in place.
-fn box_periodic(a: &mut Array3<f64>, axis: usize, r: usize) {
+pub(crate) fn box_periodic(a: &mut Array3<f64>, axis: usize, r: usize) {
     let n = a.len_of(Axis(axis));
     let width = (2 * r + 1) as f64;
     for mut lane in a.lanes_mut(Axis(axis)) {

@@ -24,6 +24,7 @@ use weavemap::atomic::create_dir;
 use weavemap::cell::{CellGrid, CellIndex, PeriodicCell};
 use weavemap::segment::annotations::{read_annotations, AnnotationFrame};
 use weavemap::segment::in_plane_directions::{in_plane_directions, DIRECTION_TOLERANCE_DEG};
+use weavemap::segment::orientation_families::FamilyMasks;
 use weavemap::segment::yarn_model::YarnSource;
 use weavemap::segment::yarn_model::{FamilyParameters, ParameterSource};
 use weavemap::segment::{figures, figures_3d, heatmap_figure, segment_cell, FamilyOptions, SegmentOptions};
@@ -86,10 +87,13 @@ pub struct Args {
     pub annotations_frame: AnnotationFrame,
     /// `on`: track each family on the cell with the other families' yarn samples set to the
     /// matrix level, the samples classified by their local fibre direction (the structure
-    /// tensor: warp, weft, and through-thickness binders when the orientations show them), so
-    /// that touching yarns of another family do not pull the template or the heatmap; `off`:
-    /// track on the cell as it is.
-    #[arg(long, default_value = "off", value_parser = ["on", "off"])]
+    /// tensor: warp, weft, and through-thickness binders, kept with the warps, when the
+    /// orientations show them), so that touching yarns of another family do not pull the
+    /// template or the heatmap; `off`: track on the cell as it is; `auto`: both, the
+    /// segmentation the confidence rates better kept. Helps where the yarns carry a
+    /// fibre texture and touch (docs/segmentation_quality.md, "Family masks"); off by default,
+    /// since a wrong classification also takes samples from the yarns.
+    #[arg(long, default_value = "off", value_parser = ["on", "off", "auto"])]
     pub family_masks: String,
 }
 
@@ -177,19 +181,13 @@ pub fn run(args: Args) -> Result<()> {
         first: args.first,
         annotations,
         auto_directions: args.directions == "auto",
-        family_masks: args.family_masks == "on",
+        family_masks: match args.family_masks.as_str() {
+            "on" => FamilyMasks::On,
+            "auto" => FamilyMasks::Auto,
+            _ => FamilyMasks::Off,
+        },
         ..SegmentOptions::default()
     };
-    let mut options = options;
-    if let Ok(v) = std::env::var("WEAVEMAP_FAM_WINDOW") {
-        options.family_window = v.parse()?;
-    }
-    if let Ok(v) = std::env::var("WEAVEMAP_FAM_CONTRAST") {
-        options.family_contrast = v.parse()?;
-    }
-    if std::env::var_os("WEAVEMAP_FAM_SECTIONS").is_some() {
-        options.family_sections = true;
-    }
     if args.directions == "given" {
         check_given_directions(&grid, cell.data.view(), &options, args.strict)
             .with_context(|| format!("the directions given for the cell in {}", args.cell_dir.display()))?;
