@@ -59,7 +59,8 @@ fn main() {
         let v_from_g = grid.voxel_from_grid();
         let finite: Vec<f32> = folder.cell.iter().copied().filter(|x| x.is_finite()).collect();
         let (_, _, threshold) = class_levels(&finite);
-        let found = classify(grid, &folder.cell, warp, weft, threshold, derivative, window, contrast).expect("classification");
+        let found =
+            classify(grid, &folder.cell, warp, weft, threshold, derivative, window, contrast).expect("classification");
         // The true family of every cell sample.
         let shape = truth.shape;
         let mut true_labels = Array3::<u8>::zeros(folder.cell.dim());
@@ -121,7 +122,11 @@ fn main() {
             binders: count(Family::Binder) > 0,
             labels: true_labels,
         };
-        let mut options = SegmentOptions { auto_directions: false, family_masks: weavemap::segment::orientation_families::FamilyMasks::On, ..SegmentOptions::default() };
+        let mut options = SegmentOptions {
+            auto_directions: false,
+            family_masks: weavemap::segment::orientation_families::FamilyMasks::On,
+            ..SegmentOptions::default()
+        };
         options.warp.direction = warp.into();
         options.weft.direction = weft.into();
         let row = match segment_cell_with_families(grid, folder.anchor, folder.cell.view(), &options, Some(oracle)) {

@@ -4,8 +4,9 @@
 //! What holds today (the whole table, every case, is in BENCHMARKS.md, "Weaves made by TexGen",
 //! from `cargo run --release --example texgen_weaves`): `weavemap lattice` finds TexGen's lattice
 //! on the angle interlock (not yet on the others); on TexGen's lattice the default segmentation finds every yarn of the 5-harness
-//! satin with its period, and every warp of the nested 2/2 twill; with `segment --family-masks on`
-//! every yarn of the twill too. The accuracy (0.5 voxel,
+//! satin with its period, and every yarn of the nested 2/2 twill (the family masks, which the
+//! default `--family-masks auto` takes there); `--family-masks on` brings the satin's centrelines
+//! closer. The accuracy (0.5 voxel,
 //! 15 %) is not reached on any of them yet; the bounds below are the measured state, so that it
 //! cannot get worse unnoticed.
 
@@ -13,7 +14,6 @@
 mod texgen_case;
 
 use texgen_case::{run_cell_stages, score, LatticeSource};
-use weavemap::yarns::YarnKind;
 
 fn scored(name: &str, lattice: LatticeSource) -> texgen_case::CaseScore {
     scored_with(name, lattice, &[])
@@ -76,20 +76,24 @@ fn satin_yarns_found_with_their_periods() {
 }
 
 #[test]
-fn twill_warps_found_with_their_periods() {
+fn twill_yarns_found_with_their_periods() {
+    // With the defaults (`--family-masks auto`, which takes the masks here).
     let s = scored("twill_nested", LatticeSource::Truth);
     assert_eq!(s.warps, (4, 4), "warps found/true");
-    for y in s.yarns.iter().filter(|y| y.kind == YarnKind::Warp) {
-        assert!(y.found.is_some() && y.period_ok, "truth {}: {:?}", y.truth, y);
-        // Measured 0.93–1.09 voxel.
-        assert!(y.rms < 1.3, "warp {}: centreline RMS {:.2}", y.truth, y.rms);
+    assert_eq!(s.wefts, (4, 4), "wefts found/true");
+    for y in &s.yarns {
+        assert!(y.found.is_some() && y.period_ok, "truth {} {}: {:?}", y.truth, y.kind, y);
+        // Measured 0.54–1.23 voxel (the warps 0.93–1.09 without the masks, one weft missed).
+        assert!(y.rms < 1.4, "truth {} {}: centreline RMS {:.2}", y.truth, y.kind, y.rms);
     }
+    let within = s.yarns.iter().filter(|y| y.rms <= 1.0).count();
+    assert!(within >= 7, "{within} of 8 yarns within a voxel (measured 7; 2 without the masks)");
 }
 
 /// With the family masks (`segment --family-masks on`) every yarn of the nested twill is found
 /// with its period (without them one weft is missed) and the satin's centrelines come closer.
 #[test]
-fn family_masks_find_every_twill_yarn() {
+fn family_masks_on_find_every_twill_yarn() {
     let s = scored_with("twill_nested", LatticeSource::Truth, &["--family-masks", "on"]);
     assert_eq!(s.warps, (4, 4), "warps found/true");
     assert_eq!(s.wefts, (4, 4), "wefts found/true");
@@ -101,7 +105,7 @@ fn family_masks_find_every_twill_yarn() {
 }
 
 #[test]
-fn family_masks_bring_the_satin_centrelines_closer() {
+fn family_masks_on_bring_the_satin_centrelines_closer() {
     let s = scored_with("satin_5", LatticeSource::Truth, &["--family-masks", "on"]);
     assert_eq!((s.warps, s.wefts), ((5, 5), (5, 5)), "warps, wefts found/true");
     let mean = s.yarns.iter().map(|y| y.rms).sum::<f64>() / s.yarns.len() as f64;

@@ -38,8 +38,8 @@
 //! families' yarn samples set to the background level, the samples classified by their local
 //! fibre direction ([`orientation_families`]; through-thickness binders, when the orientations
 //! show them, kept with the warps): steps 1–3 then run on those cells, the sections are measured
-//! on the cell as it is; with `Auto` the cell is segmented both ways and the segmentation the
-//! confidence rates better kept.
+//! on the cell as it is; with `Auto` (the default) the cell is segmented both ways and the
+//! segmentation the confidence rates better kept.
 //!
 //! With [`SegmentOptions::first`] set to the wefts, the order of 1 and 2 is swapped: the wefts
 //! are followed on the cell as it is, erased, and the warps searched on the masked cell.
@@ -148,7 +148,8 @@ pub struct SegmentOptions {
     /// given directions.
     pub auto_directions: bool,
     /// Track each family on the cell with the other families' samples, classified by their
-    /// fibre direction ([`orientation_families`]), set to the background level.
+    /// fibre direction ([`orientation_families`]), set to the background level (`On`), on the
+    /// cell as it is (`Off`), or both and keep the better by the confidence (`Auto`, default).
     pub family_masks: orientation_families::FamilyMasks,
     /// Smoothing passes before the gradients of the family classification.
     pub family_derivative: usize,
@@ -175,7 +176,7 @@ impl Default for SegmentOptions {
             section_exclusion: 1.0,
             annotations: Vec::new(),
             auto_directions: true,
-            family_masks: orientation_families::FamilyMasks::Off,
+            family_masks: orientation_families::FamilyMasks::Auto,
             family_derivative: orientation_families::DERIVATIVE,
             family_window: orientation_families::WINDOW,
             family_contrast: orientation_families::MIN_CONTRAST,
@@ -240,7 +241,8 @@ pub fn segment_cell(
     }
     use orientation_families::FamilyMasks;
     if options.family_masks == FamilyMasks::Auto {
-        let off = segment_cell(grid, anchor, cell, &SegmentOptions { family_masks: FamilyMasks::Off, ..options.clone() });
+        let off =
+            segment_cell(grid, anchor, cell, &SegmentOptions { family_masks: FamilyMasks::Off, ..options.clone() });
         let on = segment_cell(grid, anchor, cell, &SegmentOptions { family_masks: FamilyMasks::On, ..options.clone() });
         return match (off, on) {
             (Ok(off), Ok(on)) => {

@@ -150,6 +150,7 @@ fn least_in_plane(j: &[f64; 6], d: &Vector3<f64>, n: &Vector3<f64>) -> (f64, f64
 /// documentation): `warp`, `weft` the families' directions, `threshold` the yarn/matrix grey
 /// level, `derivative` the passes of the smoothing before the gradients, `r` the window
 /// half-width, `min_contrast` the least contrast.
+#[allow(clippy::too_many_arguments)]
 pub fn classify(
     grid: &CellGrid,
     cell: &Array3<f32>,
@@ -162,7 +163,7 @@ pub fn classify(
 ) -> Result<OrientationFamilies> {
     let (dw, dt) = (warp.normalize(), weft.normalize());
     let n = dw.cross(&dt);
-    if !(n.norm() > 1e-6) {
+    if n.norm().is_nan() || n.norm() <= 1e-6 {
         return Err(Error::InvalidInput(format!(
             "orientation families: the warp {dw:?} and weft {dt:?} directions are parallel"
         )));
@@ -185,7 +186,7 @@ pub fn classify(
     let mut labels = Array3::<u8>::zeros(cell.dim());
     let mut through = 0usize;
     for (idx, label) in labels.indexed_iter_mut() {
-        if !(cell[idx] >= threshold) {
+        if cell[idx].is_nan() || cell[idx] < threshold {
             *label = Family::Matrix as u8;
             continue;
         }
@@ -194,7 +195,7 @@ pub fn classify(
         let (q_weft, alpha_weft) = least_in_plane(&t, &dt, &nt);
         let (lo, hi) = (q_warp.min(q_weft), q_warp.max(q_weft));
         let contrast = if hi + lo > 0.0 { (hi - lo) / (hi + lo) } else { 0.0 };
-        *label = if !(contrast >= min_contrast) {
+        *label = if contrast.is_nan() || contrast < min_contrast {
             if alpha_warp > steep && alpha_weft > steep {
                 through += 1;
                 Family::Binder as u8 + THROUGH
@@ -288,7 +289,15 @@ mod tests {
         let grid = CellGrid::with_shape(&lattice, [32, 16, 32]).unwrap();
         // Fibre texture: a sum of sines that varies across the rod and not along it.
         let texture = |u: f64, v: f64| 0.08 * ((1.9 * u).sin() + (2.3 * v + 0.7).sin() + (1.3 * (u + v)).cos());
-        let which = |j: usize| if (4..8).contains(&j) { 2 } else if (8..12).contains(&j) { 1 } else { 0 };
+        let which = |j: usize| {
+            if (4..8).contains(&j) {
+                2
+            } else if (8..12).contains(&j) {
+                1
+            } else {
+                0
+            }
+        };
         let cell = Array3::from_shape_fn(grid.dim(), |(k, j, i)| {
             let (c1, c2, c3) = (i as f64, j as f64, k as f64);
             let v = match which(j) {

@@ -90,10 +90,10 @@ pub struct Args {
     /// tensor: warp, weft, and through-thickness binders, kept with the warps, when the
     /// orientations show them), so that touching yarns of another family do not pull the
     /// template or the heatmap; `off`: track on the cell as it is; `auto`: both, the
-    /// segmentation the confidence rates better kept. Helps where the yarns carry a
-    /// fibre texture and touch (docs/segmentation_quality.md, "Family masks"); off by default,
-    /// since a wrong classification also takes samples from the yarns.
-    #[arg(long, default_value = "off", value_parser = ["on", "off", "auto"])]
+    /// segmentation the confidence rates better kept (a wrong classification also takes samples
+    /// from the yarns). Helps where the yarns carry a fibre texture and touch
+    /// (docs/segmentation_quality.md, "Family masks").
+    #[arg(long, default_value = "auto", value_parser = ["on", "off", "auto"])]
     pub family_masks: String,
 }
 
