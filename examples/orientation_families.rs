@@ -22,16 +22,19 @@ use nalgebra::Vector3;
 use ndarray::Array3;
 use weavemap::cell::cell_folder::read_cell_folder;
 use weavemap::lattice::Lattice;
-use weavemap::segment::orientation_families::{classify, Family, FamilyCounts, OrientationFamilies};
+use weavemap::segment::orientation_families::{
+    classify, Family, FamilyCounts, OrientationFamilies, DERIVATIVE, MIN_CONTRAST, WINDOW,
+};
 use weavemap::segment::{class_levels, segment_cell_with_families, SegmentOptions};
 use weavemap::yarns::YarnKind;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let names = if args.is_empty() { texgen_case::case_names() } else { args };
-    let window: usize = std::env::var("WEAVEMAP_FAM_WINDOW").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
-    let contrast: f64 = std::env::var("WEAVEMAP_FAM_CONTRAST").ok().and_then(|v| v.parse().ok()).unwrap_or(0.2);
-    let derivative: usize = std::env::var("WEAVEMAP_FAM_DERIV").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    let window: usize = std::env::var("WEAVEMAP_FAM_WINDOW").ok().and_then(|v| v.parse().ok()).unwrap_or(WINDOW);
+    let contrast: f64 =
+        std::env::var("WEAVEMAP_FAM_CONTRAST").ok().and_then(|v| v.parse().ok()).unwrap_or(MIN_CONTRAST);
+    let derivative: usize = std::env::var("WEAVEMAP_FAM_DERIV").ok().and_then(|v| v.parse().ok()).unwrap_or(DERIVATIVE);
     println!("derivative passes {derivative}, window {window}, least contrast {contrast}");
     println!(
         "| case | true family (samples) | → warp | → weft | → binder | → ambiguous | right kind among classified |"
