@@ -34,6 +34,13 @@
 //! directions are first estimated by the structure tensor ([`structure_tensor`]) and refined by
 //! the period vectors of the yarns found ([`direction_estimate`]).
 //!
+//! With [`SegmentOptions::family_masks`] on, each family is tracked on the cell with the other
+//! families' yarn samples set to the background level, the samples classified by their local
+//! fibre direction ([`orientation_families`]; through-thickness binders, when the orientations
+//! show them, kept with the warps): steps 1–3 then run on those cells, the sections are measured
+//! on the cell as it is; with `Auto` (the default) the cell is segmented both ways and the
+//! segmentation the confidence rates better kept.
+//!
 //! With [`SegmentOptions::first`] set to the wefts, the order of 1 and 2 is swapped: the wefts
 //! are followed on the cell as it is, erased, and the warps searched on the masked cell.
 //!
@@ -51,6 +58,7 @@ pub mod figures_3d;
 pub mod fourier_fit;
 pub mod heatmap_figure;
 pub mod in_plane_directions;
+pub mod orientation_families;
 pub mod periodic_dijkstra;
 pub mod quality;
 pub mod section_fit;
@@ -139,6 +147,16 @@ pub struct SegmentOptions {
     /// period vectors), the given ones only naming them (default); `false`: track along the
     /// given directions.
     pub auto_directions: bool,
+    /// Track each family on the cell with the other families' samples, classified by their
+    /// fibre direction ([`orientation_families`]), set to the background level (`On`), on the
+    /// cell as it is (`Off`), or both and keep the better by the confidence (`Auto`, default).
+    pub family_masks: orientation_families::FamilyMasks,
+    /// Smoothing passes before the gradients of the family classification.
+    pub family_derivative: usize,
+    /// Window half-width of the family classification's structure tensor, cell samples.
+    pub family_window: usize,
+    /// Least contrast for a sample to be classified ([`orientation_families::MIN_CONTRAST`]).
+    pub family_contrast: f64,
 }
 
 impl Default for SegmentOptions {
@@ -158,6 +176,10 @@ impl Default for SegmentOptions {
             section_exclusion: 1.0,
             annotations: Vec::new(),
             auto_directions: true,
+            family_masks: orientation_families::FamilyMasks::Auto,
+            family_derivative: orientation_families::DERIVATIVE,
+            family_window: orientation_families::WINDOW,
+            family_contrast: orientation_families::MIN_CONTRAST,
         }
     }
 }
@@ -203,6 +225,8 @@ pub struct Segmentation {
     pub directions: Option<in_plane_directions::InPlaneDirections>,
     /// The annotated yarns as joined, warps then wefts, in the order of their models.
     pub annotated: Vec<JoinedYarn>,
+    /// With [`SegmentOptions::family_masks`]: the samples per family.
+    pub families: Option<orientation_families::FamilyCounts>,
 }
 
 /// Segments the unit cell `cell` (`[c₃][c₂][c₁]` on `grid`, counted from cell `anchor`).
@@ -215,7 +239,63 @@ pub fn segment_cell(
     if options.auto_directions {
         return direction_estimate::segment_with_estimated_directions(grid, anchor, cell, options);
     }
+    use orientation_families::FamilyMasks;
+    if options.family_masks == FamilyMasks::Auto {
+        let off =
+            segment_cell(grid, anchor, cell, &SegmentOptions { family_masks: FamilyMasks::Off, ..options.clone() });
+        let on = segment_cell(grid, anchor, cell, &SegmentOptions { family_masks: FamilyMasks::On, ..options.clone() });
+        return match (off, on) {
+            (Ok(off), Ok(on)) => {
+                let (a, b) = (direction_estimate::merit(&off), direction_estimate::merit(&on));
+                log::info!("family masks off: {a:?}, on: {b:?}");
+                Ok(if b > a { on } else { off })
+            }
+            (Ok(s), Err(e)) | (Err(e), Ok(s)) => {
+                log::info!("family masks: one of the two segmentations failed: {e}");
+                Ok(s)
+            }
+            (Err(e), Err(_)) => Err(e),
+        };
+    }
+    // Each family's cell: the other families' samples, by their fibre direction, erased.
+    let families = if options.family_masks == FamilyMasks::On {
+        let finite: Vec<f32> = cell.iter().copied().filter(|x| x.is_finite()).collect();
+        let (_, _, threshold) = class_levels(&finite);
+        Some(orientation_families::classify(
+            grid,
+            &cell.to_owned(),
+            unit(options.warp.direction)?,
+            unit(options.weft.direction)?,
+            threshold,
+            options.family_derivative,
+            options.family_window,
+            options.family_contrast,
+        )?)
+    } else {
+        None
+    };
+    segment_cell_with_families(grid, anchor, cell, options, families)
+}
+
+/// [`segment_cell`] along the given directions with the family of every sample given
+/// (`families`, e.g. from labelled data; `None`: every family tracked on the cell as it is).
+pub fn segment_cell_with_families(
+    grid: &CellGrid,
+    anchor: CellIndex,
+    cell: ArrayView3<f32>,
+    options: &SegmentOptions,
+    families: Option<orientation_families::OrientationFamilies>,
+) -> Result<Segmentation> {
     let data = cell.to_owned();
+    if let Some(f) = &families {
+        if f.labels.dim() != data.dim() {
+            return Err(Error::InvalidInput(format!(
+                "family labels of {:?} samples for a cell of {:?}",
+                f.labels.dim(),
+                data.dim()
+            )));
+        }
+    }
     let joined = annotations::join_all(
         &grid.lattice,
         &options.annotations,
@@ -230,11 +310,19 @@ pub fn segment_cell(
 
     let first = options.first;
     let second = if first == YarnKind::Warp { YarnKind::Weft } else { YarnKind::Warp };
+    let family_data = |k: YarnKind| match &families {
+        Some(f) => f.family_cell(&data, k, background as f32),
+        None => data.clone(),
+    };
+    let (first_data, second_data) = (family_data(first), family_data(second));
+    let first_cell = PeriodicCell::new(grid, anchor, first_data.view())?;
+    // The sections are measured on the cell as it is: the family cells' holes, where the
+    // classification is wrong, bias the mean section (measured worse on the TexGen weaves).
     let fam_of = |k: YarnKind| if k == YarnKind::Warp { &options.warp } else { &options.weft };
     let given_of = |k: YarnKind| if k == YarnKind::Warp { &warp_given } else { &weft_given };
     let mut first_rejected = Vec::new();
     let (first_models, first_result) = segment_family(
-        &periodic,
+        &first_cell,
         SectionField { cell: &periodic, erased: None },
         grid,
         anchor,
@@ -248,7 +336,7 @@ pub fn segment_cell(
         &mut first_rejected,
     )?;
     let (masked, erased) =
-        weft_heatmap::mask_yarns(grid, anchor, &data, &first_models, options.mask_margin, background as f32);
+        weft_heatmap::mask_yarns(grid, anchor, &second_data, &first_models, options.mask_margin, background as f32);
     log::info!("{first} mask: {erased} of {} cell samples erased", data.len());
     let masked_cell = PeriodicCell::new(grid, anchor, masked.view())?;
     let erased_first = exclusion(grid, anchor, &data, &first_models, options.mask_margin + options.section_exclusion)?;
@@ -272,7 +360,7 @@ pub fn segment_cell(
         let (masked2, erased) = weft_heatmap::mask_yarns(
             grid,
             anchor,
-            &data,
+            &first_data,
             &second_models,
             options.retrack_mask_margin,
             background as f32,
@@ -414,6 +502,7 @@ pub fn segment_cell(
         rejected,
         directions: None,
         annotated,
+        families: families.map(|f| f.counts),
     })
 }
 

@@ -25,6 +25,7 @@ use weavemap::atomic::create_dir;
 use weavemap::cell::{CellGrid, CellIndex, PeriodicCell};
 use weavemap::segment::annotations::{read_annotations, AnnotationFrame};
 use weavemap::segment::in_plane_directions::{in_plane_directions, DIRECTION_TOLERANCE_DEG};
+use weavemap::segment::orientation_families::FamilyMasks;
 use weavemap::segment::yarn_model::YarnSource;
 use weavemap::segment::yarn_model::{FamilyParameters, ParameterSource};
 use weavemap::segment::{figures, figures_3d, heatmap_figure, segment_cell, FamilyOptions, SegmentOptions};
@@ -86,6 +87,16 @@ pub struct Args {
     /// (the region's voxel coordinates).
     #[arg(long, default_value = "cell")]
     pub annotations_frame: AnnotationFrame,
+    /// `on`: track each family on the cell with the other families' yarn samples set to the
+    /// matrix level, the samples classified by their local fibre direction (the structure
+    /// tensor: warp, weft, and through-thickness binders, kept with the warps, when the
+    /// orientations show them), so that touching yarns of another family do not pull the
+    /// template or the heatmap; `off`: track on the cell as it is; `auto`: both, the
+    /// segmentation the confidence rates better kept (a wrong classification also takes samples
+    /// from the yarns). Helps where the yarns carry a fibre texture and touch
+    /// (docs/segmentation_quality.md, "Family masks").
+    #[arg(long, default_value = "auto", value_parser = ["on", "off", "auto"])]
+    pub family_masks: String,
 }
 
 /// Checks given directions against the estimated ones ([`DIRECTION_TOLERANCE_DEG`]): a warning
@@ -187,6 +198,11 @@ pub fn run(args: Args) -> Result<()> {
         first: args.first,
         annotations,
         auto_directions: args.directions == "auto",
+        family_masks: match args.family_masks.as_str() {
+            "on" => FamilyMasks::On,
+            "auto" => FamilyMasks::Auto,
+            _ => FamilyMasks::Off,
+        },
         ..SegmentOptions::default()
     };
     if args.directions == "given" {
@@ -273,6 +289,12 @@ pub fn run(args: Args) -> Result<()> {
             on(d.weft_lattice_vector),
             d.separation_deg,
             100.0 * d.peak_ratio
+        );
+    }
+    if let Some(c) = &seg.families {
+        let [w, t, b, a] = c.yarn_shares().map(|v| 100.0 * v);
+        println!(
+            "families    yarn samples by fibre direction: warp {w:.0} %, weft {t:.0} %, binder {b:.0} %, ambiguous {a:.0} %"
         );
     }
     let annotated_models = seg.model.yarns.iter().filter(|y| y.source == YarnSource::Annotated);
