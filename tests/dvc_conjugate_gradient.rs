@@ -227,6 +227,11 @@ fn registration_with(images: &DvcImages, mesh: &StructuredTetMesh, solver: Solve
     reg.fields
 }
 
+/// The largest difference of any component of two nodal displacement fields, voxels.
+fn largest_difference(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max)).fold(0.0, f64::max)
+}
+
 #[test]
 fn registrations_by_conjugate_gradient_agree_with_the_direct_one() {
     let shape = [48, 40, 44];
@@ -238,12 +243,7 @@ fn registrations_by_conjugate_gradient_agree_with_the_direct_one() {
     // within 10⁻⁴ of it, so they agree to a few 10⁻⁴ voxel, two orders below 0.01.
     for solver in [SolverChoice::ConjugateGradient { max_coarse_factor_bytes: 1 << 30 }, SolverChoice::ReusedFactor] {
         let other = registration(&images, &mesh, solver);
-        let diff = direct
-            .u
-            .iter()
-            .zip(&other.u)
-            .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
-            .fold(0.0, f64::max);
+        let diff = largest_difference(&direct.u, &other.u);
         eprintln!("{solver:?}: largest nodal displacement difference {diff:.2e} voxel");
         assert!(diff < 1e-3, "{solver:?}: nodal displacements differ by {diff} voxel");
     }
@@ -252,12 +252,7 @@ fn registrations_by_conjugate_gradient_agree_with_the_direct_one() {
     let other =
         registration_with(&images, &mesh, SolverChoice::ConjugateGradient { max_coarse_factor_bytes: 1 << 30 }, false);
     assert!(other.b.iter().chain(&other.c).all(|&v| v == 0.0));
-    let diff = direct
-        .u
-        .iter()
-        .zip(&other.u)
-        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
-        .fold(0.0, f64::max);
+    let diff = largest_difference(&direct.u, &other.u);
     eprintln!("displacement only: largest nodal displacement difference {diff:.2e} voxel");
     assert!(diff < 1e-3, "displacement only: nodal displacements differ by {diff} voxel");
 }
@@ -339,13 +334,7 @@ fn a_reused_factor_is_renewed_where_the_condition_bound_exceeds_its_limit() {
     eprintln!("factorisations: reused {} (rule: {expected}), direct {}", reused.factorisations, direct.factorisations);
     assert_eq!(reused.factorisations, expected);
     assert_eq!(direct.factorisations, lengths.len());
-    let diff = direct
-        .fields
-        .u
-        .iter()
-        .zip(&reused.fields.u)
-        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max))
-        .fold(0.0, f64::max);
+    let diff = largest_difference(&direct.fields.u, &reused.fields.u);
     eprintln!("largest nodal displacement difference {diff:.2e} voxel");
     assert!(diff < 1e-3, "{diff}");
 }

@@ -63,8 +63,7 @@ pub fn field_volume(
     let [nx, ny, nz] = images.shape();
     let mut out: [Array3<f32>; 3] = std::array::from_fn(|_| Array3::zeros((nz, ny, nx)));
     field_planes(images.reference.view(), images.origin[2], &images.g, mesh, fields, &mut out);
-    let [r, d, c] = out;
-    [r, d, c].into_iter().nth(which.index()).expect("three volumes")
+    out.into_iter().nth(which.index()).expect("three volumes")
 }
 
 /// [`field_volume`] over the region's images, whole or plane range by plane range (see

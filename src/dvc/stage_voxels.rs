@@ -70,9 +70,8 @@ pub fn stage_voxels_of_block(
     let box_start = plane * vbox.origin[2];
     let mask = phase_mask(images);
     let gmax = images.g.shape().map(|n| (n - 1) as f32);
-    let layers: Vec<usize> = layer_range.collect();
     type LayerCounts = (u64, u64, Vec<(usize, Box<HexTerms>)>);
-    let counts: Vec<LayerCounts> = layers
+    let counts: Vec<LayerCounts> = layer_range
         .into_par_iter()
         .map(|cz| {
             let (mut counted, mut left_out) = (0u64, 0u64);
