@@ -272,6 +272,18 @@ impl System {
     /// [`System::factorise`] of `m + R` for another correlation matrix `m` on the same pattern (a
     /// stage's, over its voxel set: [`super::stage_voxels`]).
     pub fn factorise_with(&self, m: &[f32], reg: &[f32], frozen_bc: bool) -> Result<CholeskyFactor> {
+        self.factorise_matrix(m, reg, frozen_bc, false)
+    }
+
+    /// [`System::factorise_with`] for a stage: a single-precision factor too inaccurate to solve
+    /// alone but within [`super::sparse_cholesky::PRECONDITIONER_TOLERANCE`] is kept to
+    /// precondition conjugate gradient ([`CholeskyAnalysis::factorise_or_precondition`]) rather
+    /// than made again in double precision.
+    pub fn factorise_stage(&self, m: &[f32], reg: &[f32], frozen_bc: bool) -> Result<CholeskyFactor> {
+        self.factorise_matrix(m, reg, frozen_bc, true)
+    }
+
+    fn factorise_matrix(&self, m: &[f32], reg: &[f32], frozen_bc: bool, precondition: bool) -> Result<CholeskyFactor> {
         if m.len() != self.m.len() || reg.len() != self.m.len() {
             return Err(Error::InvalidInput(format!(
                 "a correlation matrix of {} and a regulariser of {} entries for a pattern of {}",
@@ -301,11 +313,15 @@ impl System {
         };
         let mut single = vec![0.0f32; m.len()];
         matrix(&mut |p, v| single[p] = v as f32);
-        self.analysis.factorise(&self.pattern, single, || {
+        let double = || {
             let mut double = vec![0.0f64; m.len()];
             matrix(&mut |p, v| double[p] = v);
             double
-        })
+        };
+        match precondition {
+            true => self.analysis.factorise_or_precondition(&self.pattern, single, double),
+            false => self.analysis.factorise(&self.pattern, single, double),
+        }
     }
 
     /// Root mean square of the nodal displacement part of `dp`.
@@ -673,20 +689,23 @@ pub fn run_stage_over(
             .as_ref()
             .is_some_and(|k| k.key == key && condition_bound(&w4(&k.weights), &w4(weights)) <= REUSE_CONDITION_BOUND);
     let own_factor = match opts.solver {
-        StageSolver::Direct => Some(sys.factorise_with(m_used, &reg, frozen)?),
+        StageSolver::Direct => Some(sys.factorise_stage(m_used, &reg, frozen)?),
         StageSolver::EarlierFactor if !reuse => {
             *kept = None;
-            let factor = sys.factorise_with(m_used, &reg, frozen)?;
+            let factor = sys.factorise_stage(m_used, &reg, frozen)?;
             *kept = Some(KeptFactor { key, weights: *weights, factor });
             None
         }
         _ => None,
     };
-    let mut solver = match (opts.solver, &own_factor) {
-        (StageSolver::Direct, Some(f)) => StageSolve::Factor(f, solve),
-        (StageSolver::EarlierFactor, _) if !reuse => {
-            StageSolve::Factor(&kept.as_ref().expect("factor kept above").factor, solve)
-        }
+    // The stage's own factor (made above), when it solves a step alone.
+    let stage_factor = match opts.solver {
+        StageSolver::Direct => own_factor.as_ref(),
+        StageSolver::EarlierFactor if !reuse => kept.as_ref().map(|k| &k.factor),
+        _ => None,
+    };
+    let mut solver = match stage_factor {
+        Some(f) if f.solves_directly() => StageSolve::Factor(f, solve),
         _ => {
             if rows.is_none() {
                 *rows = Some(SymmetricRows::new(&sys.pattern)?);
@@ -705,14 +724,24 @@ pub fn run_stage_over(
                     }
                     Box::new(TwoLevel::new(op, coarse.as_ref().expect("coarse space made above"))?)
                 }
-                _ => {
-                    let k = kept.as_ref().expect("a kept factor of this level");
-                    log::debug!(
-                        "stage {stage}: preconditioned by an earlier stage's factor, condition number at most {:.3}",
-                        condition_bound(&w4(&k.weights), &w4(weights))
-                    );
-                    Box::new(EarlierStageFactor { factor: &k.factor, bufs: solve })
-                }
+                _ => match stage_factor {
+                    Some(f) => {
+                        log::debug!(
+                            "stage {stage}: the single-precision factor's test solve is {:.1e} off; conjugate \
+                             gradient preconditioned by it",
+                            f.test_error()
+                        );
+                        Box::new(EarlierStageFactor { factor: f, bufs: solve })
+                    }
+                    None => {
+                        let k = kept.as_ref().expect("a kept factor of this level");
+                        log::debug!(
+                            "stage {stage}: preconditioned by an earlier stage's factor, condition number at most {:.3}",
+                            condition_bound(&w4(&k.weights), &w4(weights))
+                        );
+                        Box::new(EarlierStageFactor { factor: &k.factor, bufs: solve })
+                    }
+                },
             };
             cg_bufs.ensure(sys.pattern.n_dofs);
             StageSolve::Cg { op, precond, bufs: cg_bufs }

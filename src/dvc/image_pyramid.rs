@@ -21,6 +21,7 @@ use super::block_source::BlockSource;
 use super::functional::DvcImages;
 use super::reference_gradient::ReferenceGradient;
 use super::sparse_pattern::DOFS_PER_NODE;
+use super::spline_block_average::spline_block_average;
 use crate::error::{Error, Result};
 use crate::mesh::StructuredTetMesh;
 
@@ -71,7 +72,7 @@ pub fn downsample(images: &DvcImages, s: usize) -> Result<DvcImages> {
         )));
     }
     let f = block_average(shape, s, |i, j, k| images.reference[[k, j, i]]);
-    let g = block_average(gshape, s, |i, j, k| images.g.value([i as f32, j as f32, k as f32]));
+    let g = spline_block_average(&images.g, s);
     let mask = images.mask.as_ref().map(|m| {
         let inside = block_average(shape, s, |i, j, k| (m[[k, j, i]] != 0) as u8 as f32);
         inside.mapv(|v| (v >= 0.5) as u8)

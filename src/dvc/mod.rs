@@ -30,6 +30,7 @@ pub mod rigid_init;
 pub mod schedule;
 pub mod sparse_cholesky;
 pub mod sparse_pattern;
+pub mod spline_block_average;
 pub mod stage_voxels;
 pub mod two_level;
 pub mod voxel_set;

@@ -17,7 +17,11 @@
 //! contraction changes by at most `‖H⁻¹E‖ ≈ κ ε_f32`. At factorisation, a test solve on the matrix
 //! itself measures that relative error, `‖x̃ − x‖ / ‖x‖` for a known smooth `x`; when it exceeds
 //! [`SINGLE_SOLVE_TOLERANCE`], or when the single-precision factorisation fails, the factor is
-//! made in double precision. (Each solve was refined to `10⁻⁸` in double precision before, at
+//! made in double precision; a registration stage instead keeps a single-precision factor whose
+//! error is within [`PRECONDITIONER_TOLERANCE`] and solves its steps by conjugate gradient
+//! preconditioned by it (one to three iterations where the error is about `10⁻²`, as on the
+//! coarse pyramid levels at long lengths), which saves the double factor's second factorisation
+//! and its twice the memory. (Each solve was refined to `10⁻⁸` in double precision before, at
 //! about three times the substitutions: dropping the refinement left the registrations'
 //! errors, b, c, residuals and iteration counts as they were to the digits measured, see
 //! BENCHMARKS.md; the test solves' errors are 3·10⁻⁴ to 10⁻³ on the meshes there.)
@@ -64,6 +68,14 @@ pub struct CholeskyAnalysis {
 /// of the modified Gauss–Newton iteration with this relative error leave its fixed point as it
 /// is and change its contraction factor by at most this much.
 pub const SINGLE_SOLVE_TOLERANCE: f64 = 1e-2;
+
+/// Largest relative test-solve error of a single-precision factor kept as the preconditioner of
+/// conjugate gradient on the matrix it factorises ([`CholeskyAnalysis::factorise_or_precondition`]):
+/// with the preconditioned matrix's eigenvalues within `1 ± δ`, `κ ≤ (1 + δ)/(1 − δ)`, 3 at
+/// `δ = 1/2`, so about `√κ/2 · ln(2/tol) ≈ 9` iterations reach a relative residual of `10⁻⁴`
+/// (2–3 at the `δ ≈ 10⁻²` met on the coarse levels), where the double-precision factor would cost
+/// a second factorisation of twice the memory.
+pub const PRECONDITIONER_TOLERANCE: f64 = 0.5;
 
 /// Values of a numeric factor.
 #[derive(Debug, Clone)]
@@ -187,6 +199,31 @@ impl CholeskyAnalysis {
         single: Vec<f32>,
         double: impl FnOnce() -> Vec<f64>,
     ) -> Result<CholeskyFactor> {
+        self.factorise_within(pattern, single, double, SINGLE_SOLVE_TOLERANCE)
+    }
+
+    /// [`Self::factorise`], keeping the single-precision factor also when its test error is
+    /// above [`SINGLE_SOLVE_TOLERANCE`] but within [`PRECONDITIONER_TOLERANCE`]: such a factor
+    /// ([`CholeskyFactor::solves_directly`] false) is to precondition conjugate gradient on the
+    /// matrix, not to solve it alone.
+    pub fn factorise_or_precondition(
+        &self,
+        pattern: &SparsePattern,
+        single: Vec<f32>,
+        double: impl FnOnce() -> Vec<f64>,
+    ) -> Result<CholeskyFactor> {
+        self.factorise_within(pattern, single, double, PRECONDITIONER_TOLERANCE)
+    }
+
+    /// The single-precision factor when its test error is within `keep_single`, else the
+    /// double-precision one.
+    fn factorise_within(
+        &self,
+        pattern: &SparsePattern,
+        single: Vec<f32>,
+        double: impl FnOnce() -> Vec<f64>,
+        keep_single: f64,
+    ) -> Result<CholeskyFactor> {
         self.factorisations.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let mut bufs = self.solve_buffers()?;
         match self.numeric::<f32>(pattern, &single) {
@@ -194,7 +231,7 @@ impl CholeskyAnalysis {
                 let mut factor =
                     CholeskyFactor { symbolic: self.symbolic.clone(), values: Values::Single(l), test_error: 0.0 };
                 factor.test_error = factor.test_solve(pattern, &single, &mut bufs);
-                if factor.test_error <= SINGLE_SOLVE_TOLERANCE {
+                if factor.test_error <= keep_single {
                     return Ok(factor);
                 }
                 log::debug!(
@@ -299,6 +336,12 @@ impl CholeskyFactor {
         self.test_error
     }
 
+    /// Whether a solve with the factor alone is accurate enough for a Gauss–Newton step (test
+    /// error within [`SINGLE_SOLVE_TOLERANCE`]); else it preconditions conjugate gradient.
+    pub fn solves_directly(&self) -> bool {
+        self.test_error <= SINGLE_SOLVE_TOLERANCE
+    }
+
     /// Whether the factor is held in single precision.
     pub fn is_single_precision(&self) -> bool {
         matches!(self.values, Values::Single(_))
@@ -375,5 +418,64 @@ mod tests {
         assert!(err < 1e-5, "double-precision solve error {err}");
         assert!(analysis.factor_entries[0] > 0 && analysis.factor_entries[1] > 0);
         assert_eq!(factor.bytes(), 2 * analysis.factor_bytes(), "a double-precision factor");
+    }
+
+    #[test]
+    fn an_inaccurate_single_factor_preconditions_conjugate_gradient_to_the_solution() {
+        use crate::dvc::conjugate_gradient::{self as cg, CgBuffers, CgOptions, StageOperator, SymmetricRows};
+        use crate::dvc::earlier_stage_factor::EarlierStageFactor;
+        // Zero row sums on a 9 × 7 × 8 node grid's pattern and a diagonal shift of `shift`: the
+        // smallest eigenvalue is about the shift, so κ ≈ (largest row sum)/shift.
+        let mesh = StructuredTetMesh::over_box([0.0; 3], [8.0, 6.0, 7.0], [1.0; 3]).unwrap();
+        let pattern = SparsePattern::new(&mesh).unwrap();
+        // 10⁻⁵: κ near 10⁶, the single factor's test solve about 10⁻¹ off.
+        let shift = 1e-5;
+        let mut vals = vec![0.0; pattern.nnz()];
+        let mut row_sum = vec![0.0; pattern.n_dofs];
+        for c in 0..pattern.n_dofs {
+            for p in pattern.col_ptr()[c]..pattern.col_ptr()[c + 1] {
+                let r = pattern.row_idx()[p];
+                if r != c {
+                    let v = -(((r * 5 + c * 3) % 13) as f64 + 1.0) / 13.0;
+                    vals[p] = v;
+                    row_sum[r] += v.abs();
+                    row_sum[c] += v.abs();
+                }
+            }
+        }
+        for c in 0..pattern.n_dofs {
+            vals[pattern.position(c, c).unwrap()] = row_sum[c] + shift;
+        }
+        // The matrix as the stage operator holds it: single-precision entries.
+        let single: Vec<f32> = vals.iter().map(|&v| v as f32).collect();
+        let exact: Vec<f64> = single.iter().map(|&v| v as f64).collect();
+        let analysis = CholeskyAnalysis::new(&pattern, mesh.node_dims()).unwrap();
+        let direct = analysis.factorise(&pattern, single.clone(), || exact.clone()).unwrap();
+        let kept = analysis.factorise_or_precondition(&pattern, single.clone(), || exact.clone()).unwrap();
+        assert!(!direct.is_single_precision(), "the direct factor is made again in double precision");
+        assert!(kept.is_single_precision() && !kept.solves_directly());
+        assert!(kept.test_error() <= PRECONDITIONER_TOLERANCE);
+        let x: Vec<f64> = (0..pattern.n_dofs).map(|i| ((i as f64) * 0.37).sin()).collect();
+        let mut b = vec![0.0; pattern.n_dofs];
+        pattern.sym_matvec(&exact, &x, &mut b);
+        let rows = SymmetricRows::new(&pattern).unwrap();
+        let op = StageOperator { pattern: &pattern, rows: &rows, vals: &single, frozen_bc: false };
+        let mut bufs = analysis.solve_buffers().unwrap();
+        let mut precond = EarlierStageFactor { factor: &kept, bufs: &mut bufs };
+        let mut cg_bufs = CgBuffers::default();
+        let opts = CgOptions { tolerance: 1e-10, max_iterations: 40 };
+        let mut refined = b.clone();
+        let outcome = cg::solve_in_place(&op, &mut precond, &mut refined, &opts, &mut cg_bufs);
+        assert!(outcome.converged && outcome.iterations <= 12, "{outcome:?}");
+        let mut solved = b.clone();
+        direct.solve_in_place(&mut solved, &mut analysis.solve_buffers().unwrap());
+        let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let dist = |a: &[f64]| a.iter().zip(&x).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt() / norm;
+        // Both recover x to the matrix's conditioning in double precision; the single factor
+        // alone is `kept.test_error()` off.
+        assert!(dist(&refined) < 1e-6 && dist(&solved) < 1e-6, "{:e} {:e}", dist(&refined), dist(&solved));
+        let mut alone = b.clone();
+        kept.solve_in_place(&mut alone, &mut analysis.solve_buffers().unwrap());
+        assert!(dist(&alone) > 1e-3, "the factor alone: {:e}", dist(&alone));
     }
 }
