@@ -12,9 +12,14 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use ndarray::{Array3, Zip};
-use weavemap::dvc::assemble::{assemble_rhs, assemble_rhs_into, assemble_rhs_with, cell_rhs_reference, RhsWorkspace};
+use rayon::prelude::*;
+use weavemap::dvc::assemble::{
+    assemble_rhs, assemble_rhs_into, assemble_rhs_with, cell_matrix_reference, cell_rhs_reference, HexTerms,
+    RhsWorkspace, EPACK,
+};
 use weavemap::dvc::cubic_sampler::CubicCoefficients;
 use weavemap::dvc::gauss_newton::System;
+use weavemap::dvc::matrix_kernel::{self, MatrixScratch};
 use weavemap::dvc::rhs_kernel;
 use weavemap::dvc::{DvcImages, NodalFields};
 use weavemap::mesh::StructuredTetMesh;
@@ -131,6 +136,35 @@ fn bench(shape: [usize; 3], h: f64) {
     }
     let t_plain = t.elapsed().as_secs_f64() / 3.0;
     let cpu_plain = (cpu_seconds() - c0) / 3.0;
+    // M = Σ φ φᵀ: the moment kernel against the voxel-by-voxel sums.
+    let matrix_pass = |kernel: &(dyn Fn(usize, &mut HexTerms) + Sync)| {
+        let t = Instant::now();
+        let c0 = cpu_seconds();
+        let total: f64 = (0..mesh.n_cells())
+            .into_par_iter()
+            .map(|h| {
+                let mut e = [[0.0f64; EPACK]; 6];
+                kernel(h, &mut e);
+                e[0][0] + e[5][EPACK - 1]
+            })
+            .sum();
+        black_box(total);
+        (t.elapsed().as_secs_f64(), cpu_seconds() - c0)
+    };
+    let matrix_kernel = matrix_kernel::select();
+    let (t_m, cpu_m) = matrix_pass(&|h, e| {
+        thread_local!(static SCRATCH: std::cell::RefCell<MatrixScratch> = Default::default());
+        SCRATCH.with(|s| matrix_kernel(&images, None, &mesh, &sys.cells, h, &mut s.borrow_mut(), e))
+    });
+    let (t_m_plain, cpu_m_plain) = matrix_pass(&|h, e| cell_matrix_reference(&images, None, &mesh, &sys.cells, h, e));
+    println!(
+        "M: moment kernel {t_m:.3} s = {:.1} ns/voxel (CPU {:.1} ns/voxel); voxel by voxel {t_m_plain:.3} s = {:.1} \
+         ns/voxel (CPU {:.1} ns/voxel)",
+        1e9 * t_m / nvox,
+        1e9 * cpu_m / nvox,
+        1e9 * t_m_plain / nvox,
+        1e9 * cpu_m_plain / nvox
+    );
     let mut bufs = sys.analysis.solve_buffers().unwrap();
     let t = Instant::now();
     let c0 = cpu_seconds();

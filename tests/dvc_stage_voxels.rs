@@ -95,7 +95,12 @@ fn the_stage_matrix_counts_exactly_the_voxels_of_the_right_hand_side() {
         "M − left-out terms against M over the set: largest difference {:.2e} of the largest entry",
         worst / scale
     );
-    assert!(worst <= 1e-12 * scale, "{worst} of {scale}");
+    // M is summed by the moment kernel (single-precision lanes, about 5e-7 of a hexahedron's
+    // largest entry, see dvc::matrix_kernel), the left-out terms voxel by voxel in double
+    // precision. A node's diagonal sums λ² over about 6000 voxels of these 10-voxel elements
+    // (about 600 when weighted), so one voxel counted wrongly moves entries by up to about 1e-3
+    // of the largest: far above the tolerance.
+    assert!(worst <= 1e-6 * scale, "{worst} of {scale}");
 }
 
 /// RMS over the nodes of `u − SHIFT`.

@@ -16,6 +16,7 @@ use rayon::prelude::*;
 
 use super::block::VoxelBox;
 use super::functional::DvcImages;
+use super::matrix_kernel::MatrixScratch;
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use super::voxel_set::VoxelSet;
 use crate::mesh::locate::tet_in_cell;
@@ -24,7 +25,7 @@ use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 /// Element unknowns: four nodes × five fields.
 pub(crate) const ED: usize = 4 * DOFS_PER_NODE;
 /// Packed upper triangle of a 20 × 20 element matrix.
-pub(crate) const EPACK: usize = ED * (ED + 1) / 2;
+pub const EPACK: usize = ED * (ED + 1) / 2;
 
 /// For each axis and each cell, the half-open range of voxel indices whose centres fall in it.
 #[derive(Debug, Clone)]
@@ -141,7 +142,8 @@ pub fn assemble_matrix_over(
     vals
 }
 
-/// Adds into `vals` (lower triangle on `pattern`) the terms of `M = Σ φ φᵀ` of the hexahedra
+/// Adds into `vals` (lower triangle on `pattern`) the terms of `M = Σ φ φᵀ` (by the moments of
+/// [`super::matrix_kernel`]) of the hexahedra
 /// `hexahedra` (held by `images`, see [`super::block`]) over the voxels `mask` keeps (indexed like
 /// `images.reference`), hexahedron after hexahedron in ascending order: summed block after block
 /// in ascending order, the result is the whole-region matrix bit for bit.
@@ -154,24 +156,15 @@ pub fn add_matrix(
     hexahedra: std::ops::Range<usize>,
     vals: &mut [f64],
 ) {
-    let vbox = images.reference_box();
-    let reference = images.reference.as_slice().expect("reference volume is contiguous");
     const CHUNK: usize = 128;
-    let mut buf = vec![[0.0f64; EPACK]; 6 * CHUNK.min(hexahedra.len())];
+    let kernel = super::matrix_kernel::select();
+    let mut buf: Vec<HexTerms> = vec![[[0.0f64; EPACK]; 6]; CHUNK.min(hexahedra.len())];
     for start in hexahedra.clone().step_by(CHUNK) {
         let end = (start + CHUNK).min(hexahedra.end);
-        buf[..6 * (end - start)].par_chunks_mut(6).enumerate().for_each(|(o, acc)| {
-            for a in acc.iter_mut() {
-                a.fill(0.0);
-            }
-            for_each_voxel(mesh, cells, vbox, start + o, |v, _, t, l| {
-                if mask.is_some_and(|m| !m.contains(v)) {
-                    return;
-                }
-                add_voxel_term(images, reference, v, l, &mut acc[t]);
-            });
+        buf[..end - start].par_iter_mut().enumerate().for_each_init(MatrixScratch::default, |scratch, (o, acc)| {
+            kernel(images, mask, mesh, cells, start + o, scratch, acc)
         });
-        for (o, acc) in buf[..6 * (end - start)].chunks(6).enumerate() {
+        for (o, acc) in buf[..end - start].iter().enumerate() {
             add_element_terms(mesh, pattern, start + o, acc, vals);
         }
     }
@@ -179,7 +172,28 @@ pub fn add_matrix(
 
 /// Packed element matrices (upper triangles of the 20 × 20 `Σ φ φᵀ`), one per tetrahedron of a
 /// hexahedron.
-pub(crate) type HexTerms = [[f64; EPACK]; 6];
+pub type HexTerms = [[f64; EPACK]; 6];
+
+/// The element matrices of hexahedron `h` voxel by voxel ([`add_voxel_term`] for each voxel of
+/// `mask`): the plain reference of [`super::matrix_kernel`].
+pub fn cell_matrix_reference(
+    images: &DvcImages,
+    mask: Option<VoxelSet<'_>>,
+    mesh: &StructuredTetMesh,
+    cells: &VoxelCells,
+    h: usize,
+    out: &mut HexTerms,
+) {
+    for e in out.iter_mut() {
+        e.fill(0.0);
+    }
+    let reference = images.reference.as_slice().expect("reference volume is contiguous");
+    for_each_voxel(mesh, cells, images.reference_box(), h, |v, _, t, l| {
+        if mask.is_none_or(|m| m.contains(v)) {
+            add_voxel_term(images, reference, v, l, &mut out[t]);
+        }
+    });
+}
 
 /// Adds the voxel `v`'s `φ φᵀ` (barycentric coordinates `l` in its tetrahedron) to the packed
 /// element matrix `e`: `φ = λ_a ⊗ (−∇f, 1, f)`.

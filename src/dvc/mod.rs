@@ -18,6 +18,7 @@ pub mod gaussian_prefilter;
 pub mod halo_prefilter;
 pub mod image_pyramid;
 pub mod laplacian;
+pub mod matrix_kernel;
 pub mod nested_dissection;
 pub mod node_block_jacobi;
 pub mod outputs;
@@ -32,6 +33,7 @@ pub mod sparse_cholesky;
 pub mod sparse_pattern;
 pub mod spline_block_average;
 pub mod stage_voxels;
+pub mod tet_runs;
 pub mod two_level;
 pub mod voxel_set;
 

@@ -24,8 +24,8 @@ use super::assemble::{CellSums, VoxelCells, ED};
 use super::cubic_sampler::{weights_lanes, PAD};
 use super::functional::DvcImages;
 use super::sparse_pattern::DOFS_PER_NODE;
+use super::tet_runs::{lambda_affine, lambda_in, row_runs, Run};
 use super::voxel_set::VoxelSet;
-use crate::mesh::structured_tet_mesh::{KUHN_AXES, KUHN_SWAPPED, TET_FROM_ORDER};
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 
 /// Voxels evaluated together.
@@ -132,27 +132,6 @@ fn prefetch<T>(data: &[T], start: usize, len: usize) {
     let _ = (data, start, len);
 }
 
-/// The tetrahedron (0..6) of local coordinates `xi` (clamped onto the cell).
-#[inline(always)]
-fn tet_of(xi: [f32; 3]) -> usize {
-    let code = (xi[0] >= xi[1]) as usize | ((xi[1] >= xi[2]) as usize) << 1 | ((xi[0] >= xi[2]) as usize) << 2;
-    TET_FROM_ORDER[code]
-}
-
-/// Barycentric coordinates in tetrahedron `t` (the affine formula, valid beyond it too), in the
-/// kernel's single precision or in double precision.
-#[inline(always)]
-fn lambda_in<T: Copy + From<f32> + std::ops::Sub<Output = T>>(t: usize, xi: [T; 3]) -> [T; 4] {
-    let s = KUHN_AXES[t];
-    let (a, b, c) = (xi[s[0]], xi[s[1]], xi[s[2]]);
-    let one = T::from(1.0);
-    if KUHN_SWAPPED[t] {
-        [one - a, b - c, a - b, c]
-    } else {
-        [one - a, a - b, b - c, c]
-    }
-}
-
 /// Per-thread row buffers of the kernel, structure of arrays.
 #[derive(Debug, Clone, Default)]
 pub struct RowScratch {
@@ -220,31 +199,6 @@ fn flush_lanes(acc: &mut [f64; W], lanes: &mut [f32; W]) {
     }
 }
 
-/// One run of a row: voxels `start..end` (row offsets) in tetrahedron `t`.
-#[derive(Debug, Clone, Copy)]
-struct Run {
-    start: usize,
-    end: usize,
-    t: usize,
-}
-
-/// [`lambda_in`] in double precision, as the affine function of the voxel offsets `o` from the
-/// hexahedron's first voxel, at local coordinates `ξ = xi0 + o ⊙ step`: `λₐ(o) = αₐ + βₐ · o`.
-fn lambda_affine(t: usize, xi0: [f64; 3], step: [f64; 3]) -> ([f64; 4], [[f64; 3]; 4]) {
-    let lam = |xi: [f64; 3]| lambda_in(t, xi);
-    let alpha = lam(xi0);
-    let mut beta = [[0.0; 3]; 4];
-    for axis in 0..3 {
-        let mut x = xi0;
-        x[axis] += step[axis];
-        let l = lam(x);
-        for a in 0..4 {
-            beta[a][axis] = l[a] - alpha[a];
-        }
-    }
-    (alpha, beta)
-}
-
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn cell_rhs_impl(
@@ -278,7 +232,7 @@ fn cell_rhs_impl(
     let dxi = inv[0] as f32;
     let clamp = |v: f32| v.clamp(0.0, 1.0);
     let mut outside = 0.0f32;
-    let mut runs = [Run { start: 0, end: 0, t: 0 }; 3];
+    let mut runs = [Run::default(); 3];
     // Per tetrahedron, unknown and lane: the moments Σ q r, Σ oₓ q r, Σ o_y q r, Σ o_z q r of
     // the voxel offsets o from the hexahedron's first voxel, and Σ r², Σ w.
     let mut mom = [[[[0.0f32; W]; 4]; DOFS_PER_NODE]; 6];
@@ -305,30 +259,10 @@ fn cell_rhs_impl(
             // (a) Runs of one tetrahedron, and the sampling points and grey-level fields.
             let xr0 = xi_of(0, rx.0);
             let (cy, cz) = (clamp(xy), clamp(xz));
-            let mut n_runs = 0;
-            let mut i = 0;
-            while i < len {
+            let n_runs = row_runs(xr0, dxi, cy, cz, len, &mut runs);
+            for run in &runs[..n_runs] {
+                let (i, e, t) = (run.start, run.end, run.t);
                 let xi0 = xr0 + i as f32 * dxi;
-                let t = tet_of([clamp(xi0), cy, cz]);
-                // Along x only ξₓ changes: the tetrahedron changes where ξₓ reaches ξ_y or ξ_z.
-                // Start from the computed crossing, then settle rounding by the rule itself.
-                let mut e = len;
-                let xc = clamp(xi0);
-                for cut in [cy, cz] {
-                    if xc < cut {
-                        let n = ((cut - xr0) / dxi).ceil();
-                        if n < e as f32 {
-                            e = (n.max((i + 1) as f32)) as usize;
-                        }
-                    }
-                }
-                let tet_at = |n: usize| tet_of([clamp(xr0 + n as f32 * dxi), cy, cz]);
-                while e > i + 1 && tet_at(e - 1) != t {
-                    e -= 1;
-                }
-                while e < len && tet_at(e) == t {
-                    e += 1;
-                }
                 let l0 = lambda_in(t, [xi0, xy, xz]);
                 let l1 = lambda_in(t, [xi0 + dxi, xy, xz]);
                 let dl: [f32; 4] = std::array::from_fn(|a| l1[a] - l0[a]);
@@ -354,15 +288,6 @@ fn cell_rhs_impl(
                         *v = f0[d] + n as f32 * df[d];
                     }
                 }
-                // A row crosses at most three tetrahedra of its hexahedron; a fourth run can
-                // only come from rounding at a tie, and joins the previous one.
-                if n_runs < 3 {
-                    runs[n_runs] = Run { start: i, end: e, t };
-                    n_runs += 1;
-                } else {
-                    runs[2].end = e;
-                }
-                i = e;
             }
             // Padding lanes repeat the last voxel's point one voxel further on, with zero weight.
             for v in len..padded_len {
