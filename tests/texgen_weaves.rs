@@ -30,16 +30,14 @@ fn scored_with(name: &str, lattice: LatticeSource, segment_args: &[&str]) -> tex
     s
 }
 
+/// `weavemap lattice` with its defaults finds TexGen's own cell on the angle interlock and on the
+/// layer-to-layer interlock (whose stacking vector, 28.0 voxels along y in a region 56 thick, lies
+/// at the edge of the autocorrelation's lag window and is measured through a1 + a2).
 #[test]
 fn the_lattice_command_finds_texgens_lattice() {
-    for name in ["angle_interlock_lenticular"] {
+    for name in ["angle_interlock_lenticular", "layer_to_layer"] {
         let dir = tempfile::tempdir().unwrap();
-        // The segmentation may fail on these cells; the lattice is written before it runs.
-        let _ = run_cell_stages(name, dir.path(), LatticeSource::Found, &[]);
-        let text = std::fs::read_to_string(dir.path().join("lattice/lattice.json")).expect("lattice.json");
-        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-        let vectors: [[f64; 3]; 3] = serde_json::from_value(v["vectors"].clone()).unwrap();
-        let lattice = weavemap::lattice::Lattice::new(vectors, [0.0; 3]).unwrap();
+        let lattice = texgen_case::run_lattice(name, dir.path()).unwrap_or_else(|e| panic!("{name}: {e}"));
         let truth = texgen_case::read_truth(name);
         let t = weavemap::lattice::Lattice::new(truth.lattice.vectors, truth.lattice.origin).unwrap();
         let integer = |basis: &weavemap::lattice::Lattice, v: nalgebra::Vector3<f64>| {
@@ -48,9 +46,10 @@ fn the_lattice_command_finds_texgens_lattice() {
         for i in 0..3 {
             assert!(
                 integer(&lattice, t.a(i)),
-                "{name}: TexGen's a{} = {:?} is not on the found lattice {vectors:?}",
+                "{name}: TexGen's a{} = {:?} is not on the found lattice {:?}",
                 i + 1,
-                t.a(i)
+                t.a(i),
+                lattice.vectors
             );
             assert!(
                 integer(&t, lattice.a(i)),
@@ -59,6 +58,7 @@ fn the_lattice_command_finds_texgens_lattice() {
                 lattice.a(i)
             );
         }
+        assert!(texgen_case::lattice_right(name, &lattice), "{name}: {:?}", lattice.vectors);
     }
 }
 

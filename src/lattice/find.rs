@@ -310,6 +310,39 @@ fn height_at(c: &Correlation, peaks: &[Peak], v: Vector3<f64>) -> f64 {
     }
 }
 
+/// Whether lag `v` lies in the autocorrelation's window, where `C` can be read.
+fn in_window(c: &Correlation, v: &Vector3<f64>) -> bool {
+    (0..3).all(|a| v[a].abs() <= c.half[a] as f64 - 1.0)
+}
+
+/// The heights of the basis vectors of `t` (rows). A vector just past the lag window (a repeat
+/// that the region holds about twice, `2 |v_a| ≤ n_a + tol` on every axis, tol the matching
+/// tolerance: a stacking vector of half the region's thickness) and met by no maximum is also
+/// read at its images `a_i + Σ_{j≠i} c_j a_j`, `c_j ∈ {−1, 0, 1}`, that the window holds, the
+/// highest of them: with the two other rows they generate the same lattice, so the basis is strong
+/// when they are. A vector the region holds fewer than about two times is read only where it is.
+fn basis_heights(c: &Correlation, peaks: &[Peak], t: &Matrix3<f64>) -> [f64; 3] {
+    [0, 1, 2].map(|i| {
+        let v = t.row(i).transpose();
+        let direct = height_at(c, peaks, v);
+        let twice = (0..3).all(|a| 2.0 * v[a].abs() <= c.region[a] as f64 + match_tol(&v));
+        if in_window(c, &v) || !twice {
+            return direct;
+        }
+        let (j, k) = ((i + 1) % 3, (i + 2) % 3);
+        let mut best = direct;
+        for cj in -1..=1 {
+            for ck in -1..=1 {
+                let w = v + t.row(j).transpose() * cj as f64 + t.row(k).transpose() * ck as f64;
+                if in_window(c, &w) {
+                    best = best.max(height_at(c, peaks, w));
+                }
+            }
+        }
+        best
+    })
+}
+
 fn fmt_vec(v: &[f64; 3]) -> String {
     format!("({:.1}, {:.1}, {:.1})", v[0], v[1], v[2])
 }
@@ -345,7 +378,7 @@ fn decide_by_prediction<T: Voxel>(
             continue;
         }
         let (score, checked, significant_points) = tiling_score(c, sig, &t);
-        let heights = [0, 1, 2].map(|r| height_at(c, significant, t.row(r).transpose()));
+        let heights = basis_heights(c, significant, &t);
         if strong(&heights) && tie(score) {
             let volume = t.determinant().abs();
             let k = Candidate { t, volume, score, checked, significant: significant_points, heights };
@@ -470,7 +503,7 @@ pub fn find_lattice<T: Voxel>(f: ArrayView3<T>, opts: &LatticeOptions) -> Result
                     continue;
                 }
                 let (score, checked, strong) = tiling_score(&c, &sig, &t);
-                let heights = [0, 1, 2].map(|r| height_at(&c, &significant, t.row(r).transpose()));
+                let heights = basis_heights(&c, &significant, &t);
                 cands.push(Candidate { t, volume, score, checked, significant: strong, heights });
             }
         }

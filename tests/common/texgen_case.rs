@@ -204,6 +204,22 @@ pub enum LatticeSource {
     Truth,
 }
 
+/// Renders the case into `dir/real.tif`, runs `weavemap lattice` on it with its defaults into
+/// `dir/lattice` and returns the lattice it wrote.
+pub fn run_lattice(name: &str, dir: &Path) -> Result<Lattice, String> {
+    let truth = read_truth(name);
+    let labels = read_labels(name, truth.shape);
+    let grey = render(&labels, &read_tangents(name, truth.shape), 1);
+    let real = dir.join("real.tif");
+    weavemap::volume::io::write_volume(&real, &Volume::new(grey)).map_err(|e| e.to_string())?;
+    let p = |s: &str| dir.join(s).to_string_lossy().into_owned();
+    weavemap(&["lattice", &p("real.tif"), "--out", &p("lattice")])?;
+    let text = std::fs::read_to_string(dir.join("lattice/lattice.json")).map_err(|e| e.to_string())?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+    let vectors: [[f64; 3]; 3] = serde_json::from_value(v["vectors"].clone()).map_err(|e| e.to_string())?;
+    Lattice::new(vectors, [0.0; 3]).map_err(|e| e.to_string())
+}
+
 /// Renders the case into `dir/real.tif` and runs `weavemap lattice` (or takes the true lattice),
 /// `cell` and `segment` with their defaults (plus `extra_segment_args`) into `dir`.
 pub fn run_cell_stages(
@@ -419,6 +435,15 @@ fn classes(truth: &Truth, t: &Lattice, found: &Lattice) -> Option<Vec<usize>> {
         }
     }
     Some((0..class.len()).map(|i| root(&mut class, i)).collect())
+}
+
+/// Whether `found` is the weave's lattice (the test of [`CaseScore::lattice_right`]): TexGen's
+/// lattice is a sub-lattice of it and each of its vectors carries every TexGen yarn onto one of
+/// its kind.
+pub fn lattice_right(name: &str, found: &Lattice) -> bool {
+    let truth = read_truth(name);
+    let t = Lattice::new(truth.lattice.vectors, truth.lattice.origin).expect("the truth's lattice");
+    (0..3).all(|i| is_integer_combination(found, &t.a(i))) && classes(&truth, &t, found).is_some()
 }
 
 /// Scores what the cell stages found against the truth of the case.
