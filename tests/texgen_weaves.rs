@@ -3,7 +3,8 @@
 //!
 //! What holds today (the whole table, every case, is in BENCHMARKS.md, "Weaves made by TexGen",
 //! from `cargo run --release --example texgen_weaves`): `weavemap lattice` finds TexGen's lattice
-//! on the angle interlock (not yet on the others); on TexGen's lattice the default segmentation finds every yarn of the 5-harness
+//! on the angle interlock and the layer-to-layer interlock (not yet on the others, BENCHMARKS.md,
+//! "The lattice on the TexGen weaves"); on TexGen's lattice the default segmentation finds every yarn of the 5-harness
 //! satin with its period, and every yarn of the nested 2/2 twill (the family masks, which the
 //! default `--family-masks auto` takes there); `--family-masks on` brings the satin's centrelines
 //! closer. The accuracy (0.5 voxel,

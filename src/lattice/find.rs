@@ -21,8 +21,10 @@
 //!    `(1 + (k - 1) r) / k` of it (index `k`), at most 0.9 for `r ≤ 0.8`; a coarser one (a
 //!    sub-lattice) scores about the same, its extra points being lattice points too.
 //! 4. **Choice.** Among the candidates whose three vectors are strong (height at least
-//!    `strong_fraction h_max`) and that score within `tie_tolerance` (5 %) of the best, the one
-//!    with the smallest cell: the smallest cell whose translates reproduce the region.
+//!    `strong_fraction h_max`; a vector just past the lag window that the region holds about
+//!    twice is read at its images modulo the two others, `basis_heights`) and that score within
+//!    `tie_tolerance` (5 %) of the best, the one with the smallest cell: the smallest cell whose
+//!    translates reproduce the region.
 //! 5. **Report.** Significant maxima the lattice does not explain, of height at least
 //!    `near_symmetry_floor h_max`, are the near-symmetries set aside, listed with their heights
 //!    and cell coordinates; finer candidate cells that lost are listed with their scores.
