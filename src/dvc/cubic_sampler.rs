@@ -232,6 +232,98 @@ impl CubicCoefficients {
     }
 }
 
+/// Points evaluated together by [`CubicCoefficients::values_lanes`].
+pub const LANES: usize = 8;
+
+impl CubicCoefficients {
+    /// `g` at [`LANES`] points `(x[l], y[l], z[l])` (voxel coordinates). When the points lie
+    /// inside the planes held and share the integer offset `⌊p⌋ − (l, 0, 0)` (consecutive voxels
+    /// displaced by a field smooth at the voxel scale), the four x-taps of all points form one
+    /// run of `LANES + 3` coefficients in each of the sixteen (y, z) rows, and each row costs
+    /// four multiply-adds over the lanes; other points are evaluated one by one
+    /// ([`Self::value`]). Both agree to rounding.
+    #[inline(always)]
+    pub fn values_lanes(&self, x: &[f32; LANES], y: &[f32; LANES], z: &[f32; LANES]) -> [f32; LANES] {
+        let fl: [[f32; LANES]; 3] = [x, y, z].map(|p| std::array::from_fn(|l| p[l].floor()));
+        let (zlo, zhi) = (self.z0 as f32, (self.z1 - 1) as f32);
+        let inside = (0..LANES).all(|l| {
+            x[l] >= 0.0 && x[l] <= self.max[0] && y[l] >= 0.0 && y[l] <= self.max[1] && z[l] >= zlo && z[l] <= zhi
+        });
+        let same = inside
+            && (1..LANES).all(|l| fl[0][l] - l as f32 == fl[0][0] && fl[1][l] == fl[1][0] && fl[2][l] == fl[2][0]);
+        if !same {
+            return std::array::from_fn(|l| self.value([x[l], y[l], z[l]]));
+        }
+        let frac = |p: &[f32; LANES], f: &[f32; LANES]| -> [f32; LANES] { std::array::from_fn(|l| p[l] - f[l]) };
+        let (wx, wy, wz) =
+            (weights_lanes(&frac(x, &fl[0])), weights_lanes(&frac(y, &fl[1])), weights_lanes(&frac(z, &fl[2])));
+        let base = (fl[0][0] as usize + PAD - 1)
+            + self.sy * (fl[1][0] as usize + PAD - 1)
+            + self.sz * (fl[2][0] as usize + PAD - 1 - self.z0);
+        self.lanes_at(base, &wx, &wy, &wz)
+    }
+
+    /// The fast path of [`Self::values_lanes`]: padded index `base` of lane 0's tap 0 and the
+    /// lanes' weights.
+    #[inline(always)]
+    pub(crate) fn lanes_at(
+        &self,
+        base: usize,
+        wx: &[[f32; LANES]; 4],
+        wy: &[[f32; LANES]; 4],
+        wz: &[[f32; LANES]; 4],
+    ) -> [f32; LANES] {
+        let mut acc = [0.0f32; LANES];
+        for kz in 0..4 {
+            let mut az = [0.0f32; LANES];
+            for ky in 0..4 {
+                let o = base + kz * self.sz + ky * self.sy;
+                let r: &[f32; LANES + 3] = self.data[o..o + LANES + 3].try_into().expect("row inside the padding");
+                for l in 0..LANES {
+                    let sx = wx[0][l] * r[l] + wx[1][l] * r[l + 1] + wx[2][l] * r[l + 2] + wx[3][l] * r[l + 3];
+                    az[l] += wy[ky][l] * sx;
+                }
+            }
+            for l in 0..LANES {
+                acc[l] += wz[kz][l] * az[l];
+            }
+        }
+        acc
+    }
+
+    /// `g` at the voxel centres of plane `k` (`z0 ≤ k < z1`), into `out` (`[y][x]`, x fastest):
+    /// there the cubic B-spline weighs its coefficients `1/6, 4/6, 1/6` along each axis, applied
+    /// one axis at a time (about 12 products per voxel where [`Self::value`] takes 64).
+    pub fn plane_values(&self, k: usize, out: &mut [f32]) {
+        let [nx, ny, _] = self.shape;
+        assert!(k >= self.z0 && k < self.z1 && out.len() == nx * ny, "plane {k} of the coefficients held");
+        const W: [f32; 3] = [1.0 / 6.0, 4.0 / 6.0, 1.0 / 6.0];
+        // Along x, rows −1 … ny of planes k − 1 … k + 1.
+        let rows = ny + 2;
+        let mut along_x = vec![0.0f32; 3 * rows * nx];
+        for dz in 0..3 {
+            let kp = k + PAD + dz - 1 - self.z0;
+            for jr in 0..rows {
+                let line = &self.data[kp * self.sz + (jr + PAD - 1) * self.sy + PAD - 1..][..nx + 2];
+                let dst = &mut along_x[(dz * rows + jr) * nx..][..nx];
+                for (i, v) in dst.iter_mut().enumerate() {
+                    *v = W[0] * line[i] + W[1] * line[i + 1] + W[2] * line[i + 2];
+                }
+            }
+        }
+        for (j, row) in out.chunks_mut(nx).enumerate() {
+            for (i, v) in row.iter_mut().enumerate() {
+                let mut acc = 0.0f32;
+                for dz in 0..3 {
+                    let at = |jr: usize| along_x[(dz * rows + jr) * nx + i];
+                    acc += W[dz] * (W[0] * at(j) + W[1] * at(j + 1) + W[2] * at(j + 2));
+                }
+                *v = acc;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -259,6 +351,37 @@ mod tests {
             assert!((v2 as f64 - v).abs() < 1e-3);
             for a in 0..3 {
                 assert!((g2[a] as f64 - g[a]).abs() < 1e-3, "gradient at {p:?}: {g2:?} vs {g:?}");
+            }
+        }
+        // Eight points at once: consecutive voxels under a smooth shift (the fast path), and
+        // scattered ones (point by point).
+        for shift in [[0.31f32, -0.42, 0.77], [2.6, 1.2, -0.3]] {
+            let (x, y, z): ([f32; LANES], [f32; LANES], [f32; LANES]) = (
+                std::array::from_fn(|l| 2.0 + l as f32 + shift[0] + 0.01 * l as f32),
+                std::array::from_fn(|_| 4.0 + shift[1]),
+                std::array::from_fn(|l| 5.0 + shift[2] - 0.005 * l as f32),
+            );
+            let lanes = ours.values_lanes(&x, &y, &z);
+            for l in 0..LANES {
+                assert!((lanes[l] - ours.value([x[l], y[l], z[l]])).abs() < 1e-4, "lane {l}");
+            }
+        }
+        let (x, y, z) =
+            ([0.5, 12.5, -1.0, 3.3, 7.7, 1.0, 9.9, 11.0], [1.0; LANES], [2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
+        let lanes = ours.values_lanes(&x, &y, &z);
+        for l in 0..LANES {
+            assert_eq!(lanes[l], ours.value([x[l], y[l], z[l]]), "lane {l}");
+        }
+        // At the voxel centres of a plane: the plane's values.
+        let mut plane = vec![0.0f32; nx * ny];
+        for k in [0, 5, nz - 1] {
+            ours.plane_values(k, &mut plane);
+            for j in 0..ny {
+                for i in 0..nx {
+                    let v = plane[j * nx + i];
+                    assert!((v - ours.value([i as f32, j as f32, k as f32])).abs() < 1e-4, "({i}, {j}, {k})");
+                    assert!((v - vol[[k, j, i]]).abs() < 1e-3, "interpolates at ({i}, {j}, {k})");
+                }
             }
         }
         // Outside, the point is clamped onto the border.

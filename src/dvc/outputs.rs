@@ -18,7 +18,7 @@ use ndarray::{Array3, ArrayView3, Axis};
 use rayon::prelude::*;
 
 use super::block::VoxelBox;
-use super::cubic_sampler::CubicCoefficients;
+use super::cubic_sampler::{CubicCoefficients, LANES};
 use super::functional::DvcImages;
 use super::gauss_newton::IterationRecord;
 use super::halo_prefilter::{halo_planes, read_range, slab_coefficients, HALO_TOLERANCE};
@@ -155,14 +155,18 @@ fn field_planes(
     let planes = res.axis_iter_mut(Axis(0)).zip(diff.axis_iter_mut(Axis(0))).zip(corr.axis_iter_mut(Axis(0)));
     planes.collect::<Vec<_>>().into_par_iter().enumerate().for_each(|(kl, ((mut res, mut diff), mut corr))| {
         let k = k0 + kl;
+        // g at the plane's voxel centres, then per row the sampling points x + u(x) (and b, c)
+        // of the voxels inside the mesh, g there eight at a time.
+        let mut g0 = vec![0.0f32; nx * ny];
+        g.plane_values(k, &mut g0);
+        let padded = nx.div_ceil(LANES) * LANES;
+        let [mut px, mut py, mut pz, mut gu] = std::array::from_fn(|_| vec![0.0f32; padded]);
+        let (mut b_row, mut c_row) = (vec![0.0f64; nx], vec![0.0f64; nx]);
+        let mut inside = vec![false; nx];
         for j in 0..ny {
             for i in 0..nx {
                 let x = [i as f64, j as f64, k as f64];
-                let r = f[[kl, j, i]];
-                let at = |d: [f64; 3]| g.value([(x[0] + d[0]) as f32, (x[1] + d[1]) as f32, (x[2] + d[2]) as f32]);
-                let g0 = at([0.0; 3]);
-                diff[[j, i]] = r - g0;
-                match mesh.locate(x) {
+                inside[i] = match mesh.locate(x) {
                     Some(loc) => {
                         let nodes = mesh.element_nodes(loc.element);
                         let mut u = [0.0; 3];
@@ -175,14 +179,34 @@ fn field_planes(
                             b += l * fields.b[nodes[a]];
                             c += l * fields.c[nodes[a]];
                         }
-                        let gu = at(u);
-                        res[[j, i]] = (r as f64 * (1.0 + c) + b - gu as f64) as f32;
-                        corr[[j, i]] = gu;
+                        (px[i], py[i], pz[i]) = ((x[0] + u[0]) as f32, (x[1] + u[1]) as f32, (x[2] + u[2]) as f32);
+                        (b_row[i], c_row[i]) = (b, c);
+                        true
                     }
                     None => {
-                        res[[j, i]] = 0.0;
-                        corr[[j, i]] = g0;
+                        (px[i], py[i], pz[i]) = (i as f32, j as f32, k as f32);
+                        false
                     }
+                };
+            }
+            // Padding lanes continue the row by whole voxels.
+            for v in nx..padded {
+                (px[v], py[v], pz[v]) = (px[nx - 1] + (v - nx + 1) as f32, py[nx - 1], pz[nx - 1]);
+            }
+            for b0 in (0..padded).step_by(LANES) {
+                let lane = |v: &[f32]| -> [f32; LANES] { v[b0..b0 + LANES].try_into().expect("lane block") };
+                gu[b0..b0 + LANES].copy_from_slice(&g.values_lanes(&lane(&px), &lane(&py), &lane(&pz)));
+            }
+            for i in 0..nx {
+                let r = f[[kl, j, i]];
+                let g_at_x = g0[j * nx + i];
+                diff[[j, i]] = r - g_at_x;
+                if inside[i] {
+                    res[[j, i]] = (r as f64 * (1.0 + c_row[i]) + b_row[i] - gu[i] as f64) as f32;
+                    corr[[j, i]] = gu[i];
+                } else {
+                    res[[j, i]] = 0.0;
+                    corr[[j, i]] = g_at_x;
                 }
             }
         }
@@ -294,4 +318,54 @@ pub fn write_outputs_region(
     write_convergence_plot(&png, &reg.log)?;
     written.push(png);
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_three_volumes_are_the_fields_formulas_at_every_voxel() {
+        // A smooth texture; a mesh over part of the volume (voxels outside it keep g), and an
+        // affine field that moves some sampling points out of g (clamped onto its border).
+        let (nx, ny, nz) = (29, 17, 13);
+        let tex = |x: f64, y: f64, z: f64| 100.0 + 30.0 * ((0.6 * x + 0.2 * y).sin() + (0.45 * z - 0.3 * y).cos());
+        let f = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| tex(i as f64, j as f64, k as f64) as f32);
+        let gvol = Array3::from_shape_fn((nz, ny, nx), |(k, j, i)| tex(i as f64 + 0.4, j as f64, k as f64) as f32);
+        let g = CubicCoefficients::from_volume(gvol.view());
+        let mesh = StructuredTetMesh::over_box([2.0, 1.0, 0.0], [26.0, 16.0, 12.0], [6.0, 5.0, 4.0]).unwrap();
+        let n = mesh.n_nodes();
+        let fields = NodalFields {
+            u: (0..n).map(|a| mesh.node_position(a)).map(|x| [0.4 + 0.05 * x[2], -0.3 + 0.02 * x[0], 0.6]).collect(),
+            b: (0..n).map(|a| 0.1 * mesh.node_position(a)[1]).collect(),
+            c: (0..n).map(|a| 0.002 * mesh.node_position(a)[0]).collect(),
+        };
+        let mut out: [Array3<f32>; 3] = std::array::from_fn(|_| Array3::zeros((nz, ny, nx)));
+        field_planes(f.view(), 0, &g, &mesh, &fields, &mut out);
+        let [res, diff, corr] = &out;
+        let mut inside = 0;
+        for ((k, j, i), &r) in f.indexed_iter() {
+            let x = [i as f64, j as f64, k as f64];
+            let g0 = g.value(x.map(|v| v as f32));
+            assert!((diff[[k, j, i]] - (r - g0)).abs() < 1e-3, "initial difference at {x:?}");
+            match mesh.locate(x) {
+                Some(loc) => {
+                    inside += 1;
+                    // The fields are affine: their interpolants are the formulas themselves.
+                    let u = [0.4 + 0.05 * x[2], -0.3 + 0.02 * x[0], 0.6];
+                    let (b, c) = (0.1 * x[1], 0.002 * x[0]);
+                    assert!(loc.lambda.iter().all(|&l| l > -1e-9));
+                    let gu = g.value([0, 1, 2].map(|a| (x[a] + u[a]) as f32)) as f64;
+                    assert!((corr[[k, j, i]] as f64 - gu).abs() < 1e-3, "corrected at {x:?}");
+                    let expected = r as f64 * (1.0 + c) + b - gu;
+                    assert!((res[[k, j, i]] as f64 - expected).abs() < 1e-3, "residual at {x:?}");
+                }
+                None => {
+                    assert_eq!(res[[k, j, i]], 0.0);
+                    assert!((corr[[k, j, i]] - g0).abs() < 1e-3);
+                }
+            }
+        }
+        assert!(inside > 0 && inside < f.len());
+    }
 }

@@ -360,23 +360,7 @@ fn cell_rhs_impl(
                             prefetch(coef, base + kz * sz + 4 * sy, len + 3);
                         }
                     }
-                    let mut acc = [0.0f32; W];
-                    for kz in 0..4 {
-                        let mut az = [0.0f32; W];
-                        for ky in 0..4 {
-                            let o = base + kz * sz + ky * sy;
-                            let r: &[f32; W + 3] = coef[o..o + W + 3].try_into().expect("row inside the padding");
-                            for l in 0..W {
-                                let sx =
-                                    wx[0][l] * r[l] + wx[1][l] * r[l + 1] + wx[2][l] * r[l + 2] + wx[3][l] * r[l + 3];
-                                az[l] += wy[ky][l] * sx;
-                            }
-                        }
-                        for l in 0..W {
-                            acc[l] += wz[kz][l] * az[l];
-                        }
-                    }
-                    *gv = acc;
+                    *gv = images.g.lanes_at(base, &wx, &wy, &wz);
                 } else {
                     for l in 0..W {
                         gv[l] = if scratch.w[b0 + l] != 0.0 {
