@@ -243,6 +243,12 @@ fn rigid_initial_translation_comes_from_the_cross_correlation() {
     let g_small = pair.g.slice(ndarray::s![..40, ..36, ..44]).to_owned();
     let est2 = weavemap::dvc::rigid_translation(pair.f.view(), g_small.view(), None).unwrap();
     assert!((0..3).all(|a| (est2[a] - t[a]).abs() < 0.3), "{est2:?}");
+    // A pair above the full-resolution limit is searched on 2-voxel block averages.
+    let shape = [176, 128, 160];
+    assert_eq!(weavemap::dvc::rigid_init::rigid_level(shape), 2);
+    let pair = make_pair(shape, &tex, &move |_| t, &|_| 0.0, &|_| 0.0, 1.0, 4);
+    let est = weavemap::dvc::rigid_translation(pair.f.view(), pair.g.view(), None).unwrap();
+    assert!((0..3).all(|a| (est[a] - t[a]).abs() < 0.5), "estimated {est:?}, true {t:?}");
 }
 
 /// A woven pair of the synthetic generator: the real volume of `preset` against a reference rendered
