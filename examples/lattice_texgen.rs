@@ -23,8 +23,7 @@ fn main() {
     let names = if args.is_empty() { texgen_case::case_names() } else { args };
     for name in names {
         let truth = texgen_case::read_truth(&name);
-        let labels = texgen_case::read_labels(&name, truth.shape);
-        let grey = texgen_case::render(&labels, &texgen_case::read_tangents(&name, truth.shape), 1);
+        let grey = texgen_case::render_case(&name);
         let t = Lattice::new(truth.lattice.vectors, [0.0; 3]).unwrap();
         if let Some(dir) = std::env::var_os("DUMP") {
             let bytes: Vec<u8> = grey.iter().flat_map(|v| v.to_le_bytes()).collect();

@@ -7,6 +7,11 @@ run oblique to every image axis, and classified at every voxel centre by TexGen'
 (`CTextile.GetPointInformation`). Written per case into `tests/data/texgen/<name>/`:
 
 - `labels.raw.gz`: u8, z-major `[z][y][x]`: 0 the matrix, 1 + TexGen's yarn index inside a yarn;
+- `fraction.raw.gz`: u8, z-major: the voxel's yarn fraction × 255 (the share of it inside any yarn),
+  the partial-volume value a CT scan integrates over the voxel; TexGen's point query on an s × s × s
+  sub-grid of the voxel (s = 3: offsets −⅓, 0, +⅓ voxel on each axis). Only the voxels whose 26
+  neighbours do not all share their centre label are sub-sampled; the others are whole (255 inside a
+  yarn, 0 in the matrix);
 - `tangents.raw.gz`: i8 × 3 per voxel (x, y, z of the yarn's unit tangent there, × 127, in image
   coordinates, signed so that its largest component is positive; 0 in the matrix), for the fibre
   texture the tests render along the yarns;
@@ -21,11 +26,16 @@ the axis map (TexGen x → image z, y → x, z → y: warps run near z, wefts ne
 y as in the rest of weavemap), `R` the turn of the case and `s` its voxels per TexGen unit. A layer
 stack repeats the textile along TexGen's z by its thickness `T`, shifted in plane by `shift`.
 
-The grey volume is rendered from the labels by the tests (blur, noise), so the committed data stay
-small; this script is run once, by hand (about a minute per case on two cores):
+The grey volume is rendered from the fraction (or the labels) by the tests (blur, noise), so the
+committed data stay small; this script is run once, by hand (about a minute per case on two cores for
+the centres, a few more for the fraction):
 
-    python3 scripts/texgen_weaves.py tests/data/texgen
+    python3 scripts/texgen_weaves.py tests/data/texgen [CASE ...]
+    python3 scripts/texgen_weaves.py --fraction-only tests/data/texgen [CASE ...]   # fraction.raw.gz alone,
+        # from the case's committed labels.raw.gz and truth.json (the other files are left as they are)
 """
+
+import argparse
 
 import gzip
 import json
@@ -140,6 +150,62 @@ CASES = {
 }
 
 
+def classify(textile, q, want_tangents):
+    """TexGen's point query at the points `q` (n × 3, TexGen units): 0 or 1 + yarn index, and the
+    yarn tangents (TexGen frame) if asked."""
+    labels = np.zeros(len(q), dtype=np.uint8)
+    tangents = np.zeros((len(q), 3), dtype=np.float64) if want_tangents else None
+    chunk = 200_000
+    for s0 in range(0, len(q), chunk):
+        pts = tg.XYZVector()
+        for a, b, c in q[s0 : s0 + chunk]:
+            pts.push_back(tg.XYZ(float(a), float(b), float(c)))
+        info = tg.PointInfoVector()
+        textile.GetPointInformation(pts, info, 1e-9)
+        labels[s0 : s0 + chunk] = [info[i].iYarnIndex + 1 for i in range(len(info))]
+        if want_tangents:
+            tangents[s0 : s0 + chunk] = [
+                (info[i].YarnTangent.x, info[i].YarnTangent.y, info[i].YarnTangent.z) for i in range(len(info))
+            ]
+    return labels, tangents
+
+
+def boundary_voxels(labels):
+    """Voxels (z-major volume) whose 26 neighbours do not all share their label (faces clamped)."""
+    padded = np.pad(labels, 1, mode="edge")
+    nz, ny, nx = labels.shape
+    mixed = np.zeros(labels.shape, dtype=bool)
+    for dz in range(3):
+        for dy in range(3):
+            for dx in range(3):
+                mixed |= padded[dz : dz + nz, dy : dy + ny, dx : dx + nx] != labels
+    return mixed
+
+
+def yarn_fraction(textile, labels, textile_from_image, sub):
+    """The yarn fraction × 255 of every voxel (u8, the shape of `labels`): the share of an
+    `sub`³ sub-grid of the voxel (offsets (k + ½)/sub − ½, k = 0 … sub − 1) inside any yarn, on the
+    voxels of `boundary_voxels`; whole elsewhere. `textile_from_image` maps voxel positions (n × 3,
+    x, y, z) into TexGen's frame, folded into the stack's layer. Returns the fraction, the number of
+    voxels sub-sampled and the seconds of TexGen's queries."""
+    mixed = boundary_voxels(labels)
+    fraction = np.where(labels > 0, 255, 0).astype(np.uint8)
+    z, y, x = np.nonzero(mixed)
+    centres = np.stack([x, y, z], axis=1).astype(float)
+    k = (np.arange(sub) + 0.5) / sub - 0.5
+    offsets = np.stack(np.meshgrid(k, k, k, indexing="ij"), axis=-1).reshape(-1, 3)
+    t0 = time.time()
+    inside = np.zeros(len(centres), dtype=np.int64)
+    chunk = 8000
+    for s0 in range(0, len(centres), chunk):
+        p = (centres[s0 : s0 + chunk, None, :] + offsets[None, :, :]).reshape(-1, 3)
+        l, _ = classify(textile, textile_from_image(p), False)
+        inside[s0 : s0 + chunk] = (l.reshape(-1, len(offsets)) > 0).sum(axis=1)
+    seconds = time.time() - t0
+    fraction[z, y, x] = np.round(255.0 * inside / len(offsets)).astype(np.uint8)
+    return fraction, len(centres), seconds
+
+
 def yarn_size(textile, index, is_x):
     """Width and height (TexGen units) of yarn `index` of the x or y family."""
     try:
@@ -150,7 +216,21 @@ def yarn_size(textile, index, is_x):
         return None
 
 
-def make_case(name, out_dir):
+def write_fraction(case_dir, fraction):
+    with gzip.open(os.path.join(case_dir, "fraction.raw.gz"), "wb", compresslevel=9) as f:
+        f.write(fraction.tobytes())
+
+
+def report_fraction(name, labels, fraction, mixed, sub, seconds):
+    whole = (labels > 0).mean()
+    print(
+        f"{name}: yarn fraction {fraction.mean() / 255.0:.3f} (centres {whole:.3f}), {mixed} of {labels.size} "
+        f"voxels sub-sampled {sub}^3 in {seconds:.0f} s",
+        file=sys.stderr,
+    )
+
+
+def make_case(name, out_dir, fraction_only=False, sub=3):
     builder, scale, shape, turn, tilt_x, tilt_z, shift, weft_section = CASES[name]
     textile = builder()
     textile.AssignDefaultDomain()
@@ -177,24 +257,23 @@ def make_case(name, out_dir):
     nx, ny, nz = shape
     z, y, x = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
     p = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1).astype(float)
-    q = (p - origin) @ textile_from_voxel.T
-    layer = np.floor((q[:, 2] - lo[2]) / thickness)
-    q -= layer[:, None] * stack[None, :]
+
+    def textile_from_image(p):
+        q = (p - origin) @ textile_from_voxel.T
+        layer = np.floor((q[:, 2] - lo[2]) / thickness)
+        return q - layer[:, None] * stack[None, :]
+
+    case_dir = os.path.join(out_dir, name)
+    if fraction_only:
+        with gzip.open(os.path.join(case_dir, "labels.raw.gz"), "rb") as f:
+            labels = np.frombuffer(f.read(), dtype=np.uint8).reshape(nz, ny, nx)
+        fraction, mixed, seconds = yarn_fraction(textile, labels, textile_from_image, sub)
+        write_fraction(case_dir, fraction)
+        report_fraction(name, labels, fraction, mixed, sub, seconds)
+        return
 
     t0 = time.time()
-    labels = np.zeros(len(q), dtype=np.uint8)
-    tangents = np.zeros((len(q), 3), dtype=np.float64)
-    chunk = 200_000
-    for s0 in range(0, len(q), chunk):
-        pts = tg.XYZVector()
-        for a, b, c in q[s0 : s0 + chunk]:
-            pts.push_back(tg.XYZ(float(a), float(b), float(c)))
-        info = tg.PointInfoVector()
-        textile.GetPointInformation(pts, info, 1e-9)
-        labels[s0 : s0 + chunk] = [info[i].iYarnIndex + 1 for i in range(len(info))]
-        tangents[s0 : s0 + chunk] = [
-            (info[i].YarnTangent.x, info[i].YarnTangent.y, info[i].YarnTangent.z) for i in range(len(info))
-        ]
+    labels, tangents = classify(textile, textile_from_image(p), True)
     seconds = time.time() - t0
     t_voxel = tangents @ voxel_from_textile.T
     norm = np.linalg.norm(t_voxel, axis=1)
@@ -244,8 +323,11 @@ def make_case(name, out_dir):
             }
         )
 
-    case_dir = os.path.join(out_dir, name)
     os.makedirs(case_dir, exist_ok=True)
+    labels_zyx = labels.reshape(nz, ny, nx)
+    fraction, mixed, fraction_seconds = yarn_fraction(textile, labels_zyx, textile_from_image, sub)
+    write_fraction(case_dir, fraction)
+    report_fraction(name, labels_zyx, fraction, mixed, sub, fraction_seconds)
     with gzip.open(os.path.join(case_dir, "labels.raw.gz"), "wb", compresslevel=9) as f:
         f.write(labels.reshape(nz, ny, nx).tobytes())
     with gzip.open(os.path.join(case_dir, "tangents.raw.gz"), "wb", compresslevel=9) as f:
@@ -271,10 +353,16 @@ def make_case(name, out_dir):
 
 
 def main():
-    out_dir = sys.argv[1] if len(sys.argv) > 1 else "tests/data/texgen"
-    names = sys.argv[2:] or list(CASES)
-    for name in names:
-        make_case(name, out_dir)
+    parser = argparse.ArgumentParser(description="TexGen test weaves: labels, fraction, tangents, truth")
+    parser.add_argument("out_dir", nargs="?", default="tests/data/texgen")
+    parser.add_argument("cases", nargs="*", help="case names (default: every case)")
+    parser.add_argument("--fraction-only", action="store_true", help="write fraction.raw.gz alone")
+    parser.add_argument("--sub", type=int, default=3, help="sub-grid points per voxel and axis (3)")
+    args = parser.parse_args()
+    for name in args.cases or list(CASES):
+        if name not in CASES:
+            raise SystemExit(f"unknown case {name!r}; the cases are {', '.join(CASES)}")
+        make_case(name, args.out_dir, args.fraction_only, args.sub)
 
 
 if __name__ == "__main__":

@@ -4,11 +4,22 @@
 //! yarns found scored against TexGen's own centrelines and sections.
 //!
 //! The rendering is what a CT scan of a carbon preform looks like at this resolution, with
-//! settings fixed here once and not tuned on any case: matrix 0.30, yarn 0.70 (the label volume at
-//! the voxel centres) with a fibre texture along the yarn (TexGen's tangent at the voxel; value
-//! noise correlated over 8 voxels along the fibres and 1.5 across, 8 % standard deviation), a
-//! Gaussian point-spread function of σ = 0.9 voxel, white noise of σ = 0.05 (a contrast-to-noise
-//! ratio of 8).
+//! settings fixed here once and not tuned on any case: matrix 0.30, yarn 0.70 with a fibre texture
+//! along the yarn (TexGen's tangent at the voxel; value noise correlated over 8 voxels along the
+//! fibres and 1.5 across, 8 % standard deviation), a Gaussian point-spread function of σ = 0.9
+//! voxel, white noise of σ = 0.05 (a contrast-to-noise ratio of 8).
+//!
+//! Partial volume: each voxel's sharp grey level is the matrix plus its yarn fraction (TexGen's
+//! point query on a 3 × 3 × 3 sub-grid of the voxel, `fraction.raw.gz`) times the textured yarn's
+//! contrast, as a scan integrates the voxel; a voxel whose centre is in the matrix takes the texture
+//! of its nearest neighbour inside a yarn. This replaced the rendering from the labels at the voxel
+//! centres (still used for a case without `fraction.raw.gz`): with the layers tilted only 2–4° from
+//! the voxel planes, centre sampling placed every yarn boundary normal to y to within ±0.5 voxel by
+//! the grid, so two copies of the weave matched only when the vector between them was a whole
+//! number of voxels in y (the noise-free labels shifted by a lattice vector left 0.004–0.010 of
+//! their variance for vectors within 0.2 voxel of whole in y, 0.06–0.10 for vectors 0.3–0.42 off),
+//! a bias no scan has that made `weavemap lattice` take wrong cells (BENCHMARKS.md, "The lattice on
+//! the TexGen weaves").
 
 #![allow(dead_code)]
 
@@ -128,21 +139,95 @@ fn blur(a: &mut Array3<f32>, sigma: f64) {
     }
 }
 
+/// The yarn fraction `[z][y][x]` × 255 of each voxel (`fraction.raw.gz`, TexGen's point query on a
+/// 3 × 3 × 3 sub-grid of the voxel), or `None` for a case written without it.
+pub fn read_fraction(name: &str, shape: [usize; 3]) -> Option<Array3<u8>> {
+    let path = data_dir().join(name).join("fraction.raw.gz");
+    let file = std::fs::File::open(&path).ok()?;
+    let mut bytes = Vec::new();
+    flate2::read::GzDecoder::new(file).read_to_end(&mut bytes).expect("gzip");
+    Some(Array3::from_shape_vec((shape[2], shape[1], shape[0]), bytes).expect("fraction of the truth's shape"))
+}
+
+/// The grey volume of case `name` as the tests and examples use it: [`render`] of its labels,
+/// tangents and (where the case has it) its yarn fraction, noise seed 1.
+pub fn render_case(name: &str) -> Array3<f32> {
+    let truth = read_truth(name);
+    let labels = read_labels(name, truth.shape);
+    let fraction = read_fraction(name, truth.shape);
+    render(&labels, &read_tangents(name, truth.shape), fraction.as_ref(), 1)
+}
+
+/// The yarn whose texture a voxel takes: its own label and tangent when its centre is in a yarn,
+/// else those of the nearest of its 26 neighbours whose centre is (faces first, then edges, then
+/// corners); `None` when no neighbour's centre is in a yarn.
+fn texture_source(labels: &Array3<u8>, (z, y, x): (usize, usize, usize)) -> Option<(usize, usize, usize)> {
+    if labels[[z, y, x]] != 0 {
+        return Some((z, y, x));
+    }
+    let (nz, ny, nx) = labels.dim();
+    for order in 1..=3 {
+        for dz in -1isize..=1 {
+            for dy in -1isize..=1 {
+                for dx in -1isize..=1 {
+                    if dz.abs() + dy.abs() + dx.abs() != order {
+                        continue;
+                    }
+                    let (k, j, i) = (z as isize + dz, y as isize + dy, x as isize + dx);
+                    if k < 0 || j < 0 || i < 0 || k >= nz as isize || j >= ny as isize || i >= nx as isize {
+                        continue;
+                    }
+                    if labels[[k as usize, j as usize, i as usize]] != 0 {
+                        return Some((k as usize, j as usize, i as usize));
+                    }
+                }
+            }
+        }
+    }
+    None
+}
+
 /// The grey volume of a case (see the module documentation); `seed` picks the noise.
-pub fn render(labels: &Array3<u8>, tangents: &ndarray::Array4<f32>, seed: u64) -> Array3<f32> {
+///
+/// With the yarn fraction `f` of each voxel (`fraction`, × 255): `g = M + f · (Y (1 + T τ) − M)`,
+/// the matrix level `M`, the yarn level `Y`, the fibre texture `τ` (unit standard deviation, along
+/// the tangent of the yarn [`texture_source`] picks) of relative strength `T`; then the PSF blur and
+/// the noise. Without it (`None`), `f` is 1 where the voxel's centre is in a yarn, else 0.
+pub fn render(
+    labels: &Array3<u8>,
+    tangents: &ndarray::Array4<f32>,
+    fraction: Option<&Array3<u8>>,
+    seed: u64,
+) -> Array3<f32> {
     let mut a = Array3::from_shape_fn(labels.dim(), |(z, y, x)| {
-        let l = labels[[z, y, x]];
-        if l == 0 {
+        let f = match fraction {
+            Some(f) => f[[z, y, x]] as f32 / 255.0,
+            None => (labels[[z, y, x]] != 0) as u8 as f32,
+        };
+        if f == 0.0 {
             return MATRIX;
         }
-        let t = Vector3::new(tangents[[z, y, x, 0]], tangents[[z, y, x, 1]], tangents[[z, y, x, 2]]).cast::<f64>();
-        let t = if t.norm() > 0.5 { t.normalize() } else { Vector3::x() };
-        let p = Vector3::new(x as f64, y as f64, z as f64);
-        let along = t * p.dot(&t);
-        let q = along / TEXTURE_ALONG + (p - along) / TEXTURE_ACROSS;
-        // value_noise has a standard deviation of about 0.3.
-        let tau = weavemap::synth::noise::value_noise(seed ^ (l as u64) << 8, [q.x, q.y, q.z]) / 0.3;
-        YARN * (1.0 + (TEXTURE * tau) as f32)
+        let texture = match texture_source(labels, (z, y, x)) {
+            Some(src) => {
+                let l = labels[src];
+                let (k, j, i) = src;
+                let t =
+                    Vector3::new(tangents[[k, j, i, 0]], tangents[[k, j, i, 1]], tangents[[k, j, i, 2]]).cast::<f64>();
+                let t = if t.norm() > 0.5 { t.normalize() } else { Vector3::x() };
+                let p = Vector3::new(x as f64, y as f64, z as f64);
+                let along = t * p.dot(&t);
+                let q = along / TEXTURE_ALONG + (p - along) / TEXTURE_ACROSS;
+                // value_noise has a standard deviation of about 0.3.
+                weavemap::synth::noise::value_noise(seed ^ (l as u64) << 8, [q.x, q.y, q.z]) / 0.3
+            }
+            None => 0.0,
+        };
+        let yarn = YARN * (1.0 + (TEXTURE * texture) as f32);
+        if f == 1.0 {
+            yarn
+        } else {
+            MATRIX + f * (yarn - MATRIX)
+        }
     });
     blur(&mut a, PSF_SIGMA);
     let mut rng = super_rng(seed);
@@ -207,9 +292,7 @@ pub enum LatticeSource {
 /// Renders the case into `dir/real.tif`, runs `weavemap lattice` on it with its defaults into
 /// `dir/lattice` and returns the lattice it wrote.
 pub fn run_lattice(name: &str, dir: &Path) -> Result<Lattice, String> {
-    let truth = read_truth(name);
-    let labels = read_labels(name, truth.shape);
-    let grey = render(&labels, &read_tangents(name, truth.shape), 1);
+    let grey = render_case(name);
     let real = dir.join("real.tif");
     weavemap::volume::io::write_volume(&real, &Volume::new(grey)).map_err(|e| e.to_string())?;
     let p = |s: &str| dir.join(s).to_string_lossy().into_owned();
@@ -229,8 +312,7 @@ pub fn run_cell_stages(
     extra_segment_args: &[&str],
 ) -> Result<Found, String> {
     let truth = read_truth(name);
-    let labels = read_labels(name, truth.shape);
-    let grey = render(&labels, &read_tangents(name, truth.shape), 1);
+    let grey = render_case(name);
     let real = dir.join("real.tif");
     weavemap::volume::io::write_volume(&real, &Volume::new(grey)).map_err(|e| e.to_string())?;
     let p = |s: &str| dir.join(s).to_string_lossy().into_owned();
