@@ -3,8 +3,9 @@
 //!
 //! What holds today (the whole table, every case, is in BENCHMARKS.md, "Weaves made by TexGen",
 //! from `cargo run --release --example texgen_weaves`): `weavemap lattice` finds TexGen's lattice
-//! on the angle interlock and the layer-to-layer interlock (not yet on the others, BENCHMARKS.md,
-//! "The lattice on the TexGen weaves"); on TexGen's lattice the default segmentation finds every yarn of the 5-harness
+//! on the angle interlock and the layer-to-layer interlock, and a right smaller cell on the
+//! orthogonal weave, the twill and the satin (the nested plain weave takes the glide's half cell,
+//! BENCHMARKS.md, "The lattice on the TexGen weaves", "Partial-volume rendering"); on TexGen's lattice the default segmentation finds every yarn of the 5-harness
 //! satin with its period, and every yarn of the nested 2/2 twill (the family masks, which the
 //! default `--family-masks auto` takes there); `--family-masks on` brings the satin's centrelines
 //! closer. The accuracy (0.5 voxel,
@@ -63,6 +64,23 @@ fn the_lattice_command_finds_texgens_lattice() {
     }
 }
 
+/// On the orthogonal weave, the nested twill and the satin `weavemap lattice` takes a cell smaller
+/// than TexGen's (1/6, 1/4, 1/5 of it) that is right by the centreline test: every found vector
+/// carries every TexGen yarn onto one of its kind. (On the volumes rendered at the voxel centres
+/// it took wrong ones, whose vectors were whole voxels in y.)
+#[test]
+fn the_lattice_command_finds_a_right_smaller_cell() {
+    for (name, ratio) in [("orthogonal", 1.0 / 6.0), ("twill_nested", 0.25), ("satin_5", 0.2)] {
+        let dir = tempfile::tempdir().unwrap();
+        let lattice = texgen_case::run_lattice(name, dir.path()).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let truth = texgen_case::read_truth(name);
+        let t = weavemap::lattice::Lattice::new(truth.lattice.vectors, truth.lattice.origin).unwrap();
+        let measured = lattice.cell_volume() / t.cell_volume();
+        assert!((measured - ratio).abs() < 0.02, "{name}: cell volume ratio {measured:.3}, expected {ratio:.3}");
+        assert!(texgen_case::lattice_right(name, &lattice), "{name}: {:?}", lattice.vectors);
+    }
+}
+
 #[test]
 fn satin_yarns_found_with_their_periods() {
     let s = scored("satin_5", LatticeSource::Truth);
@@ -71,7 +89,7 @@ fn satin_yarns_found_with_their_periods() {
     assert_eq!(s.wefts, (5, 5), "wefts found/true");
     for y in &s.yarns {
         assert!(y.found.is_some() && y.period_ok, "truth {} {}: {:?}", y.truth, y.kind, y);
-        // Measured 0.75–1.39 voxel.
+        // Measured 0.74–1.50 voxel (0.75–1.39 on the volume rendered at the voxel centres).
         assert!(y.rms < 1.6, "truth {} {}: centreline RMS {:.2}", y.truth, y.kind, y.rms);
     }
 }
@@ -84,8 +102,8 @@ fn twill_yarns_found_with_their_periods() {
     assert_eq!(s.wefts, (4, 4), "wefts found/true");
     for y in &s.yarns {
         assert!(y.found.is_some() && y.period_ok, "truth {} {}: {:?}", y.truth, y.kind, y);
-        // Measured 0.54–1.23 voxel (the warps 0.93–1.09 without the masks, one weft missed).
-        assert!(y.rms < 1.4, "truth {} {}: centreline RMS {:.2}", y.truth, y.kind, y.rms);
+        // Measured 0.46–1.19 voxel (the warps 0.93–1.09 without the masks, one weft missed).
+        assert!(y.rms < 1.3, "truth {} {}: centreline RMS {:.2}", y.truth, y.kind, y.rms);
     }
     let within = s.yarns.iter().filter(|y| y.rms <= 1.0).count();
     assert!(within >= 7, "{within} of 8 yarns within a voxel (measured 7; 2 without the masks)");
@@ -100,8 +118,8 @@ fn family_masks_on_find_every_twill_yarn() {
     assert_eq!(s.wefts, (4, 4), "wefts found/true");
     for y in &s.yarns {
         assert!(y.found.is_some() && y.period_ok, "truth {} {}: {:?}", y.truth, y.kind, y);
-        // Measured 0.54–1.23 voxel.
-        assert!(y.rms < 1.4, "truth {} {}: centreline RMS {:.2}", y.truth, y.kind, y.rms);
+        // Measured 0.46–1.19 voxel.
+        assert!(y.rms < 1.3, "truth {} {}: centreline RMS {:.2}", y.truth, y.kind, y.rms);
     }
 }
 
