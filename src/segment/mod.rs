@@ -58,6 +58,7 @@ pub mod figures_3d;
 pub mod fourier_fit;
 pub mod heatmap_figure;
 pub mod in_plane_directions;
+pub mod line_window;
 pub mod orientation_families;
 pub mod periodic_dijkstra;
 pub mod quality;
@@ -155,6 +156,9 @@ pub struct SegmentOptions {
     pub family_derivative: usize,
     /// Window half-width of the family classification's structure tensor, cell samples.
     pub family_window: usize,
+    /// Half-length of the family classification's line window along each family's direction,
+    /// voxels ([`orientation_families::ALONG`]).
+    pub family_along: f64,
     /// Least contrast for a sample to be classified ([`orientation_families::MIN_CONTRAST`]).
     pub family_contrast: f64,
 }
@@ -179,6 +183,7 @@ impl Default for SegmentOptions {
             family_masks: orientation_families::FamilyMasks::Auto,
             family_derivative: orientation_families::DERIVATIVE,
             family_window: orientation_families::WINDOW,
+            family_along: orientation_families::ALONG,
             family_contrast: orientation_families::MIN_CONTRAST,
         }
     }
@@ -267,9 +272,12 @@ pub fn segment_cell(
             unit(options.warp.direction)?,
             unit(options.weft.direction)?,
             threshold,
-            options.family_derivative,
-            options.family_window,
-            options.family_contrast,
+            &orientation_families::ClassifyOptions {
+                derivative: options.family_derivative,
+                window: options.family_window,
+                along: options.family_along,
+                min_contrast: options.family_contrast,
+            },
         )?)
     } else {
         None

@@ -24,6 +24,16 @@
 //! q_K = [ (A + B)/2 − √((A − B)²/4 + C²) ] / tr J,      tan 2α_K = 2C / (A − B)  (the least axis).
 //! ```
 //!
+//! The tensor of family `K` is windowed along `d_K` as well: `J_K` is `J` averaged over the
+//! line `p + t d_K`, `|t| ≤ L` ([`super::line_window`], [`ALONG`]), and `q_K` above is of
+//! `J_K`. Along a yarn of family `K` the line stays inside the yarn (up to its crimp) and adds
+//! samples of the same fibre direction, so `q_K` of a `K` sample drops towards 0 while the noise
+//! of the estimate falls; across the other family's yarns (side by side in their ply) it adds
+//! samples whose fibres run across the line, which keeps `q_K` of a sample of the other family
+//! large. The single windowed tensor (`L = 0`) sees only a few voxels, about the texture's
+//! correlation across the fibres, and is swayed by the noise and by the neighbour across an
+//! interface.
+//!
 //! A yarn sample (grey level at or above the cell's yarn/matrix threshold) belongs to the family
 //! of lesser `q` when that is clear,
 //!
@@ -47,6 +57,7 @@
 use nalgebra::Vector3;
 use ndarray::Array3;
 
+use super::line_window::line_average;
 use super::structure_tensor::{box_periodic, windowed_tensor};
 use crate::cell::CellGrid;
 use crate::error::{Error, Result};
@@ -57,8 +68,16 @@ use crate::yarns::YarnKind;
 pub const WINDOW: usize = 1;
 /// Passes of a periodic 3-sample box along each axis smoothing the cell before its gradients.
 pub const DERIVATIVE: usize = 1;
-/// Least contrast of the family's `q` against the next family's for a sample to be classified.
-pub const MIN_CONTRAST: f64 = 0.2;
+/// Half-length `L` of the line window along each family's direction, voxels: about a yarn's
+/// half-width (4–5.3 voxels in the TexGen weaves), and short enough for the line to stay in a
+/// yarn crimped by 20–25° (`L sin 25° ≈ 2.5` voxels, a ply's half-thickness). Measured on the
+/// TexGen weaves, 4–8 voxels classify about equally well (docs/segmentation_quality.md).
+pub const ALONG: f64 = 6.0;
+/// Least contrast of the family's `q` against the next family's for a sample to be classified
+/// (docs/segmentation_quality.md: with the line window, 0.1 classifies 66–90 % of the yarn samples
+/// of the TexGen weaves, 80–96 % of them right; 0.2 leaves a third more ambiguous for a few
+/// points of correctness).
+pub const MIN_CONTRAST: f64 = 0.1;
 /// Least share of the yarn samples through the thickness (steeper than [`BINDER_ANGLE_DEG`])
 /// for the binder family to be one (the binders of the 3D weaves).
 pub const MIN_BINDER_SHARE: f64 = 0.03;
@@ -146,20 +165,35 @@ fn least_in_plane(j: &[f64; 6], d: &Vector3<f64>, n: &Vector3<f64>) -> (f64, f64
     }
 }
 
+/// The scales and the threshold of the classification (module documentation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClassifyOptions {
+    /// Passes of the periodic 3-sample box smoothing the cell before its gradients.
+    pub derivative: usize,
+    /// Half-width of the isotropic window of the structure tensor, cell samples.
+    pub window: usize,
+    /// Half-length `L` of the line window along each family's direction, voxels (0: none).
+    pub along: f64,
+    /// Least contrast of a family's `q` against the other's.
+    pub min_contrast: f64,
+}
+
+impl Default for ClassifyOptions {
+    fn default() -> Self {
+        ClassifyOptions { derivative: DERIVATIVE, window: WINDOW, along: ALONG, min_contrast: MIN_CONTRAST }
+    }
+}
+
 /// Classifies the samples of `cell` (`[c₃][c₂][c₁]` on `grid`) into families (module
 /// documentation): `warp`, `weft` the families' directions, `threshold` the yarn/matrix grey
-/// level, `derivative` the passes of the smoothing before the gradients, `r` the window
-/// half-width, `min_contrast` the least contrast.
-#[allow(clippy::too_many_arguments)]
+/// level.
 pub fn classify(
     grid: &CellGrid,
     cell: &Array3<f32>,
     warp: Vector3<f64>,
     weft: Vector3<f64>,
     threshold: f32,
-    derivative: usize,
-    r: usize,
-    min_contrast: f64,
+    options: &ClassifyOptions,
 ) -> Result<OrientationFamilies> {
     let (dw, dt) = (warp.normalize(), weft.normalize());
     let n = dw.cross(&dt);
@@ -176,12 +210,15 @@ pub fn classify(
     // of a 3-sample box along each axis (white noise varies at the sample scale, the fibre
     // texture over a few voxels).
     let mut smooth = cell.mapv(|v| if v.is_finite() { v as f64 } else { threshold as f64 });
-    for _ in 0..derivative {
+    for _ in 0..options.derivative {
         for axis in 0..3 {
             box_periodic(&mut smooth, axis, 1);
         }
     }
-    let j = windowed_tensor(grid, smooth.mapv(|v| v as f32).view(), r)?;
+    let j = windowed_tensor(grid, smooth.mapv(|v| v as f32).view(), options.window)?;
+    // Each family's tensor: the window stretched along the family's direction.
+    let j_warp = line_average(grid, &j, &dw, options.along);
+    let j_weft = line_average(grid, &j, &dt, options.along);
     let steep = BINDER_ANGLE_DEG.to_radians();
     let mut labels = Array3::<u8>::zeros(cell.dim());
     let mut through = 0usize;
@@ -190,12 +227,13 @@ pub fn classify(
             *label = Family::Matrix as u8;
             continue;
         }
-        let t: [f64; 6] = std::array::from_fn(|c| j[c][idx]);
-        let (q_warp, alpha_warp) = least_in_plane(&t, &dw, &nw);
-        let (q_weft, alpha_weft) = least_in_plane(&t, &dt, &nt);
+        let tw: [f64; 6] = std::array::from_fn(|c| j_warp[c][idx]);
+        let tt: [f64; 6] = std::array::from_fn(|c| j_weft[c][idx]);
+        let (q_warp, alpha_warp) = least_in_plane(&tw, &dw, &nw);
+        let (q_weft, alpha_weft) = least_in_plane(&tt, &dt, &nt);
         let (lo, hi) = (q_warp.min(q_weft), q_warp.max(q_weft));
         let contrast = if hi + lo > 0.0 { (hi - lo) / (hi + lo) } else { 0.0 };
-        *label = if contrast.is_nan() || contrast < min_contrast {
+        *label = if contrast.is_nan() || contrast < options.min_contrast {
             if alpha_warp > steep && alpha_weft > steep {
                 through += 1;
                 Family::Binder as u8 + THROUGH
@@ -310,7 +348,7 @@ mod tests {
             v as f32
         });
         let (warp, weft) = (lattice.a(2).normalize(), lattice.a(0).normalize());
-        let fam = classify(&grid, &cell, warp, weft, 0.5, DERIVATIVE, WINDOW, MIN_CONTRAST).unwrap();
+        let fam = classify(&grid, &cell, warp, weft, 0.5, &ClassifyOptions::default()).unwrap();
         let mut right = [0usize; 2];
         let mut inner = [0usize; 2];
         for ((_, j, _), &l) in fam.labels.indexed_iter() {
@@ -365,7 +403,7 @@ mod tests {
             }
         })
         .mapv(|v| v as f32);
-        let fam = classify(&grid, &cell, Vector3::z(), Vector3::x(), 0.5, DERIVATIVE, WINDOW, MIN_CONTRAST).unwrap();
+        let fam = classify(&grid, &cell, Vector3::z(), Vector3::x(), 0.5, &ClassifyOptions::default()).unwrap();
         assert!(fam.binders, "{:?}", fam.counts);
         assert_eq!(fam.labels[[6, 8, 6]], Family::Binder as u8, "{:?}", fam.counts);
         // The binder is erased for the wefts, kept for the warps.

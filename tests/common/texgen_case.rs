@@ -491,3 +491,88 @@ pub fn score(name: &str, found: &Found) -> CaseScore {
         yarns,
     }
 }
+
+/// TexGen's family of every sample of a cell (`[c₃][c₂][c₁]` on `grid`, counted from cell
+/// `anchor`), as [`weavemap::segment::orientation_families::Family`] values: the label at the
+/// sample's nearest voxel; a warp sample whose tangent leaves the layers (normal `n` of TexGen's
+/// a3 × a1) by more than 30° a binder's; matrix outside the volume.
+pub fn true_families(name: &str, grid: &weavemap::cell::CellGrid, anchor: weavemap::cell::CellIndex) -> Array3<u8> {
+    use weavemap::segment::orientation_families::Family;
+    let truth = read_truth(name);
+    let labels = read_labels(name, truth.shape);
+    let tangents = read_tangents(name, truth.shape);
+    let (warp, weft) = texgen_directions(&truth);
+    let n = warp.cross(&weft).normalize();
+    let kind_of = |l: u8| truth.yarns.iter().find(|y| y.label == l).map(|y| y.kind);
+    let start = grid.cell_start(anchor);
+    let v_from_g = grid.voxel_from_grid();
+    Array3::from_shape_fn(grid.dim(), |(k, j, i)| {
+        let p = start + v_from_g * Vector3::new(i as f64, j as f64, k as f64);
+        let v = [p.x.round(), p.y.round(), p.z.round()];
+        if v.iter().zip(truth.shape).any(|(&c, s)| c < 0.0 || c >= s as f64) {
+            return Family::Matrix as u8;
+        }
+        let (x, y, z) = (v[0] as usize, v[1] as usize, v[2] as usize);
+        let family = match kind_of(labels[[z, y, x]]) {
+            None => Family::Matrix,
+            Some(YarnKind::Weft) => Family::Weft,
+            Some(YarnKind::Warp) => {
+                let tg = Vector3::new(tangents[[z, y, x, 0]], tangents[[z, y, x, 1]], tangents[[z, y, x, 2]]);
+                if (tg.cast::<f64>().dot(&n)).abs() > 0.5 {
+                    Family::Binder
+                } else {
+                    Family::Warp
+                }
+            }
+        };
+        family as u8
+    })
+}
+
+/// TexGen's warp and weft directions: its a3 and a1, unit.
+pub fn texgen_directions(truth: &Truth) -> (Vector3<f64>, Vector3<f64>) {
+    let t = Lattice::new(truth.lattice.vectors, truth.lattice.origin).expect("TexGen's lattice");
+    (t.a(2).normalize(), t.a(0).normalize())
+}
+
+/// A classification of the yarn samples against TexGen's families.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ClassificationScore {
+    /// Yarn samples (grey level at or above the threshold and a yarn in TexGen's labels).
+    pub samples: usize,
+    /// Of those, the share given a family (warp, weft or binder).
+    pub classified: f64,
+    /// Of the classified, the share given the right kind (warps and binders are both the warps'
+    /// kind).
+    pub right: f64,
+    /// `confusion[true][found]`: true warp, weft, binder against found matrix, warp, weft,
+    /// binder, ambiguous.
+    pub confusion: [[usize; 5]; 3],
+}
+
+/// Scores `found` (family labels of the cell's samples) against `truth` (from
+/// [`true_families`]) over the samples of `cell` at or above `threshold`.
+pub fn classification_score(
+    cell: &Array3<f32>,
+    threshold: f32,
+    truth: &Array3<u8>,
+    found: &Array3<u8>,
+) -> ClassificationScore {
+    use weavemap::segment::orientation_families::Family;
+    let mut confusion = [[0usize; 5]; 3];
+    for ((idx, &t), &f) in truth.indexed_iter().zip(found.iter()) {
+        if t == Family::Matrix as u8 || !(cell[idx] >= threshold) {
+            continue;
+        }
+        confusion[t as usize - 1][f as usize] += 1;
+    }
+    let samples: usize = confusion.iter().flatten().sum();
+    let classified: usize = confusion.iter().map(|r| r[1] + r[2] + r[3]).sum();
+    let right = confusion[0][1] + confusion[0][3] + confusion[1][2] + confusion[2][1] + confusion[2][3];
+    ClassificationScore {
+        samples,
+        classified: classified as f64 / samples.max(1) as f64,
+        right: right as f64 / classified.max(1) as f64,
+        confusion,
+    }
+}
