@@ -14,9 +14,11 @@
 //! TexGen's directions (the confusion matrix, in % of the true family's samples); per case the
 //! share of the yarn samples classified and the share of those of the right kind; then the
 //! segmentation along TexGen's directions on the masks from TexGen's labels and on those of the
-//! classification, scored as `texgen_weaves` scores. `WEAVEMAP_FAM_DERIV`, `WEAVEMAP_FAM_WINDOW`,
+//! classification, scored as `texgen_weaves` scores. The classification is
+//! `ClassifyOptions::line_window()`; `WEAVEMAP_FAM_DERIV`, `WEAVEMAP_FAM_WINDOW`,
 //! `WEAVEMAP_FAM_ALONG` and `WEAVEMAP_FAM_CONTRAST` set the smoothing passes, the window
-//! half-width, the line window's half-length and the least contrast; `WEAVEMAP_FAM_NO_TRACKING=1`
+//! half-width, the line window's half-length (0: the point tensor, the segmentation's default) and
+//! the least contrast; `WEAVEMAP_FAM_NO_TRACKING=1`
 //! leaves the segmentations out; `WEAVEMAP_FAM_BOUNDARY=1` splits the samples by what lies within
 //! one sample of them (nothing else, the matrix, the other family, both).
 
@@ -31,7 +33,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let names = if args.is_empty() { texgen_case::case_names() } else { args };
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
-    let d = ClassifyOptions::default();
+    let d = ClassifyOptions::line_window();
     let options = ClassifyOptions {
         derivative: env("WEAVEMAP_FAM_DERIV").map_or(d.derivative, |v| v as usize),
         window: env("WEAVEMAP_FAM_WINDOW").map_or(d.window, |v| v as usize),

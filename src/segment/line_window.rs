@@ -88,7 +88,7 @@ mod tests {
         let grid = CellGrid::with_shape(&lattice, [8, 6, 10]).unwrap();
         let f = Array3::from_shape_fn(grid.dim(), |(k, j, i)| (i + 10 * j + 100 * k) as f64);
         // Along a1 (x): the mean of i−1, i, i+1 (periodic in i).
-        let [a] = line_average(&grid, &[f.clone()], &Vector3::x(), 1.0);
+        let [a] = line_average(&grid, std::array::from_ref(&f), &Vector3::x(), 1.0);
         for ((k, j, i), &v) in a.indexed_iter() {
             let want: f64 = [-1isize, 0, 1].iter().map(|&s| f[[k, j, (i as isize + s).rem_euclid(8) as usize]]).sum();
             assert!((v - want / 3.0).abs() < 1e-9, "({k},{j},{i}): {v} vs {}", want / 3.0);
@@ -96,7 +96,7 @@ mod tests {
         // A field that varies along y only is unchanged by a line along a3.
         let g = Array3::from_shape_fn(grid.dim(), |(_, j, _)| j as f64);
         let d = lattice.a(2).normalize();
-        let [b] = line_average(&grid, &[g.clone()], &d, lattice.a(2).norm() * 0.2);
+        let [b] = line_average(&grid, std::array::from_ref(&g), &d, lattice.a(2).norm() * 0.2);
         for (x, y) in b.iter().zip(g.iter()) {
             assert!((x - y).abs() < 1e-9);
         }

@@ -157,7 +157,8 @@ pub struct SegmentOptions {
     /// Window half-width of the family classification's structure tensor, cell samples.
     pub family_window: usize,
     /// Half-length of the family classification's line window along each family's direction,
-    /// voxels ([`orientation_families::ALONG`]).
+    /// voxels (0, the default: the point tensor; [`orientation_families::ALONG`] the line window,
+    /// docs/segmentation_quality.md).
     pub family_along: f64,
     /// Least contrast for a sample to be classified ([`orientation_families::MIN_CONTRAST`]).
     pub family_contrast: f64,
@@ -183,7 +184,7 @@ impl Default for SegmentOptions {
             family_masks: orientation_families::FamilyMasks::Auto,
             family_derivative: orientation_families::DERIVATIVE,
             family_window: orientation_families::WINDOW,
-            family_along: orientation_families::ALONG,
+            family_along: 0.0,
             family_contrast: orientation_families::MIN_CONTRAST,
         }
     }

@@ -32,7 +32,10 @@
 //! samples whose fibres run across the line, which keeps `q_K` of a sample of the other family
 //! large. The single windowed tensor (`L = 0`) sees only a few voxels, about the texture's
 //! correlation across the fibres, and is swayed by the noise and by the neighbour across an
-//! interface.
+//! interface. Against TexGen's labels the line window is the better classification
+//! ([`ClassifyOptions::line_window`]); the segmentation keeps `L = 0` by default
+//! (`segment --family-along`), because on the satin its masks let the tracking close yarns
+//! through the next ply's copy (docs/segmentation_quality.md, "Family masks").
 //!
 //! A yarn sample (grey level at or above the cell's yarn/matrix threshold) belongs to the family
 //! of lesser `q` when that is clear,
@@ -73,11 +76,14 @@ pub const DERIVATIVE: usize = 1;
 /// yarn crimped by 20–25° (`L sin 25° ≈ 2.5` voxels, a ply's half-thickness). Measured on the
 /// TexGen weaves, 4–8 voxels classify about equally well (docs/segmentation_quality.md).
 pub const ALONG: f64 = 6.0;
-/// Least contrast of the family's `q` against the next family's for a sample to be classified
-/// (docs/segmentation_quality.md: with the line window, 0.1 classifies 66–90 % of the yarn samples
-/// of the TexGen weaves, 80–96 % of them right; 0.2 leaves a third more ambiguous for a few
-/// points of correctness).
-pub const MIN_CONTRAST: f64 = 0.1;
+/// Least contrast of the family's `q` against the next family's for a sample to be classified,
+/// with the point tensor (`L = 0`, the segmentation's default).
+pub const MIN_CONTRAST: f64 = 0.2;
+/// Least contrast with the line window ([`ALONG`]): its contrast is less noisy, and 0.1 classifies
+/// 66–90 % of the yarn samples of the TexGen weaves, 80–96 % of them right, where 0.2 leaves
+/// 10–25 points more of them ambiguous for 1–7 points of correctness
+/// (docs/segmentation_quality.md).
+pub const LINE_MIN_CONTRAST: f64 = 0.1;
 /// Least share of the yarn samples through the thickness (steeper than [`BINDER_ANGLE_DEG`])
 /// for the binder family to be one (the binders of the 3D weaves).
 pub const MIN_BINDER_SHARE: f64 = 0.03;
@@ -179,8 +185,17 @@ pub struct ClassifyOptions {
 }
 
 impl Default for ClassifyOptions {
+    /// The point tensor (`L = 0`), the segmentation's default.
     fn default() -> Self {
-        ClassifyOptions { derivative: DERIVATIVE, window: WINDOW, along: ALONG, min_contrast: MIN_CONTRAST }
+        ClassifyOptions { derivative: DERIVATIVE, window: WINDOW, along: 0.0, min_contrast: MIN_CONTRAST }
+    }
+}
+
+impl ClassifyOptions {
+    /// The line window ([`ALONG`], [`LINE_MIN_CONTRAST`]): the better classification against
+    /// TexGen's labels (docs/segmentation_quality.md).
+    pub fn line_window() -> Self {
+        ClassifyOptions { along: ALONG, min_contrast: LINE_MIN_CONTRAST, ..Self::default() }
     }
 }
 

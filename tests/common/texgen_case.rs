@@ -188,6 +188,21 @@ fn weavemap(args: &[&str]) -> Result<(), String> {
     }
 }
 
+/// Renders the case into `dir/real.tif` and runs `weavemap cell` on TexGen's lattice into
+/// `dir/cell`, returning the cell folder.
+pub fn cell_on_true_lattice(name: &str, dir: &Path) -> Result<weavemap::cell::cell_folder::CellFolder, String> {
+    let truth = read_truth(name);
+    let labels = read_labels(name, truth.shape);
+    let grey = render(&labels, &read_tangents(name, truth.shape), 1);
+    let real = dir.join("real.tif");
+    weavemap::volume::io::write_volume(&real, &Volume::new(grey)).map_err(|e| e.to_string())?;
+    let p = |s: &str| dir.join(s).to_string_lossy().into_owned();
+    let json = serde_json::json!({"vectors": truth.lattice.vectors, "origin": truth.lattice.origin});
+    std::fs::write(dir.join("lattice.json"), json.to_string()).map_err(|e| e.to_string())?;
+    weavemap(&["cell", &p("real.tif"), "--lattice", &p("lattice.json"), "--out", &p("cell")])?;
+    weavemap::cell::cell_folder::read_cell_folder(&dir.join("cell")).map_err(|e| e.to_string())
+}
+
 /// What the cell stages found on a case.
 pub struct Found {
     pub lattice: Lattice,
@@ -561,7 +576,7 @@ pub fn classification_score(
     use weavemap::segment::orientation_families::Family;
     let mut confusion = [[0usize; 5]; 3];
     for ((idx, &t), &f) in truth.indexed_iter().zip(found.iter()) {
-        if t == Family::Matrix as u8 || !(cell[idx] >= threshold) {
+        if t == Family::Matrix as u8 || cell[idx].is_nan() || cell[idx] < threshold {
             continue;
         }
         confusion[t as usize - 1][f as usize] += 1;

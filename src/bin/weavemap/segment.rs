@@ -97,6 +97,15 @@ pub struct Args {
     /// (docs/segmentation_quality.md, "Family masks").
     #[arg(long, default_value = "auto", value_parser = ["on", "off", "auto"])]
     pub family_masks: String,
+    /// Half-length of the family classification's window along each family's direction, voxels:
+    /// 0 the structure tensor at the sample; 6 classifies the TexGen weaves' yarn samples better
+    /// (with `--family-contrast 0.1`; docs/segmentation_quality.md, "Family masks").
+    #[arg(long, default_value_t = 0.0, value_name = "VOXELS")]
+    pub family_along: f64,
+    /// Least contrast of the fibre-direction evidence for a yarn sample to be classified (the
+    /// others are kept in both families' cells).
+    #[arg(long, default_value_t = weavemap::segment::orientation_families::MIN_CONTRAST)]
+    pub family_contrast: f64,
 }
 
 /// Checks given directions against the estimated ones ([`DIRECTION_TOLERANCE_DEG`]): a warning
@@ -158,6 +167,12 @@ fn parse_kind(s: &str) -> std::result::Result<weavemap::yarns::YarnKind, String>
 }
 
 pub fn run(args: Args) -> Result<()> {
+    if !(args.family_along.is_finite() && args.family_along >= 0.0) {
+        bail!("--family-along {}: the half-length must be a finite number of voxels, 0 or more", args.family_along);
+    }
+    if !(0.0..1.0).contains(&args.family_contrast) {
+        bail!("--family-contrast {}: the least contrast must be in [0, 1)", args.family_contrast);
+    }
     let json_path = args.cell_dir.join("cell.json");
     let tif_path = args.cell_dir.join("cell.tif");
     let text = std::fs::read_to_string(&json_path).with_context(|| format!("cannot read {}", json_path.display()))?;
@@ -203,6 +218,8 @@ pub fn run(args: Args) -> Result<()> {
             "auto" => FamilyMasks::Auto,
             _ => FamilyMasks::Off,
         },
+        family_along: args.family_along,
+        family_contrast: args.family_contrast,
         ..SegmentOptions::default()
     };
     if args.directions == "given" {
