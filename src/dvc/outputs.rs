@@ -197,16 +197,19 @@ fn field_planes(
                 let lane = |v: &[f32]| -> [f32; LANES] { v[b0..b0 + LANES].try_into().expect("lane block") };
                 gu[b0..b0 + LANES].copy_from_slice(&g.values_lanes(&lane(&px), &lane(&py), &lane(&pz)));
             }
-            for i in 0..nx {
-                let r = f[[kl, j, i]];
-                let g_at_x = g0[j * nx + i];
-                diff[[j, i]] = r - g_at_x;
+            let f_row = f.slice(ndarray::s![kl, j, ..]);
+            let rows = [res.row_mut(j), diff.row_mut(j), corr.row_mut(j)];
+            let [res_row, diff_row, corr_row] = rows.map(|r| r.into_slice().expect("rows are contiguous"));
+            let g0_row = &g0[j * nx..(j + 1) * nx];
+            for (i, &r) in f_row.iter().enumerate() {
+                let g_at_x = g0_row[i];
+                diff_row[i] = r - g_at_x;
                 if inside[i] {
-                    res[[j, i]] = (r as f64 * (1.0 + c_row[i]) + b_row[i] - gu[i] as f64) as f32;
-                    corr[[j, i]] = gu[i];
+                    res_row[i] = (r as f64 * (1.0 + c_row[i]) + b_row[i] - gu[i] as f64) as f32;
+                    corr_row[i] = gu[i];
                 } else {
-                    res[[j, i]] = 0.0;
-                    corr[[j, i]] = g_at_x;
+                    res_row[i] = 0.0;
+                    corr_row[i] = g_at_x;
                 }
             }
         }
