@@ -277,8 +277,7 @@ fn weavemap(args: &[&str]) -> Result<(), String> {
 /// `dir/cell`, returning the cell folder.
 pub fn cell_on_true_lattice(name: &str, dir: &Path) -> Result<weavemap::cell::cell_folder::CellFolder, String> {
     let truth = read_truth(name);
-    let labels = read_labels(name, truth.shape);
-    let grey = render(&labels, &read_tangents(name, truth.shape), 1);
+    let grey = render_case(name);
     let real = dir.join("real.tif");
     weavemap::volume::io::write_volume(&real, &Volume::new(grey)).map_err(|e| e.to_string())?;
     let p = |s: &str| dir.join(s).to_string_lossy().into_owned();
