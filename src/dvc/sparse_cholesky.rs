@@ -361,18 +361,17 @@ mod tests {
     use super::*;
     use crate::mesh::StructuredTetMesh;
 
-    #[test]
-    fn the_kept_factor_solves_the_system() {
-        // An SPD matrix on the pattern of a 7 × 5 × 6 node grid: a diagonally dominant one.
-        let mesh = StructuredTetMesh::over_box([0.0; 3], [6.0, 4.0, 5.0], [1.0; 3]).unwrap();
-        let pattern = SparsePattern::new(&mesh).unwrap();
+    /// A symmetric matrix on `pattern`: off-diagonal entries `−((a r + b c) mod m + 1)/m`, each
+    /// diagonal entry the absolute sum of its row's others plus `shift` (so its smallest
+    /// eigenvalue is about `shift`); the values and the row sums.
+    fn row_sum_matrix(pattern: &SparsePattern, [a, b, m]: [usize; 3], shift: f64) -> (Vec<f64>, Vec<f64>) {
         let mut vals = vec![0.0; pattern.nnz()];
         let mut row_sum = vec![0.0; pattern.n_dofs];
         for c in 0..pattern.n_dofs {
             for p in pattern.col_ptr()[c]..pattern.col_ptr()[c + 1] {
                 let r = pattern.row_idx()[p];
                 if r != c {
-                    let v = -(((r * 7 + c * 3) % 11) as f64 + 1.0) / 11.0;
+                    let v = -(((r * a + c * b) % m) as f64 + 1.0) / m as f64;
                     vals[p] = v;
                     row_sum[r] += v.abs();
                     row_sum[c] += v.abs();
@@ -380,9 +379,17 @@ mod tests {
             }
         }
         for c in 0..pattern.n_dofs {
-            let p = pattern.position(c, c).unwrap();
-            vals[p] = row_sum[c] + 1.0;
+            vals[pattern.position(c, c).unwrap()] = row_sum[c] + shift;
         }
+        (vals, row_sum)
+    }
+
+    #[test]
+    fn the_kept_factor_solves_the_system() {
+        // An SPD matrix on the pattern of a 7 × 5 × 6 node grid: a diagonally dominant one.
+        let mesh = StructuredTetMesh::over_box([0.0; 3], [6.0, 4.0, 5.0], [1.0; 3]).unwrap();
+        let pattern = SparsePattern::new(&mesh).unwrap();
+        let (vals, row_sum) = row_sum_matrix(&pattern, [7, 3, 11], 1.0);
         let analysis = CholeskyAnalysis::new(&pattern, mesh.node_dims()).unwrap();
         let x: Vec<f64> = (0..pattern.n_dofs).map(|i| ((i as f64) * 0.37).sin()).collect();
         let mut b = vec![0.0; pattern.n_dofs];
@@ -430,22 +437,7 @@ mod tests {
         let pattern = SparsePattern::new(&mesh).unwrap();
         // 10⁻⁵: κ near 10⁶, the single factor's test solve about 10⁻¹ off.
         let shift = 1e-5;
-        let mut vals = vec![0.0; pattern.nnz()];
-        let mut row_sum = vec![0.0; pattern.n_dofs];
-        for c in 0..pattern.n_dofs {
-            for p in pattern.col_ptr()[c]..pattern.col_ptr()[c + 1] {
-                let r = pattern.row_idx()[p];
-                if r != c {
-                    let v = -(((r * 5 + c * 3) % 13) as f64 + 1.0) / 13.0;
-                    vals[p] = v;
-                    row_sum[r] += v.abs();
-                    row_sum[c] += v.abs();
-                }
-            }
-        }
-        for c in 0..pattern.n_dofs {
-            vals[pattern.position(c, c).unwrap()] = row_sum[c] + shift;
-        }
+        let (vals, _) = row_sum_matrix(&pattern, [5, 3, 13], shift);
         // The matrix as the stage operator holds it: single-precision entries.
         let single: Vec<f32> = vals.iter().map(|&v| v as f32).collect();
         let exact: Vec<f64> = single.iter().map(|&v| v as f64).collect();
