@@ -40,7 +40,11 @@ pub fn stage_factor(l: f64, h: f64, max_factor: usize, min_length: f64) -> usize
 }
 
 /// Block average of `v` (`[z][y][x]`, read through `at(i, j, k)`) over blocks of `s` voxels.
-fn block_average<T: Fn(usize, usize, usize) -> f32 + Sync>(shape: [usize; 3], s: usize, at: T) -> Array3<f32> {
+pub(crate) fn block_average<T: Fn(usize, usize, usize) -> f32 + Sync>(
+    shape: [usize; 3],
+    s: usize,
+    at: T,
+) -> Array3<f32> {
     let [nx, ny, nz] = shape.map(|n| n / s);
     let mut out = Array3::<f32>::zeros((nz, ny, nx));
     let w = 1.0 / (s * s * s) as f64;

@@ -12,24 +12,24 @@
 //! the ten monomials `μ ∈ (1, oₓ, o_y, o_z, oₓ², oₓo_y, oₓo_z, o_y², o_yo_z, o_z²)` and the fifteen
 //! pairs `k ≤ l`: along a row (where `o_y`, `o_z` are fixed) the moments of `1, oₓ, oₓ²`, eight
 //! lanes wide; at the row's end those are folded into the ten with the row's `o_y`, `o_z`; the
-//! single-precision lanes are added into double-precision ones every [`FLUSH_ROWS`] rows; at the
+//! single-precision lanes are added into double-precision ones every
+//! [`FLUSH_ROWS`](super::rhs_kernel::FLUSH_ROWS) rows (as in the right-hand-side kernel); at the
 //! hexahedron's end the 210 entries of each tetrahedron are formed from the moments in double
 //! precision. Per voxel that is 45 multiply-adds over eight lanes (and the fold, per row), where
 //! the direct `φ φᵀ` takes 210 double-precision ones. On x86-64 the kernel is compiled a second
 //! time for AVX2 + FMA and chosen at run time.
 
 use super::assemble::{HexTerms, VoxelCells, ED};
+use super::cubic_sampler::LANES;
 use super::functional::DvcImages;
+use super::rhs_kernel::{flush_lanes, FLUSH_ROWS};
 use super::sparse_pattern::DOFS_PER_NODE;
 use super::tet_runs::{lambda_affine, row_runs, Run};
 use super::voxel_set::VoxelSet;
 use crate::mesh::StructuredTetMesh;
 
 /// Voxels evaluated together.
-const W: usize = 8;
-
-/// Rows after which the single-precision moment lanes are added into the double-precision ones.
-const FLUSH_ROWS: usize = 64;
+const W: usize = LANES;
 
 /// Pairs `k ≤ l` of the five components of `q`.
 const PAIRS: usize = DOFS_PER_NODE * (DOFS_PER_NODE + 1) / 2;
@@ -263,10 +263,7 @@ fn cell_matrix_impl(
                     continue;
                 }
                 for (acc, lanes) in mom64[t].iter_mut().flatten().zip(mom[t].iter_mut().flatten()) {
-                    for n in 0..W {
-                        acc[n] += lanes[n] as f64;
-                        lanes[n] = 0.0;
-                    }
+                    flush_lanes(acc, lanes);
                 }
             }
         }

@@ -21,7 +21,7 @@
 //! second time for AVX2 + FMA and chosen at run time.
 
 use super::assemble::{CellSums, VoxelCells, ED};
-use super::cubic_sampler::{weights_lanes, PAD};
+use super::cubic_sampler::{weights_lanes, LANES, PAD};
 use super::functional::DvcImages;
 use super::sparse_pattern::DOFS_PER_NODE;
 use super::tet_runs::{lambda_affine, lambda_in, row_runs, Run};
@@ -29,11 +29,11 @@ use super::voxel_set::VoxelSet;
 use crate::mesh::{StructuredTetMesh, KUHN_TETS};
 
 /// Voxels evaluated together.
-const W: usize = 8;
+const W: usize = LANES;
 
 /// Rows of voxels after which the single-precision moment lanes are added into the
 /// double-precision ones (each lane then holds at most this many terms).
-const FLUSH_ROWS: usize = 64;
+pub(crate) const FLUSH_ROWS: usize = 64;
 
 /// The per-hexahedron kernel signature. The `Option<VoxelSet>` is the voxel set the sums run over
 /// (indexed `[z][y][x]` like `f`; `None`: every voxel), besides the voxels whose sampling point
@@ -192,7 +192,7 @@ fn fma_lanes(acc: &mut [f32; W], a: &[f32; W], b: &[f32; W]) {
 
 /// `acc += lanes` in double precision, then `lanes = 0`.
 #[inline(always)]
-fn flush_lanes(acc: &mut [f64; W], lanes: &mut [f32; W]) {
+pub(crate) fn flush_lanes(acc: &mut [f64; W], lanes: &mut [f32; W]) {
     for l in 0..W {
         acc[l] += lanes[l] as f64;
         lanes[l] = 0.0;

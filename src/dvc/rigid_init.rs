@@ -18,7 +18,6 @@
 //! (16 bytes per voxel of the padded volume, which the whole scan could not hold).
 
 use ndarray::{s, Array3, ArrayView3};
-use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::fft::correlation::cross_correlation;
@@ -74,29 +73,11 @@ pub fn rigid_level(shape: [usize; 3]) -> usize {
     s
 }
 
-/// `v` averaged over blocks of `s × s × s` voxels (a trailing incomplete block dropped).
+/// `v` (`[z][y][x]`) averaged over blocks of `s × s × s` voxels (a trailing incomplete block
+/// dropped), as the image pyramid's levels are.
 fn block_average(v: ArrayView3<f32>, s: usize) -> Array3<f32> {
     let (nz, ny, nx) = v.dim();
-    let (lz, ly, lx) = (nz / s, ny / s, nx / s);
-    let mut out = Array3::<f32>::zeros((lz, ly, lx));
-    let w = 1.0 / (s * s * s) as f64;
-    out.axis_iter_mut(ndarray::Axis(0)).into_par_iter().enumerate().for_each(|(k, mut plane)| {
-        let mut rows = vec![0.0f64; lx * ly];
-        for dk in 0..s {
-            let src = v.index_axis(ndarray::Axis(0), s * k + dk);
-            for j in 0..ly * s {
-                let row = src.index_axis(ndarray::Axis(0), j);
-                let acc = &mut rows[(j / s) * lx..(j / s + 1) * lx];
-                for (i, &x) in row.iter().take(lx * s).enumerate() {
-                    acc[i / s] += x as f64;
-                }
-            }
-        }
-        for (o, r) in plane.iter_mut().zip(&rows) {
-            *o = (r * w) as f32;
-        }
-    });
-    out
+    super::image_pyramid::block_average([nx, ny, nz], s, |i, j, k| v[[k, j, i]])
 }
 
 /// The refined lag and height of the correlation peak of `g` against `f` within `±half`.
