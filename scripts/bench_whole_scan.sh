@@ -7,7 +7,8 @@
 # synth --fast writes the u8 scan slab by slab; lattice runs on it whole (--downsample auto); cell
 # on a central ROI; register on the cell folder (f from the cell, the scan read by plane ranges);
 # segment on the cell; transport of the cell's model (in the ROI's coordinates, moved by the ROI's
-# start) into the whole scan's registration; export with EXPORT=1. Needs GNU time (/usr/bin/time).
+# start) into the whole scan's registration; export with EXPORT=1. STOP_AFTER_CELL=1 stops after
+# cell; REGISTER_ARGS adds options to register. Needs GNU time (/usr/bin/time).
 set -euo pipefail
 shape=${1:?shape NX,NY,NZ}
 work=${2:?work folder}
@@ -52,7 +53,10 @@ o = l.get('origin', [0, 0, 0])
 json.dump({'vectors': l['vectors'], 'origin': [o[0] - $x0, o[1] - $y0, o[2] - $z0]}, open('$work/cell_lattice.json', 'w'))"
 stage cell "$bin" -q cell "$work/synth/real.tif" --roi "$x0:$((x0 + rx)),$y0:$((y0 + ry)),$z0:$((z0 + rz))" \
   --lattice "$work/cell_lattice.json" --out "$work/cell"
-stage register "$bin" -v register "$work/cell" "$work/synth/real.tif" --element-size "$element" --out "$work/register"
+if [ "${STOP_AFTER_CELL:-0}" = 1 ]; then
+  exit 0
+fi
+stage register "$bin" -v register "$work/cell" "$work/synth/real.tif" --element-size "$element" ${REGISTER_ARGS:-} --out "$work/register"
 grep -E "Gauss-Newton iterations|solver:" "$work/register.err" | sed 's/^/    /' || true
 stage segment "$bin" -q segment "$work/cell" --out "$work/segment"
 stage transport "$bin" transport "$work/segment/cell_yarns.json" "$work/register" --out "$work/transport"

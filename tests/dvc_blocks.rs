@@ -162,6 +162,41 @@ fn blockwise_passes_equal_the_whole_ones() {
                 assert!(set == set_whole);
                 // The terms of the voxels left out, summed in the same order: bit for bit.
                 assert!(terms == terms_whole, "{layers} layers");
+                // The fused passes (one visit of each block for two sums) give each pass's sums
+                // bit for bit: the set-up's M with the start field's residual, and a stage's voxel
+                // set with its first right-hand side (over the set: the same voxels as the mask
+                // less those left out).
+                let (m_fused, r_fused) = blocked.matrix_and_rhs(&mesh, &cells, &pattern, &u).unwrap();
+                assert_eq!(m_fused, m_blocks, "{layers} layers");
+                assert_eq!(r_fused, blocked.rhs(&mesh, &cells, &u).unwrap(), "{layers} layers");
+                let (mut set2, mut terms2) = (VoxelBits::default(), Vec::new());
+                let kernel = weavemap::dvc::rhs_kernel::select();
+                let mut fused = weavemap::dvc::assemble::RhsPass::zeros(u.len(), mesh.n_cells());
+                let mut ws = RhsWorkspace::default();
+                let s2 = blocked
+                    .stage_voxels_and_rhs(
+                        &mesh,
+                        &cells,
+                        &u,
+                        &mut set2,
+                        Some((&pattern, &mut terms2)),
+                        &mut ws,
+                        kernel,
+                        &mut fused,
+                    )
+                    .unwrap();
+                assert_eq!(s2, s_whole);
+                assert!(set2 == set_whole && terms2 == terms_whole);
+                let mut apart = weavemap::dvc::assemble::RhsPass::zeros(u.len(), mesh.n_cells());
+                blocked
+                    .rhs_into(Some(set.view()), &mesh, &cells, &u, &mut RhsWorkspace::default(), kernel, &mut apart)
+                    .unwrap();
+                assert_eq!(fused, apart, "{layers} layers");
+                // Over the set, the voxels the mask counts less those whose point is outside g.
+                let r = blocked.rhs(&mesh, &cells, &u).unwrap();
+                assert_eq!(fused.count, r.count, "{layers} layers");
+                assert_eq!(fused.element_count, r.element_count);
+                assert!((fused.r2 - r.r2).abs() <= 1e-9 * r.r2, "{} vs {}", fused.r2, r.r2);
             }
         }
     }

@@ -87,7 +87,7 @@ fn output_volumes_by_slabs_from_the_cell_equal_the_whole_ones() {
     }
     // The streamed files are the slabs' volumes.
     let out = dir.path().join("out");
-    write_outputs_region(&out, &blocked, &reg, &Default::default()).unwrap();
+    write_outputs_region(&out, &blocked, &reg, &Default::default(), &FieldVolume::ALL).unwrap();
     let written = weavemap::volume::io::read_volume(&out.join("residual.tif"), &Default::default()).unwrap().into_f32();
     let expected = field_volume_region(&blocked, &mesh, &reg.fields, FieldVolume::Residual).unwrap();
     assert_eq!(written.data, expected);

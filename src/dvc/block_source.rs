@@ -28,6 +28,14 @@ pub trait BlockSource: Send + Sync {
     /// the box (`[z][y][x]`), `grad` replaced by the box's gradient (one fixed-point step for
     /// the whole region, so that every block's `M` is the whole one's).
     fn fill_reference(&self, vbox: VoxelBox, f: &mut Array3<f32>, grad: &mut ReferenceGradient) -> Result<()>;
+    /// `f` alone of the voxel box `vbox` (`[z][y][x]`), for the passes that need no gradient (the
+    /// pyramid levels, the result volumes): the same values as [`Self::fill_reference`]'s `f`.
+    fn fill_values(&self, vbox: VoxelBox) -> Result<Array3<f32>> {
+        let mut f = Array3::zeros((0, 0, 0));
+        let mut grad = ReferenceGradient::from_fixed_point(Vec::new(), 1.0);
+        self.fill_reference(vbox, &mut f, &mut grad)?;
+        Ok(f)
+    }
     /// The phase mask of the voxel box `vbox`, if the registration has one.
     fn mask(&self, vbox: VoxelBox) -> Option<Array3<u8>>;
     /// Planes `z0 .. z1` of `g` (whole x–y planes), `[z][y][x]`.

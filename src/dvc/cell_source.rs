@@ -56,6 +56,18 @@ impl BlockSource for CellSource {
         Ok(())
     }
 
+    fn fill_values(&self, vbox: VoxelBox) -> Result<Array3<f32>> {
+        let region = self.region();
+        if (0..3).any(|a| vbox.origin[a] + vbox.shape[a] > region[a]) {
+            return Err(Error::InvalidInput(format!("voxel box {vbox:?} is not inside the {region:?} region")));
+        }
+        let mut values = vec![0.0f32; vbox.len()];
+        self.reference.fill_values(&vbox, &mut values);
+        let [sx, sy, sz] = vbox.shape;
+        Array3::from_shape_vec((sz, sy, sx), values)
+            .map_err(|e| Error::Numerical(format!("reference block {vbox:?}: {e}")))
+    }
+
     fn mask(&self, _vbox: VoxelBox) -> Option<Array3<u8>> {
         None
     }

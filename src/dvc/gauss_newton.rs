@@ -145,15 +145,32 @@ impl System {
     pub fn over(images: &RegionImages, mesh: &StructuredTetMesh) -> Result<Self> {
         let cells = VoxelCells::new(mesh, images.shape());
         let pattern = SparsePattern::new(mesh)?;
-        let analysis = CholeskyAnalysis::new(&pattern, mesh.node_dims())?;
         let m = images.matrix(None, mesh, &cells, &pattern)?;
+        Self::from_matrix(mesh, cells, pattern, &m)
+    }
+
+    /// [`System::over`] and the right-hand-side pass at the unknowns `p` (over the phase mask),
+    /// from one visit of the images ([`RegionImages::matrix_and_rhs`]).
+    pub fn over_with_rhs(images: &RegionImages, mesh: &StructuredTetMesh, p: &[f64]) -> Result<(Self, RhsPass)> {
+        let cells = VoxelCells::new(mesh, images.shape());
+        let pattern = SparsePattern::new(mesh)?;
+        if p.len() != pattern.n_dofs {
+            return Err(Error::InvalidInput(format!("{} unknowns for a system of {}", p.len(), pattern.n_dofs)));
+        }
+        let (m, pass) = images.matrix_and_rhs(mesh, &cells, &pattern, p)?;
+        Ok((Self::from_matrix(mesh, cells, pattern, &m)?, pass))
+    }
+
+    /// The system of `M` (lower triangle on `pattern`) and the mesh's regularisers.
+    fn from_matrix(mesh: &StructuredTetMesh, cells: VoxelCells, pattern: SparsePattern, m: &[f64]) -> Result<Self> {
+        let analysis = CholeskyAnalysis::new(&pattern, mesh.node_dims())?;
         let bulk_op = bulk_operator(mesh, POISSON_RATIO);
         let face_op = face_second_differences(mesh);
         let bulk = bulk_op.normal_matrix(&pattern);
         let faces = face_op.normal_matrix(&pattern);
         let lap_b = laplacian_matrix(mesh, &pattern, 3);
         let lap_c = laplacian_matrix(mesh, &pattern, 4);
-        let lumped = lumped_diagonal(&pattern, &m);
+        let lumped = lumped_diagonal(&pattern, m);
         let mu = |n: usize| (0..3).map(|k| lumped[DOFS_PER_NODE * n + k]).sum::<f64>() / 3.0;
         let m_bulk = bulk_op.rows.iter().map(|(c, _)| mu(*c)).sum();
         let m_faces = face_op.rows.iter().map(|(c, _)| mu(*c)).sum();
@@ -660,7 +677,18 @@ pub fn run_stage_over(
     } = ws;
     // M over the voxels the stage's right-hand sides count: the mesh's own M when the start field
     // leaves no voxel of the mask out, else assembled over the stage's set (before the loop).
-    let voxels = images.stage_voxels(&sys.mesh, &sys.cells, p0, stage_set, Some((&sys.pattern, stage_terms)))?;
+    // The stage's voxel set and its first right-hand side (at p0, over the set) in one pass.
+    let kernel = super::rhs_kernel::select();
+    let voxels = images.stage_voxels_and_rhs(
+        &sys.mesh,
+        &sys.cells,
+        p0,
+        stage_set,
+        Some((&sys.pattern, stage_terms)),
+        rws,
+        kernel,
+        pass,
+    )?;
     if voxels.counted == 0 {
         return Err(Error::Numerical(format!(
             "stage {stage} (l = {length}): no voxel to correlate: the start field has every sampling point displaced \
@@ -748,7 +776,6 @@ pub fn run_stage_over(
         }
     };
     let mut cg_total = (0usize, 0usize);
-    let kernel = super::rhs_kernel::select();
     let mut monitor = StageMonitor::new(opts.divergence_window, opts.patience);
     log.reserve(opts.max_iterations + 2);
     p.copy_from_slice(p0);
@@ -758,7 +785,6 @@ pub fn run_stage_over(
     let scale = opts.factor as f64;
     let where_ = |it: usize| format!("stage {stage} (l = {length}), iteration {it}");
     let (mesh, cells) = (&sys.mesh, &sys.cells);
-    images.rhs_into(mask, mesh, cells, p, rws, kernel, pass)?;
     // J as an RMS over the pass's voxels: √((Σ r² + pᵀ R p) / n), with `r_p` = R p.
     let functional_rms = |pass: &RhsPass, p: &[f64], r_p: &[f64]| {
         let quad: f64 = p.iter().zip(r_p).map(|(a, b)| a * b).sum();

@@ -19,7 +19,6 @@ use rayon::prelude::*;
 use super::block::VoxelBox;
 use super::block_source::BlockSource;
 use super::functional::DvcImages;
-use super::reference_gradient::ReferenceGradient;
 use super::sparse_pattern::DOFS_PER_NODE;
 use super::spline_block_average::spline_block_average;
 use crate::error::{Error, Result};
@@ -108,12 +107,8 @@ pub fn downsample_source(source: &dyn BlockSource, s: usize) -> Result<DvcImages
         }
         Ok(out)
     };
-    let mut gradient = ReferenceGradient::from_fixed_point(Vec::new(), 1.0);
     let f = level(shape, &mut |z0, z1| {
-        let vbox = VoxelBox { origin: [0, 0, z0], shape: [shape[0], shape[1], z1 - z0] };
-        let mut f = Array3::zeros((0, 0, 0));
-        source.fill_reference(vbox, &mut f, &mut gradient)?;
-        Ok(f)
+        source.fill_values(VoxelBox { origin: [0, 0, z0], shape: [shape[0], shape[1], z1 - z0] })
     })?;
     let g = level(gshape, &mut |z0, z1| source.read_g(z0, z1))?;
     let mask = match source.mask(VoxelBox::whole(shape)) {

@@ -22,7 +22,6 @@ use super::cubic_sampler::{CubicCoefficients, LANES};
 use super::functional::DvcImages;
 use super::gauss_newton::IterationRecord;
 use super::halo_prefilter::{halo_planes, read_range, slab_coefficients, HALO_TOLERANCE};
-use super::reference_gradient::ReferenceGradient;
 use super::region_images::RegionImages;
 use super::schedule::{NodalFields, Registration};
 use crate::atomic::{create_dir, write_atomic};
@@ -50,6 +49,29 @@ impl FieldVolume {
 
     fn index(self) -> usize {
         self as usize
+    }
+
+    /// The file the volume is written to.
+    pub fn file_name(self) -> &'static str {
+        match self {
+            FieldVolume::Residual => "residual.tif",
+            FieldVolume::InitialDifference => "initial_difference.tif",
+            FieldVolume::Corrected => "corrected.tif",
+        }
+    }
+}
+
+impl std::str::FromStr for FieldVolume {
+    type Err = String;
+
+    /// `residual`, `initial_difference` or `corrected`.
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.trim() {
+            "residual" => Ok(FieldVolume::Residual),
+            "initial_difference" => Ok(FieldVolume::InitialDifference),
+            "corrected" => Ok(FieldVolume::Corrected),
+            other => Err(format!("`{other}` is not a result volume (residual, initial_difference or corrected)")),
+        }
     }
 }
 
@@ -124,10 +146,7 @@ pub fn field_volumes_slabs(
     for k0 in (0..nz).step_by(FIELD_SLAB_PLANES) {
         let k1 = (k0 + FIELD_SLAB_PLANES).min(nz);
         let vbox = VoxelBox { origin: [0, 0, k0], shape: [nx, ny, k1 - k0] };
-        let mut f = Array3::zeros((0, 0, 0));
-        let mut grad = ReferenceGradient::from_fixed_point(Vec::new(), 1.0);
-        source.fill_reference(vbox, &mut f, &mut grad)?;
-        drop(grad);
+        let f = source.fill_values(vbox)?;
         let clampz = |v: f64| v.clamp(0.0, g_shape[2] as f64) as usize;
         let z0 = clampz((k0 as f64 + lo).floor() - 2.0).min(g_shape[2] - 1);
         let z1 = clampz((k1 as f64 + hi).ceil() + 2.0).max(z0 + 1);
@@ -261,15 +280,18 @@ pub fn write_convergence_plot(path: &Path, log: &[IterationRecord]) -> Result<()
 
 /// Writes every output of `reg` into `dir` (created if needed); returns the paths written.
 pub fn write_outputs(dir: &Path, images: &DvcImages, reg: &Registration, meta: &VolumeMeta) -> Result<Vec<PathBuf>> {
-    write_outputs_region(dir, &RegionImages::whole(images), reg, meta)
+    write_outputs_region(dir, &RegionImages::whole(images), reg, meta, &FieldVolume::ALL)
 }
 
-/// [`write_outputs`] over the region's images, whole or by plane ranges.
+/// [`write_outputs`] over the region's images, whole or by plane ranges, with the result
+/// volumes `volumes` only (each 4 bytes per voxel of the region: on a whole scan, a user may keep
+/// the residual alone, or none).
 pub fn write_outputs_region(
     dir: &Path,
     images: &RegionImages,
     reg: &Registration,
     meta: &VolumeMeta,
+    volumes: &[FieldVolume],
 ) -> Result<Vec<PathBuf>> {
     create_dir(dir)?;
     let mesh = &reg.mesh;
@@ -287,20 +309,23 @@ pub fn write_outputs_region(
         &[DataArray { name: "residual", components: 1, values: &reg.element_residual }],
     )?;
     written.push(vtu);
-    // The three volumes in one pass over slabs; the slabs are written by a second thread while the
-    // next ones are computed.
-    let names = ["residual.tif", "initial_difference.tif", "corrected.tif"];
-    let paths = names.map(|n| dir.join(n));
+    // The volumes asked for in one pass over slabs; the slabs are written by a second thread while
+    // the next ones are computed.
+    let chosen: Vec<FieldVolume> = FieldVolume::ALL.into_iter().filter(|v| volumes.contains(v)).collect();
+    let paths: Vec<PathBuf> = chosen.iter().map(|v| dir.join(v.file_name())).collect();
     let mut writers = Vec::with_capacity(3);
     for p in &paths {
         writers.push(SlabWriter::<f32>::create(p, images.shape(), meta, &SlabWriteOptions::default())?);
     }
     let (send, receive) = std::sync::mpsc::sync_channel::<[Array3<f32>; 3]>(1);
     std::thread::scope(|scope| -> Result<()> {
+        if chosen.is_empty() {
+            return Ok(());
+        }
         let writing = scope.spawn(move || -> Result<()> {
             for slabs in receive {
-                for (w, s) in writers.iter_mut().zip(&slabs) {
-                    w.write_slab(s.view())?;
+                for (w, v) in writers.iter_mut().zip(&chosen) {
+                    w.write_slab(slabs[v.index()].view())?;
                 }
             }
             writers.into_iter().try_for_each(|w| w.finish())

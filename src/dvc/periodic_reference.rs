@@ -126,6 +126,24 @@ impl PeriodicReference {
         }
     }
 
+    /// `f` alone at the voxels of `bx` (x fastest, then y, then z), rows in parallel: the same
+    /// values as [`PeriodicReference::fill_box`]'s `f`, without the gradient's cost, for the
+    /// passes that need none (the pyramid levels, the result volumes). Panics when `f` is not
+    /// `bx.len()` long.
+    pub fn fill_values(&self, bx: &VoxelBox, f: &mut [f32]) {
+        let n = bx.len();
+        assert!(f.len() == n, "fill_values: {} values for a box of {n} voxels", f.len());
+        let [nx, ny, _] = bx.shape;
+        if n == 0 {
+            return;
+        }
+        let kernel = Evaluation::default().kernel;
+        f.par_chunks_mut(nx).enumerate().for_each(|(r, f_row)| {
+            let (y, z) = (bx.origin[1] + r % ny, bx.origin[2] + r / ny);
+            self.sampler.row_with(kernel, bx.origin[0], y, z, f_row, None);
+        });
+    }
+
     /// `f` (`[z][y][x]`) and `∇f` over the whole region.
     pub fn whole(&self) -> (Array3<f32>, ReferenceGradient) {
         let [nx, ny, nz] = self.shape;

@@ -255,6 +255,79 @@ impl<'a> RegionImages<'a> {
     }
 }
 
+impl RegionImages<'_> {
+    /// [`Self::matrix`] over the phase mask and [`Self::rhs`] at `p`, in one visit of each block:
+    /// by blocks, making a block's images (`f` and `∇f` from the source, `g`'s coefficients) costs
+    /// more than either sum over them, so the set-up's `M` brings the start field's residual with
+    /// it. The same sums, in the same order, as the two passes.
+    pub fn matrix_and_rhs(
+        &self,
+        mesh: &StructuredTetMesh,
+        cells: &VoxelCells,
+        pattern: &SparsePattern,
+        p: &[f64],
+    ) -> Result<(Vec<f64>, RhsPass)> {
+        let mut vals = vec![0.0; pattern.nnz()];
+        let mut ws = RhsWorkspace::default();
+        let kernel = super::rhs_kernel::select();
+        let set = self.phase_mask();
+        // The block whose matrix terms are in: a block redone for a g-box miss adds them once.
+        let mut done = None;
+        self.for_each_block(mesh, cells, Some(p), &mut |images, block| {
+            if done != Some(block.layers) {
+                block_pass(images, mesh, cells, block, set, BlockWork::Matrix { pattern, vals: &mut vals });
+                done = Some(block.layers);
+            }
+            let mut miss = 0.0;
+            block_pass(images, mesh, cells, block, set, BlockWork::Rhs { p, ws: &mut ws, kernel, miss: &mut miss });
+            miss
+        })?;
+        let mut out = RhsPass::zeros(p.len(), mesh.n_cells());
+        fold_rhs(mesh, p.len(), &ws, &mut out);
+        Ok((vals, out))
+    }
+
+    /// [`Self::stage_voxels`] of `p` and [`Self::rhs_into`] at `p` over the set found, in one
+    /// visit of each block (see [`Self::matrix_and_rhs`]): a stage's voxel set comes with its
+    /// first right-hand side. The right-hand side runs over the set even when it leaves no voxel
+    /// of the mask out, which sums the same voxels as the mask.
+    #[allow(clippy::too_many_arguments)]
+    pub fn stage_voxels_and_rhs(
+        &self,
+        mesh: &StructuredTetMesh,
+        cells: &VoxelCells,
+        p: &[f64],
+        set: &mut VoxelBits,
+        mut left_out_terms: Option<(&SparsePattern, &mut Vec<f64>)>,
+        ws: &mut RhsWorkspace,
+        kernel: CellKernel,
+        out: &mut RhsPass,
+    ) -> Result<StageVoxels> {
+        set.clear_to(self.shape().iter().product());
+        if let Some((pattern, vals)) = left_out_terms.as_mut() {
+            vals.clear();
+            vals.resize(pattern.nnz(), 0.0);
+        }
+        let set: &VoxelBits = set;
+        let mut counts = StageVoxels { counted: 0, left_out: 0 };
+        let mut done = None;
+        self.for_each_block(mesh, cells, Some(p), &mut |images, block| {
+            if done != Some(block.layers) {
+                let terms = left_out_terms.as_mut().map(|(pattern, vals)| (*pattern, vals.as_mut_slice()));
+                let work = BlockWork::StageVoxels { p, set, counts: &mut counts, terms };
+                block_pass(images, mesh, cells, block, None, work);
+                done = Some(block.layers);
+            }
+            let mut miss = 0.0;
+            let work = BlockWork::Rhs { p, ws: &mut *ws, kernel, miss: &mut miss };
+            block_pass(images, mesh, cells, block, Some(set.view()), work);
+            miss
+        })?;
+        fold_rhs(mesh, p.len(), ws, out);
+        Ok(counts)
+    }
+}
+
 impl BlockedImages {
     /// The images of `block` with the g planes `z0 .. z1`, reusing the reference of `old`.
     fn build(&self, block: &Block, g_planes: (usize, usize), old: Option<&DvcImages>) -> Result<DvcImages> {

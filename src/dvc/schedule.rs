@@ -365,7 +365,11 @@ pub fn register_region(
         })
         .collect();
     let t0 = std::time::Instant::now();
-    let sys = System::over(images, mesh)?;
+    let mut p = initial.to_unknowns();
+    // M and the start field's residual at full resolution from one visit of the images.
+    let (sys, initial_pass) = System::over_with_rhs(images, mesh, &p)?;
+    let initial_residual_rms = initial_pass.rms();
+    drop(initial_pass);
     log::info!(
         "correlation system: {} nodes, {} unknowns, {} stored entries ({:.1} MB with the regularisers; factor \
          {:.1} MB), built in {:.2} s",
@@ -385,8 +389,6 @@ pub fn register_region(
     let mut ws = GnWorkspace::new(&sys)?;
     let setup = t0.elapsed().as_secs_f64();
     let t_iter = std::time::Instant::now();
-    let mut p = initial.to_unknowns();
-    let initial_residual_rms = images.rhs(mesh, &sys.cells, &p)?.rms();
     let mut log = Vec::new();
     let mut stopped = None;
     let mut last = None;

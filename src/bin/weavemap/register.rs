@@ -22,7 +22,7 @@ use weavemap::dvc::block_source::{RealFile, WholeReference};
 use weavemap::dvc::cell_source::CellSource;
 use weavemap::dvc::gauss_newton::IterationRecord;
 use weavemap::dvc::gaussian_prefilter::gaussian_smooth;
-use weavemap::dvc::outputs::write_outputs_region;
+use weavemap::dvc::outputs::{write_outputs_region, FieldVolume};
 use weavemap::dvc::periodic_reference::PeriodicReference;
 use weavemap::dvc::phase_mask::{phase_mask, Phase, PhaseLevels};
 use weavemap::dvc::schedule::register_region;
@@ -110,8 +110,21 @@ pub struct Args {
     /// each pass reads and prefilters every block anew).
     #[arg(long, value_name = "MIB", default_value_t = 1024)]
     pub block_keep_mib: usize,
+    /// Result volumes to write, each 4 bytes per voxel of the region: any of residual,
+    /// initial_difference, corrected, or none (a whole scan's three volumes are twelve times a u8
+    /// scan's size)
+    #[arg(long, value_name = "LIST", value_delimiter = ',', default_value = "residual,initial_difference,corrected", value_parser = parse_volume)]
+    pub volumes: Vec<Option<FieldVolume>>,
     #[command(flatten)]
     pub input: VolumeArgs,
+}
+
+/// A result volume's name, or `none` (no volume).
+fn parse_volume(s: &str) -> Result<Option<FieldVolume>, String> {
+    match s.trim() {
+        "none" => Ok(None),
+        v => v.parse().map(Some),
+    }
 }
 
 fn parse_factor(s: &str) -> Result<usize, String> {
@@ -289,7 +302,8 @@ fn register_and_write(
     })?;
     pb.finish_and_clear();
     let t_reg = t0.elapsed().as_secs_f64();
-    let mut written = write_outputs_region(&args.out, images, &reg, meta)?;
+    let volumes: Vec<FieldVolume> = args.volumes.iter().flatten().copied().collect();
+    let mut written = write_outputs_region(&args.out, images, &reg, meta, &volumes)?;
     // Where the registered region lies in the file read: the transport relates a model's region
     // to this one by it.
     let start = args.input.roi.as_ref().map_or([0; 3], Roi::start);
