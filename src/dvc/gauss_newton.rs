@@ -21,8 +21,10 @@
 //! overshoot where the real volume's contrast differs from the reference's (a strong gain `c`)
 //! or where the linearisation is poor. A step that raises the functional the stage minimises,
 //! `J(p) = Σ r² + pᵀ R p` (the image term and the regularisation together), is halved, up to
-//! [`StageOptions::backtracks`] times; if it still raises it, the stage ends there (no descent
-//! left along the Gauss–Newton direction). `J`, whose lowest iterate the stage keeps, then
+//! [`StageOptions::backtracks`] times and while the halved step still moves the nodes by at least
+//! the stage tolerance (RMS; a shorter step is below what the stage resolves, and every try costs a
+//! pass over the region); if it still raises it, the stage ends there (no descent left along the
+//! Gauss–Newton direction). `J`, whose lowest iterate the stage keeps, then
 //! decreases at every iteration; the residual alone may rise a little where the regulariser
 //! trades it for smoothness. [`StageMonitor`] watches `J` for divergence (with `backtracks = 0`,
 //! the plain iteration) and stalls.
@@ -361,7 +363,8 @@ pub struct StageOptions {
     pub displacement_only: bool,
     /// Iterations without a new lowest residual after which the stage counts as stalled.
     pub patience: usize,
-    /// Step halvings tried when a step raises the residual.
+    /// Most step halvings tried when a step raises the functional; a halving that would move the
+    /// nodes by less than the tolerance is not tried.
     pub backtracks: usize,
     /// Voxels of the images per voxel of the full-resolution volume along each axis (1, 2, 4):
     /// update norms are logged in full-resolution voxels.
@@ -872,7 +875,7 @@ pub fn run_stage_over(
             sys.pattern.sym_matvec(&reg, trial, rp);
             j_next = functional_rms(next, trial, rp);
             let rises = j_next.is_finite() && j_next > j_rms;
-            if !rises || halvings == opts.backtracks {
+            if !rises || !halving_worth_a_pass(t, norm, halvings, opts) {
                 break;
             }
             t *= 0.5;
@@ -908,6 +911,15 @@ pub fn run_stage_over(
         ));
     }
     Ok(StageResult { best: best.clone(), best_pass: best_pass.clone(), converged, stalled, stopped, voxels })
+}
+
+/// Whether a step of RMS nodal length `norm` (voxels), taken at `t` after `halvings` halvings,
+/// that raised the functional is halved once more: while [`StageOptions::backtracks`] allows it
+/// and the halved step still moves the nodes by at least the stage tolerance. A shorter step is
+/// below what the stage resolves (it would end the stage converged), and each try costs a pass over
+/// the region.
+fn halving_worth_a_pass(t: f64, norm: f64, halvings: usize, opts: &StageOptions) -> bool {
+    halvings < opts.backtracks && 0.5 * t * norm >= opts.tolerance
 }
 
 /// The first node whose displaced position `x + u` left the real volume by more than one element
@@ -952,6 +964,29 @@ mod tests {
                 assert!((wo * a - wf * b).abs() <= 1e-9 * scale, "{} vs {}", wo * a, wf * b);
             }
         }
+    }
+
+    #[test]
+    fn a_step_is_halved_while_the_halves_stay_above_the_tolerance() {
+        let opts = StageOptions { backtracks: 3, tolerance: 0.01, ..Default::default() };
+        // A step of 0.1 voxel: 0.05, 0.025, 0.0125 are tried, then the backtracks are spent.
+        let mut t = 1.0;
+        let mut tried = Vec::new();
+        for halvings in 0.. {
+            if !halving_worth_a_pass(t, 0.1, halvings, &opts) {
+                break;
+            }
+            t *= 0.5;
+            tried.push(t * 0.1);
+        }
+        assert_eq!(tried, vec![0.05, 0.025, 0.0125]);
+        // A step of 0.03 voxel: 0.015 is tried, not 0.0075 (below the tolerance).
+        assert!(halving_worth_a_pass(1.0, 0.03, 0, &opts));
+        assert!(!halving_worth_a_pass(0.5, 0.03, 1, &opts));
+        // A step already below twice the tolerance is not halved at all; none without backtracks.
+        assert!(!halving_worth_a_pass(1.0, 0.0137, 0, &opts));
+        let plain = StageOptions { backtracks: 0, ..opts };
+        assert!(!halving_worth_a_pass(1.0, 10.0, 0, &plain));
     }
 
     #[test]

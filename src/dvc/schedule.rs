@@ -178,8 +178,9 @@ pub struct RegisterOptions {
     pub divergence_window: usize,
     /// Iterations without a new lowest residual after which a stage counts as stalled.
     pub patience: usize,
-    /// Step halvings tried when a step raises the RMS residual; 0 takes every full step
-    /// (the plain modified Gauss–Newton iteration).
+    /// Most step halvings tried when a step raises the functional (none that would move the nodes
+    /// by less than the tolerance); 0 takes every full step (the plain modified Gauss–Newton
+    /// iteration).
     pub backtracks: usize,
     /// Largest downsampling factor of the image pyramid (1: every stage at full resolution).
     pub pyramid_max_factor: usize,

@@ -96,19 +96,26 @@ impl Correlation {
     }
 }
 
-/// Mean and population standard deviation, in f64, in parallel.
+/// The sum of chunk partial sums in chunk order: the same bits for any thread count and any run
+/// (a parallel `sum` adds its partials in whatever tree the scheduler made, and near-tied lattice
+/// candidates must not flip with it).
+fn ordered_sum(partials: Vec<f64>) -> f64 {
+    partials.into_iter().sum()
+}
+
+/// Mean and population standard deviation, in f64, in parallel, the same bits in every run.
 fn mean_std(f: &ArrayView3<f32>) -> (f64, f64) {
     let n = f.len() as f64;
     let s = match f.as_slice_memory_order() {
-        Some(sl) => sl.par_chunks(1 << 16).map(|c| c.iter().map(|&v| v as f64).sum::<f64>()).sum::<f64>(),
+        Some(sl) => ordered_sum(sl.par_chunks(1 << 16).map(|c| c.iter().map(|&v| v as f64).sum::<f64>()).collect()),
         None => f.iter().map(|&v| v as f64).sum::<f64>(),
     };
     let mean = s / n;
     // Second pass for the variance: one-pass sums lose digits when the mean is large.
     let var = match f.as_slice_memory_order() {
-        Some(sl) => {
-            sl.par_chunks(1 << 16).map(|c| c.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>()).sum::<f64>()
-        }
+        Some(sl) => ordered_sum(
+            sl.par_chunks(1 << 16).map(|c| c.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>()).collect(),
+        ),
         None => f.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>(),
     } / n;
 

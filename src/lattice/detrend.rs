@@ -96,7 +96,11 @@ pub fn detrend<T: Voxel>(f: ArrayView3<T>, kind: Detrend) -> Array3<f32> {
             }
             acc
         })
-        .reduce(|| vec![0.0; terms.len()], |a, b| a.iter().zip(&b).map(|(x, y)| x + y).collect());
+        .collect::<Vec<_>>()
+        .into_iter()
+        // Planes added in order: the same bits in every run (a parallel reduction's order is the
+        // scheduler's).
+        .fold(vec![0.0; terms.len()], |a, b| a.iter().zip(&b).map(|(x, y)| x + y).collect());
     let norm = |p: &Vec<f64>| p.iter().map(|v| v * v).sum::<f64>();
     let coef: Vec<f64> = terms
         .iter()

@@ -183,7 +183,11 @@ impl<T: Voxel> Volume<T> {
             s
         };
         match slice {
-            Some(sl) => sl.par_chunks(1 << 16).map(partial).reduce(Stats::empty, Stats::merge),
+            // Partials merged in chunk order: the same bits in every run and for any thread count.
+            Some(sl) => {
+                let parts: Vec<Stats> = sl.par_chunks(1 << 16).map(partial).collect();
+                parts.into_iter().fold(Stats::empty(), Stats::merge)
+            }
             None => partial(&self.data.iter().copied().collect::<Vec<_>>()),
         }
     }
