@@ -240,11 +240,7 @@ impl<'a> RegionImages<'a> {
         set: &mut VoxelBits,
         mut left_out_terms: Option<(&SparsePattern, &mut Vec<f64>)>,
     ) -> Result<StageVoxels> {
-        set.clear_to(self.shape().iter().product());
-        if let Some((pattern, vals)) = left_out_terms.as_mut() {
-            vals.clear();
-            vals.resize(pattern.nnz(), 0.0);
-        }
+        self.clear_stage_sums(set, &mut left_out_terms);
         let mut counts = StageVoxels { counted: 0, left_out: 0 };
         self.for_each_block(mesh, cells, Some(p), &mut |images, block| {
             let terms = left_out_terms.as_mut().map(|(pattern, vals)| (*pattern, vals.as_mut_slice()));
@@ -303,11 +299,7 @@ impl RegionImages<'_> {
         kernel: CellKernel,
         out: &mut RhsPass,
     ) -> Result<StageVoxels> {
-        set.clear_to(self.shape().iter().product());
-        if let Some((pattern, vals)) = left_out_terms.as_mut() {
-            vals.clear();
-            vals.resize(pattern.nnz(), 0.0);
-        }
+        self.clear_stage_sums(set, &mut left_out_terms);
         let set: &VoxelBits = set;
         let mut counts = StageVoxels { counted: 0, left_out: 0 };
         let mut done = None;
@@ -325,6 +317,17 @@ impl RegionImages<'_> {
         })?;
         fold_rhs(mesh, p.len(), ws, out);
         Ok(counts)
+    }
+}
+
+impl RegionImages<'_> {
+    /// `set` cleared to the region's voxels, the left-out terms (if any) to zeros on their pattern.
+    fn clear_stage_sums(&self, set: &mut VoxelBits, left_out_terms: &mut Option<(&SparsePattern, &mut Vec<f64>)>) {
+        set.clear_to(self.shape().iter().product());
+        if let Some((pattern, vals)) = left_out_terms.as_mut() {
+            vals.clear();
+            vals.resize(pattern.nnz(), 0.0);
+        }
     }
 }
 
