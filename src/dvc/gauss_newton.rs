@@ -40,7 +40,9 @@ use super::equilibrium_gap::{
 use super::functional::DvcImages;
 use super::laplacian::{laplacian_matrix, lumped_diagonal, wave_energy, wave_weight};
 use super::region_images::RegionImages;
-use super::sparse_cholesky::{CholeskyAnalysis, CholeskyFactor, SolveBuffers};
+use super::sparse_cholesky::{
+    CholeskyAnalysis, CholeskyFactor, SolveBuffers, PRECONDITIONER_TOLERANCE, SINGLE_SOLVE_TOLERANCE,
+};
 use super::sparse_pattern::{SparsePattern, DOFS_PER_NODE};
 use super::stage_voxels::StageVoxels;
 use super::two_level::{CoarseSpace, TwoLevel};
@@ -291,18 +293,20 @@ impl System {
     /// [`System::factorise`] of `m + R` for another correlation matrix `m` on the same pattern (a
     /// stage's, over its voxel set: [`super::stage_voxels`]).
     pub fn factorise_with(&self, m: &[f32], reg: &[f32], frozen_bc: bool) -> Result<CholeskyFactor> {
-        self.factorise_matrix(m, reg, frozen_bc, false)
+        self.factorise_matrix(m, reg, frozen_bc, SINGLE_SOLVE_TOLERANCE)
     }
 
     /// [`System::factorise_with`] for a stage: a single-precision factor too inaccurate to solve
     /// alone but within [`super::sparse_cholesky::PRECONDITIONER_TOLERANCE`] is kept to
-    /// precondition conjugate gradient ([`CholeskyAnalysis::factorise_or_precondition`]) rather
+    /// precondition conjugate gradient ([`CholeskyAnalysis::factorise_within`]) rather
     /// than made again in double precision.
     pub fn factorise_stage(&self, m: &[f32], reg: &[f32], frozen_bc: bool) -> Result<CholeskyFactor> {
-        self.factorise_matrix(m, reg, frozen_bc, true)
+        self.factorise_matrix(m, reg, frozen_bc, PRECONDITIONER_TOLERANCE)
     }
 
-    fn factorise_matrix(&self, m: &[f32], reg: &[f32], frozen_bc: bool, precondition: bool) -> Result<CholeskyFactor> {
+    /// The factor of `M + R`, its single-precision factor kept within `keep_single`
+    /// ([`CholeskyAnalysis::factorise_within`]).
+    fn factorise_matrix(&self, m: &[f32], reg: &[f32], frozen_bc: bool, keep_single: f64) -> Result<CholeskyFactor> {
         if m.len() != self.m.len() || reg.len() != self.m.len() {
             return Err(Error::InvalidInput(format!(
                 "a correlation matrix of {} and a regulariser of {} entries for a pattern of {}",
@@ -337,10 +341,7 @@ impl System {
             matrix(&mut |p, v| double[p] = v);
             double
         };
-        match precondition {
-            true => self.analysis.factorise_or_precondition(&self.pattern, single, double),
-            false => self.analysis.factorise(&self.pattern, single, double),
-        }
+        self.analysis.factorise_within(&self.pattern, single, double, keep_single)
     }
 
     /// Root mean square of the nodal displacement part of `dp`.

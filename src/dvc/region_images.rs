@@ -267,17 +267,20 @@ impl RegionImages<'_> {
         let mut ws = RhsWorkspace::default();
         let kernel = super::rhs_kernel::select();
         let set = self.phase_mask();
-        // The block whose matrix terms are in: a block redone for a g-box miss adds them once.
-        let mut done = None;
-        self.for_each_block(mesh, cells, Some(p), &mut |images, block| {
-            if done != Some(block.layers) {
-                block_pass(images, mesh, cells, block, set, BlockWork::Matrix { pattern, vals: &mut vals });
-                done = Some(block.layers);
-            }
-            let mut miss = 0.0;
-            block_pass(images, mesh, cells, block, set, BlockWork::Rhs { p, ws: &mut ws, kernel, miss: &mut miss });
-            miss
-        })?;
+        self.for_each_block_with_rhs(
+            mesh,
+            cells,
+            p,
+            &mut |images, block| {
+                block_pass(images, mesh, cells, block, set, BlockWork::Matrix { pattern, vals: &mut vals })
+            },
+            &mut |images, block| {
+                let mut miss = 0.0;
+                let work = BlockWork::Rhs { p, ws: &mut ws, kernel, miss: &mut miss };
+                block_pass(images, mesh, cells, block, set, work);
+                miss
+            },
+        )?;
         let mut out = RhsPass::zeros(p.len(), mesh.n_cells());
         fold_rhs(mesh, p.len(), &ws, &mut out);
         Ok((vals, out))
@@ -302,25 +305,49 @@ impl RegionImages<'_> {
         self.clear_stage_sums(set, &mut left_out_terms);
         let set: &VoxelBits = set;
         let mut counts = StageVoxels { counted: 0, left_out: 0 };
-        let mut done = None;
-        self.for_each_block(mesh, cells, Some(p), &mut |images, block| {
-            if done != Some(block.layers) {
+        self.for_each_block_with_rhs(
+            mesh,
+            cells,
+            p,
+            &mut |images, block| {
                 let terms = left_out_terms.as_mut().map(|(pattern, vals)| (*pattern, vals.as_mut_slice()));
                 let work = BlockWork::StageVoxels { p, set, counts: &mut counts, terms };
-                block_pass(images, mesh, cells, block, None, work);
-                done = Some(block.layers);
-            }
-            let mut miss = 0.0;
-            let work = BlockWork::Rhs { p, ws: &mut *ws, kernel, miss: &mut miss };
-            block_pass(images, mesh, cells, block, Some(set.view()), work);
-            miss
-        })?;
+                block_pass(images, mesh, cells, block, None, work)
+            },
+            &mut |images, block| {
+                let mut miss = 0.0;
+                let work = BlockWork::Rhs { p, ws: &mut *ws, kernel, miss: &mut miss };
+                block_pass(images, mesh, cells, block, Some(set.view()), work);
+                miss
+            },
+        )?;
         fold_rhs(mesh, p.len(), ws, out);
         Ok(counts)
     }
 }
 
 impl RegionImages<'_> {
+    /// Runs `once` and then `rhs` on every block's images at `p` (see [`Self::for_each_block`]);
+    /// `rhs` returns the block's g-box miss. A block redone for a miss goes through `rhs` again but
+    /// not through `once`, so that `once`'s sums count each block once.
+    fn for_each_block_with_rhs(
+        &self,
+        mesh: &StructuredTetMesh,
+        cells: &VoxelCells,
+        p: &[f64],
+        once: &mut dyn FnMut(&DvcImages, &Block),
+        rhs: &mut dyn FnMut(&DvcImages, &Block) -> f32,
+    ) -> Result<()> {
+        let mut done = None;
+        self.for_each_block(mesh, cells, Some(p), &mut |images, block| {
+            if done != Some(block.layers) {
+                once(images, block);
+                done = Some(block.layers);
+            }
+            rhs(images, block)
+        })
+    }
+
     /// `set` cleared to the region's voxels, the left-out terms (if any) to zeros on their pattern.
     fn clear_stage_sums(&self, set: &mut VoxelBits, left_out_terms: &mut Option<(&SparsePattern, &mut Vec<f64>)>) {
         set.clear_to(self.shape().iter().product());

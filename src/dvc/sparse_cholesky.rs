@@ -70,7 +70,7 @@ pub struct CholeskyAnalysis {
 pub const SINGLE_SOLVE_TOLERANCE: f64 = 1e-2;
 
 /// Largest relative test-solve error of a single-precision factor kept as the preconditioner of
-/// conjugate gradient on the matrix it factorises ([`CholeskyAnalysis::factorise_or_precondition`]):
+/// conjugate gradient on the matrix it factorises ([`CholeskyAnalysis::factorise_within`]):
 /// with the preconditioned matrix's eigenvalues within `1 ± δ`, `κ ≤ (1 + δ)/(1 − δ)`, 3 at
 /// `δ = 1/2`, so about `√κ/2 · ln(2/tol) ≈ 9` iterations reach a relative residual of `10⁻⁴`
 /// (2–3 at the `δ ≈ 10⁻²` met on the coarse levels), where the double-precision factor would cost
@@ -202,22 +202,12 @@ impl CholeskyAnalysis {
         self.factorise_within(pattern, single, double, SINGLE_SOLVE_TOLERANCE)
     }
 
-    /// [`Self::factorise`], keeping the single-precision factor also when its test error is
-    /// above [`SINGLE_SOLVE_TOLERANCE`] but within [`PRECONDITIONER_TOLERANCE`]: such a factor
-    /// ([`CholeskyFactor::solves_directly`] false) is to precondition conjugate gradient on the
-    /// matrix, not to solve it alone.
-    pub fn factorise_or_precondition(
-        &self,
-        pattern: &SparsePattern,
-        single: Vec<f32>,
-        double: impl FnOnce() -> Vec<f64>,
-    ) -> Result<CholeskyFactor> {
-        self.factorise_within(pattern, single, double, PRECONDITIONER_TOLERANCE)
-    }
-
-    /// The single-precision factor when its test error is within `keep_single`, else the
-    /// double-precision one.
-    fn factorise_within(
+    /// [`Self::factorise`] keeping the single-precision factor when its test error is within
+    /// `keep_single`, else the double-precision one. With `keep_single` =
+    /// [`PRECONDITIONER_TOLERANCE`], a factor above [`SINGLE_SOLVE_TOLERANCE`]
+    /// ([`CholeskyFactor::solves_directly`] false) is kept to precondition conjugate gradient on
+    /// the matrix, not to solve it alone.
+    pub fn factorise_within(
         &self,
         pattern: &SparsePattern,
         single: Vec<f32>,
@@ -443,7 +433,8 @@ mod tests {
         let exact: Vec<f64> = single.iter().map(|&v| v as f64).collect();
         let analysis = CholeskyAnalysis::new(&pattern, mesh.node_dims()).unwrap();
         let direct = analysis.factorise(&pattern, single.clone(), || exact.clone()).unwrap();
-        let kept = analysis.factorise_or_precondition(&pattern, single.clone(), || exact.clone()).unwrap();
+        let kept =
+            analysis.factorise_within(&pattern, single.clone(), || exact.clone(), PRECONDITIONER_TOLERANCE).unwrap();
         assert!(!direct.is_single_precision(), "the direct factor is made again in double precision");
         assert!(kept.is_single_precision() && !kept.solves_directly());
         assert!(kept.test_error() <= PRECONDITIONER_TOLERANCE);
