@@ -32,6 +32,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args as ClapArgs;
 use serde_json::{json, Value};
 
+use weavemap::dvc::outputs::FieldVolume;
 use weavemap::report::overview::{registration_overview, Plane, RegistrationVolumes};
 use weavemap::volume::io::{read_volume, ReadOptions};
 use weavemap::volume::Volume;
@@ -96,9 +97,10 @@ fn write_overview(
     let plain = ReadOptions::default();
     let f = read(ideal, &plain)?;
     let g = read(real, real_opts)?;
-    let corrected = read(&register_dir.join("corrected.tif"), &plain)?;
-    let initial = read(&register_dir.join("initial_difference.tif"), &plain)?;
-    let residual = read(&register_dir.join("residual.tif"), &plain)?;
+    let volume = |v: FieldVolume| read(&register_dir.join(v.file_name()), &plain);
+    let corrected = volume(FieldVolume::Corrected)?;
+    let initial = volume(FieldVolume::InitialDifference)?;
+    let residual = volume(FieldVolume::Residual)?;
     let vols = RegistrationVolumes {
         reference: f.data.view(),
         real: g.data.view(),

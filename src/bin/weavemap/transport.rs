@@ -18,6 +18,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::Args as ClapArgs;
 use weavemap::atomic::create_dir;
+use weavemap::dvc::outputs::FieldVolume;
 use weavemap::segment::yarn_model::CellModel;
 use weavemap::transport::record::{
     DisjointRecord, InputFile, Inputs, LabelRecord, Options, OverlapRecord, RegionRecord, ShrinkRecord,
@@ -85,7 +86,7 @@ pub fn registration_region(dir: &Path, field: &MeshDisplacement) -> Result<(Regi
             dir.join("mesh.vtu").display()
         );
     }
-    let residual = dir.join("residual.tif");
+    let residual = dir.join(FieldVolume::Residual.file_name());
     if residual.exists() {
         let info =
             probe(&residual, &ReadOptions::default()).with_context(|| format!("cannot read {}", residual.display()))?;
